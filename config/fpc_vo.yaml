@@ -8,6 +8,7 @@ fpc_vo:
     model_path: ""             # empty: the model shipped in fpc_ros/models/fpc_net.onnx
     providers: cpu             # onnxruntime: cpu | cuda
     threads: 2                 # onnxruntime intra-op threads and cv2.setNumThreads
+    input_scale: 1.0           # fpc_net: run the network on the image enlarged this much (cost ~ scale^2)
     keypoints:
       quantile: 0.9
       min_score: 0.01

@@ -44,6 +44,8 @@ class KeypointConfig:
 # VO pipeline configuration. config/fpc_vo.yaml holds exactly these defaults (a test checks it).
 # --------------------------------------------------------------------------------------------
 FRONTENDS = ("fpc_net", "classical", "sift", "orb")
+#: allowed range of the FPC-Net input scale (OdometryConfig.input_scale, OnnxHeatmapModel)
+INPUT_SCALE_RANGE = (0.25, 4.0)
 STEREO_MODES = ("epipolar", "keypoints")
 REFINE_MODES = ("none", "klt")
 MEASURE_MODES = ("keypoint", "keyframe_lk")
@@ -206,6 +208,9 @@ class OdometryConfig:
     providers: str = "cpu"
     #: threads for onnxruntime and OpenCV
     threads: int = 2
+    #: fpc_net: the network runs on the image enlarged this much (finer localisation, cost ~ scale^2;
+    #: core/heatmap.py, docs/vo.md). 1.0 = native resolution.
+    input_scale: float = 1.0
     keypoints: KeypointConfig = KeypointConfig()
     stereo: StereoConfig = StereoConfig()
     tracking: TrackingConfig = TrackingConfig()
@@ -216,6 +221,8 @@ class OdometryConfig:
         _check(self.providers in ("cpu", "cuda"), "providers", f"must be 'cpu' or 'cuda', got '{self.providers}'")
         _check(isinstance(self.model_path, str), "model_path", f"must be a string, got {self.model_path!r}")
         _check(1 <= self.threads <= 64, "threads", f"must be in [1, 64], got {self.threads}")
+        lo, hi = INPUT_SCALE_RANGE
+        _check(lo <= self.input_scale <= hi, "input_scale", f"must be in [{lo}, {hi}], got {self.input_scale}")
         for name, typ in (("keypoints", KeypointConfig), ("stereo", StereoConfig),
                           ("tracking", TrackingConfig), ("pose", PoseConfig)):
             _check(isinstance(getattr(self, name), typ), name, f"must be a {typ.__name__}")

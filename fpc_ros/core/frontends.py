@@ -84,7 +84,8 @@ class DescriptorFrontend:
 def make_frontend(cfg: OdometryConfig):
     """OdometryConfig -> the front end it names (FPC-Net loads cfg.model_path or the shipped model)."""
     if cfg.frontend == "fpc_net":
-        model = OnnxHeatmapModel(cfg.model_path or None, providers=cfg.providers, threads=cfg.threads)
+        model = OnnxHeatmapModel(cfg.model_path or None, providers=cfg.providers, threads=cfg.threads,
+                                 input_scale=cfg.input_scale)
         return HeatmapFrontend(model, cfg.keypoints)
     if cfg.frontend == "classical":
         return HeatmapFrontend(ClassicalHeatmap("shi"), cfg.keypoints)

@@ -7,6 +7,11 @@ ONNX model contract (what fpc_export_onnx writes):
   output ``heatmap`` float32 [1, 1, H/s, W/s] logits, s = 4 (stride-4 head) or 1
 The stride-4 logits are upsampled here with bicubic cv2.resize (as the paper does at
 inference: an ONNX bicubic Resize costs ~20 ms at 480x640, cv2 ~1 ms), then squashed by a sigmoid.
+
+``input_scale`` s > 1 runs the network on the image enlarged s times (bilinear) and resamples its
+logits straight to the input's pixels, so the stride-4 head lands every 4/s input pixels: finer
+localisation for s^2 the network cost (as SIFT doubles its input). Measured on the shipped model
+(MODEL_CARD.md): validation repeatability 0.506 at s = 1, 0.564 at 1.25, 0.587 at 1.5.
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from fpc_ros.core.config import INPUT_SCALE_RANGE
 from fpc_ros.errors import InputError, ModelError
 
 INPUT_NAME = "image"
@@ -57,15 +63,48 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return (0.5 * (np.tanh(0.5 * x) + 1.0)).astype(np.float32)
 
 
+def scale_for_network(image: np.ndarray, input_scale: float) -> np.ndarray:
+    """image (H, W) -> the image the network runs on: enlarged (bilinear) or reduced (area) by input_scale."""
+    if input_scale == 1.0:
+        return image
+    h, w = image.shape[:2]
+    size = (max(PAD_MULTIPLE, round(w * input_scale)), max(PAD_MULTIPLE, round(h * input_scale)))
+    return cv2.resize(image, size, interpolation=cv2.INTER_LINEAR if input_scale > 1 else cv2.INTER_AREA)
+
+
+def resample_logits(logits: np.ndarray, stride: int, net_shape: tuple[int, int], out_shape: tuple[int, int],
+                    interp: int = cv2.INTER_CUBIC) -> np.ndarray:
+    """Logits (h, w) of a stride-``stride`` head on an image of net_shape (H', W') -> (H, W) = out_shape.
+
+    Cell i covers network pixels [s*i, s*i + s), centre s*i + (s-1)/2; network pixel u is input
+    pixel (u + 0.5) * W / W' - 0.5 (pixel centres aligned). The identity map is just a crop.
+    """
+    (hn, wn), (h, w) = net_shape, out_shape
+    if stride == 1 and (hn, wn) == (h, w):
+        return np.ascontiguousarray(logits[:h, :w])
+    sx, sy = w / wn, h / hn
+    c = (stride - 1) / 2.0 + 0.5
+    M = np.array([[stride * sx, 0, c * sx - 0.5], [0, stride * sy, c * sy - 0.5]], np.float32)
+    return cv2.warpAffine(logits, M, (w, h), flags=interp | cv2.WARP_FILL_OUTLIERS,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
 class OnnxHeatmapModel:
-    """FPC-Net through onnxruntime. Loads the shipped model unless ``path`` is given."""
+    """FPC-Net through onnxruntime. Loads the shipped model unless ``path`` is given.
+
+    input_scale: the network runs on the image resized by this factor (see the module docstring).
+    """
 
     def __init__(self, path: str | os.PathLike | None = None, providers: str = "cpu",
-                 threads: int = 2, upsample: str = "bicubic"):
+                 threads: int = 2, upsample: str = "bicubic", input_scale: float = 1.0):
         import onnxruntime as ort
 
         self.path = Path(path) if path is not None else default_model_path()
-        self.name = "fpc_net"
+        lo, hi = INPUT_SCALE_RANGE
+        if not (isinstance(input_scale, (int, float)) and lo <= input_scale <= hi):
+            raise ModelError(f"input_scale: must be a number in [{lo}, {hi}], got {input_scale!r}")
+        self.input_scale = float(input_scale)
+        self.name = "fpc_net" if self.input_scale == 1.0 else f"fpc_net_x{self.input_scale:g}"
         if not self.path.is_file():
             raise ModelError(f"{self.path}: model file not found")
         if upsample not in ("bicubic", "bilinear"):
@@ -109,15 +148,10 @@ class OnnxHeatmapModel:
         return out, stride
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
-        h, w = image.shape[:2]
-        lg, stride = self.logits(image)
-        if stride != 1:
-            H, W = lg.shape[0] * stride, lg.shape[1] * stride
-            # Align pixel centres: a stride-s cell i covers pixels [s*i, s*i + s).
-            M = np.array([[stride, 0, (stride - 1) / 2.0], [0, stride, (stride - 1) / 2.0]], np.float32)
-            lg = cv2.warpAffine(lg, M, (W, H), flags=self._interp | cv2.WARP_FILL_OUTLIERS,
-                                borderMode=cv2.BORDER_REPLICATE)
-        return _sigmoid(lg[:h, :w])
+        img = check_gray(image)
+        x = scale_for_network(img, self.input_scale)
+        lg, stride = self.logits(x)
+        return _sigmoid(resample_logits(lg, stride, x.shape, img.shape, self._interp))
 
 
 class ClassicalHeatmap:

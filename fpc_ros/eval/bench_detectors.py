@@ -30,8 +30,8 @@ from tqdm import tqdm
 
 from fpc_ros.errors import FpcError, InputError
 from fpc_ros.eval import detector_report as report
-from fpc_ros.eval.detectors import (ALL_METHODS, DESCRIPTOR_METHODS, HEATMAP_METHODS, TOP_K, TeacherParams,
-                                    available_methods, make_method)
+from fpc_ros.eval.detectors import (ALL_METHODS, DESCRIPTOR_METHODS, FPC_SCALED_PREFIX, HEATMAP_METHODS, TOP_K,
+                                    TeacherParams, available_methods, fpc_input_scale, make_method)
 from fpc_ros.eval.hpatches import HomographyPair, read_benchmark
 from fpc_ros.eval.matching import MatchConfig, estimate_descriptors, estimate_proximity
 from fpc_ros.eval.repeatability import DEFAULT_EPS, corner_error, repeatability
@@ -139,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--homography", default=None,
                     help="methods that also estimate homographies (default: the heatmap and descriptor methods)")
     ap.add_argument("--model", default=None, help="FPC-Net ONNX file (default: the shipped fpc_ros/models/fpc_net.onnx)")
+    ap.add_argument("--input-scale", action="append", type=float,
+                    help="also run FPC-Net on the images enlarged this much, as method fpc_net_xSCALE (repeatable)")
     ap.add_argument("--teacher-kind", default="harris",
                     help="corner response of the teacher method: shi or harris (default harris: the shipped "
                          "model's labels, fpc_train's default cache/labels_harris24.npz)")
@@ -157,11 +159,17 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args: argparse.Namespace, argv_text: str) -> dict:
     """Run the benchmark the parsed arguments describe; returns the result dict (also written to --out)."""
     methods_list = _parse_list(args.methods, "--methods")
+    for s in args.input_scale or []:
+        name = f"{FPC_SCALED_PREFIX}{s:g}"
+        if s != 1.0 and name not in methods_list:
+            methods_list.append(name)
     for m in methods_list:
-        if m not in ALL_METHODS:
-            raise InputError(f"--methods: '{m}' is not one of {', '.join(ALL_METHODS)}")
+        if m not in ALL_METHODS and fpc_input_scale(m) is None:
+            raise InputError(f"--methods: '{m}' is not one of {', '.join(ALL_METHODS)} "
+                             f"(or {FPC_SCALED_PREFIX}SCALE)")
     if args.homography is None:
-        homography = {m for m in methods_list if m in HEATMAP_METHODS + DESCRIPTOR_METHODS}
+        homography = {m for m in methods_list
+                      if m in HEATMAP_METHODS + DESCRIPTOR_METHODS or fpc_input_scale(m) is not None}
     else:
         homography = set(_parse_list(args.homography, "--homography"))
         extra = homography - set(methods_list)

@@ -1,7 +1,7 @@
 """fpc_bench_model: inference latency of the shipped FPC-Net (onnxruntime, CPU) at 480x640.
 
 Prints the median of the network alone (session.run) and of the full heatmap call (pad, run,
-bicubic upsample, sigmoid), with the thread count, and each as a ratio against a fixed OpenCV
+bicubic upsample, sigmoid; with --input-scale also the resize of the input), with the thread count, and each as a ratio against a fixed OpenCV
 reference op timed in the same process (Shi-Tomasi response, cv2.cornerMinEigenVal 3x3, on the
 same image with the same thread count), so figures from a loaded machine stay comparable.
 """
@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
-from fpc_ros.core.heatmap import OnnxHeatmapModel, default_model_path
+from fpc_ros.core.heatmap import PAD_MULTIPLE, OnnxHeatmapModel, default_model_path, scale_for_network
 from fpc_ros.errors import FpcError, InputError
 
 
@@ -34,7 +34,7 @@ def _median_ms(fn, repeats: int, warmup: int) -> float:
 
 
 def bench(models: list[Path], height: int = 480, width: int = 640, threads: int = 2, repeats: int = 50,
-          warmup: int = 5, seed: int = 0) -> dict:
+          warmup: int = 5, seed: int = 0, input_scales: tuple[float, ...] = (1.0,)) -> dict:
     """Median latencies (ms) of each model and of the cv2 reference op; see the module docstring."""
     if height < 32 or width < 32:
         raise InputError(f"image size {width}x{height}: must be at least 32x32")
@@ -49,11 +49,17 @@ def bench(models: list[Path], height: int = 480, width: int = 640, threads: int 
            "reference": "cv2.cornerMinEigenVal(3, 3) float32", "models": {}}
     out["reference_ms"] = _median_ms(ref, repeats, warmup)
     for path in models:
-        m = OnnxHeatmapModel(path, threads=threads)
-        x = (img.astype(np.float32) / 255.0)[None, None]
-        net = _median_ms(lambda: m.session.run(["heatmap"], {"image": x}), repeats, warmup)
-        full = _median_ms(lambda: m(img), repeats, warmup)
-        out["models"][str(path)] = {"network_ms": net, "heatmap_ms": full, "size_mb": os.path.getsize(path) / 1e6}
+        for scale in input_scales:
+            m = OnnxHeatmapModel(path, threads=threads, input_scale=scale)
+            net_img = scale_for_network(img, scale)
+            ph, pw = -net_img.shape[0] % PAD_MULTIPLE, -net_img.shape[1] % PAD_MULTIPLE
+            net_img = cv2.copyMakeBorder(net_img, 0, ph, 0, pw, cv2.BORDER_REFLECT_101)
+            x = (net_img.astype(np.float32) / 255.0)[None, None]
+            net = _median_ms(lambda: m.session.run(["heatmap"], {"image": x}), repeats, warmup)
+            full = _median_ms(lambda: m(img), repeats, warmup)
+            key = str(path) if scale == 1.0 else f"{path} x{scale:g}"
+            out["models"][key] = {"network_ms": net, "heatmap_ms": full, "input_scale": scale,
+                                  "network_input": list(x.shape[2:]), "size_mb": os.path.getsize(path) / 1e6}
     # Re-measure the reference after the models: a load change during the run shows up as a drift.
     out["reference_ms_after"] = _median_ms(ref, repeats, warmup)
     return out
@@ -68,11 +74,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--repeats", type=int, default=50)
+    ap.add_argument("--input-scale", action="append", type=float,
+                    help="also time the model on the image enlarged this much (repeatable; default 1 only)")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
     try:
         models = [Path(m) for m in args.model] if args.model else [default_model_path()]
-        r = bench(models, args.height, args.width, args.threads, args.repeats)
+        scales = tuple(dict.fromkeys([1.0] + (args.input_scale or [])))
+        r = bench(models, args.height, args.width, args.threads, args.repeats, input_scales=scales)
     except FpcError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -36,6 +36,20 @@ HEATMAP_METHODS = ("fpc_net", "classical", "teacher")
 POINT_METHODS = ("harris", "shi_tomasi", "fast")
 DESCRIPTOR_METHODS = ("sift", "orb", "brisk")
 ALL_METHODS = HEATMAP_METHODS + POINT_METHODS + DESCRIPTOR_METHODS
+#: 'fpc_net_x1.5': FPC-Net with the network on the image enlarged 1.5 times (OnnxHeatmapModel.input_scale)
+FPC_SCALED_PREFIX = "fpc_net_x"
+
+
+def fpc_input_scale(name: str) -> float | None:
+    """Input scale of an FPC-Net method name ('fpc_net' -> 1.0, 'fpc_net_x1.5' -> 1.5); None otherwise."""
+    if name == "fpc_net":
+        return 1.0
+    if name.startswith(FPC_SCALED_PREFIX):
+        try:
+            return float(name[len(FPC_SCALED_PREFIX):])
+        except ValueError:
+            return None
+    return None
 
 
 @dataclass(frozen=True)
@@ -196,8 +210,9 @@ def make_method(name: str, model_path: str | None = None, threads: int = 1, top_
     cfg = KeypointConfig(quantile=BENCH_KEYPOINTS.quantile, min_score=BENCH_KEYPOINTS.min_score,
                          nms_radius_px=BENCH_KEYPOINTS.nms_radius_px, top_k=top_k,
                          border_px=BENCH_KEYPOINTS.border_px, subpixel=BENCH_KEYPOINTS.subpixel)
-    if name == "fpc_net":
-        return HeatmapMethod(name, OnnxHeatmapModel(model_path, threads=threads), cfg)
+    scale = fpc_input_scale(name)
+    if scale is not None:
+        return HeatmapMethod(name, OnnxHeatmapModel(model_path, threads=threads, input_scale=scale), cfg)
     if name == "classical":
         return HeatmapMethod(name, ClassicalHeatmap("shi"), cfg)
     if name == "teacher":

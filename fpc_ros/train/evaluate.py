@@ -72,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--teacher-homographies", type=int, default=8,
                     help="homographies of the HA-Harris teacher shown beside the model (default 8, as shipped)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--input-scale", action="append", type=float,
+                    help="also evaluate each model on the images enlarged this much (repeatable)")
     ap.add_argument("--json", help="write the table as JSON here")
     args = ap.parse_args(argv)
     try:
@@ -81,7 +83,12 @@ def main(argv: list[str] | None = None) -> int:
             hp = hpatches_pairs(Path(args.hpatches))
             sets.update({f"hpatches/{k}": v for k, v in hp.items()})
             sets["hpatches_all"] = [p for v in hp.values() for p in v]
-        dets = {Path(m).name: heatmap_detector(OnnxHeatmapModel(m, threads=args.threads)) for m in args.model}
+        scales = list(dict.fromkeys([1.0] + (args.input_scale or [])))
+        dets = {}
+        for m in args.model:
+            for s in scales:
+                name = Path(m).name if s == 1.0 else f"{Path(m).name} x{s:g}"
+                dets[name] = heatmap_detector(OnnxHeatmapModel(m, threads=args.threads, input_scale=s))
         n_h = args.teacher_homographies
         dets[f"teacher_ha_harris{n_h}"] = heatmap_detector(TeacherDetector(TeacherConfig("harris", n_h)))
         dets.update(classical_detectors())

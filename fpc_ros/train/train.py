@@ -24,6 +24,8 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from fpc_ros.core.fileio import write_text_atomic
+from fpc_ros.core.config import INPUT_SCALE_RANGE
+from fpc_ros.core.heatmap import PAD_MULTIPLE, resample_logits, scale_for_network
 from fpc_ros.datasets.photos import split_photos
 from fpc_ros.errors import DatasetError, FpcError, InputError
 from fpc_ros.train.data import CropConfig, TeacherCrops, WarpedPairs
@@ -36,25 +38,27 @@ from fpc_ros.train.teacher import TeacherConfig, TeacherDetector, load_labels, l
 DEFAULT_LABELS = "cache/labels_harris24.npz"
 
 
-def heatmap_fn(model: FPCNet):
-    """Torch model -> gray uint8 (H, W) -> probability (H, W), exactly what the ONNX wrapper computes."""
+def heatmap_fn(model: FPCNet, input_scale: float = 1.0):
+    """Torch model -> gray uint8 (H, W) -> probability (H, W), exactly what the ONNX wrapper computes
+    (the same resizing and logit resampling, fpc_ros.core.heatmap)."""
 
     @torch.no_grad()
     def run(img: np.ndarray) -> np.ndarray:
-        h, w = img.shape
-        ph, pw = -h % 32, -w % 32
-        if ph or pw:
-            img = cv2.copyMakeBorder(img, 0, ph, 0, pw, cv2.BORDER_REFLECT_101)
-        x = torch.from_numpy(img.astype(np.float32) / 255.0)[None, None]
-        return torch.sigmoid(upsample_logits(model(x)))[0, 0, :h, :w].numpy()
+        net_img = scale_for_network(img, input_scale)
+        h, w = net_img.shape
+        ph, pw = -h % PAD_MULTIPLE, -w % PAD_MULTIPLE
+        padded = cv2.copyMakeBorder(net_img, 0, ph, 0, pw, cv2.BORDER_REFLECT_101) if ph or pw else net_img
+        x = torch.from_numpy(padded.astype(np.float32) / 255.0)[None, None]
+        lg = model(x)[0, 0].numpy()
+        return 1.0 / (1.0 + np.exp(-resample_logits(lg, padded.shape[0] // lg.shape[0], net_img.shape, img.shape)))
 
     return run
 
 
-def validate(model: FPCNet, pairs) -> float:
+def validate(model: FPCNet, pairs, input_scale: float = 1.0) -> float:
     was = model.training
     model.eval()
-    rep = mean_repeatability(heatmap_detector(heatmap_fn(model)), pairs)
+    rep = mean_repeatability(heatmap_detector(heatmap_fn(model, input_scale)), pairs)
     model.train(was)
     return rep
 
@@ -116,6 +120,16 @@ def _parse_size(text: str, name: str) -> tuple[int, int]:
     return h, w
 
 
+def _parse_scale_range(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--scale-range: expected LO,HI such as 1.0,2.2, got '{text}'") from None
+    if not 0.1 <= lo <= hi <= 4.0:
+        raise InputError(f"--scale-range: need 0.1 <= LO <= HI <= 4, got {lo},{hi}")
+    return lo, hi
+
+
 def load_training_set(data: Path, labels_path: Path, max_photos: int | None = None, soft_targets: bool = False):
     """Train-split photos (gray uint8, native size), teacher keypoints, validation photos, soft maps or None."""
     train, val = split_photos(data)
@@ -172,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fpn-upsample", choices=UPSAMPLE_MODES, default=None,
                     help="top-down upsampling in the FPN for a new or --init model (default: nearest, "
                          "or the --init checkpoint's)")
+    ap.add_argument("--scale-range", default=None,
+                    help=f"random photo scale of the crops, LO,HI (default {CropConfig.scale_range[0]},"
+                         f"{CropConfig.scale_range[1]}); e.g. 1.0,2.2 to train for --val-input-scale 1.5")
+    ap.add_argument("--val-input-scale", type=float, default=1.0,
+                    help="validate with the network on the images enlarged this much (the core's input_scale)")
     ap.add_argument("--iters-per-epoch", type=int, default=None, help="cap on iterations per epoch")
     ap.add_argument("--val-pairs", type=int, default=48)
     ap.add_argument("--val-size", default="480x640", help="validation image HxW (default 480x640)")
@@ -192,6 +211,10 @@ def _train(args) -> int:
     torch.manual_seed(args.seed)
     ch, cw = _parse_size(args.crop, "--crop")
     vh, vw = _parse_size(args.val_size, "--val-size")
+    scale_range = _parse_scale_range(args.scale_range) if args.scale_range else CropConfig.scale_range
+    lo, hi = INPUT_SCALE_RANGE
+    if not lo <= args.val_input_scale <= hi:
+        raise InputError(f"--val-input-scale: must be in [{lo}, {hi}], got {args.val_input_scale}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "train.log"
@@ -211,7 +234,8 @@ def _train(args) -> int:
     teacher = TeacherConfig(**ast.literal_eval(labels_cfg))  # written as repr(asdict(cfg))
     base = baselines(pairs, out, f"{len(pairs)}:{vw}x{vh}:{labels_cfg}", teacher)
 
-    crop = CropConfig(height=ch, width=cw, target_sigma_px=args.target_sigma, soft_blur_px=args.soft_blur)
+    crop = CropConfig(height=ch, width=cw, target_sigma_px=args.target_sigma, soft_blur_px=args.soft_blur,
+                      scale_range=scale_range)
     ds_cls = TeacherCrops if args.phase == 1 else WarpedPairs
     ds = ds_cls(images, kps, crop, seed=args.seed, soft_maps=soft)
     loader = DataLoader(ds, batch_size=args.batch, shuffle=True, drop_last=True, num_workers=0,
@@ -232,11 +256,11 @@ def _train(args) -> int:
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     log(f"phase {args.phase}: {len(images)} train photos, {len(pairs)} val pairs {vw}x{vh}, crop {ch}x{cw}, "
         f"target {args.target} (sigma {args.target_sigma} px, soft blur {args.soft_blur} px), loss {args.loss}, "
-        f"w_teacher {args.w_teacher}, schedule {args.schedule}, fpn upsample {model.cfg.upsample}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
+        f"w_teacher {args.w_teacher}, scale range {crop.scale_range}, val input scale {args.val_input_scale}, schedule {args.schedule}, fpn upsample {model.cfg.upsample}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
         f"resume={args.resume} init={args.init}")
     log("baseline repeatability: " + ", ".join(f"{k} {v:.4f}" for k, v in base.items()))
     if start_epoch == 0 and (args.init or args.phase == 1):
-        rep0 = validate(model, pairs)
+        rep0 = validate(model, pairs, args.val_input_scale)
         log(f"epoch -1 (start) val_rep {rep0:.4f}")
         if args.init:
             best = rep0
@@ -279,7 +303,7 @@ def _train(args) -> int:
             if time.time() > deadline:
                 stop = True
                 break
-        rep = validate(model, pairs)
+        rep = validate(model, pairs, args.val_input_scale)
         wall = elapsed0 + time.time() - t0
         is_best = rep > best
         best = max(best, rep)

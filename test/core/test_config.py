@@ -33,6 +33,8 @@ def test_validation_names_the_field():
         OdometryConfig(frontend="superpoint")
     with pytest.raises(InputError, match=r"tracking.lk_failed: must be one of \('drop', 'keypoint'\), got 'skip'"):
         TrackingConfig(lk_failed="skip")
+    with pytest.raises(InputError, match=r"input_scale: must be in \[0.25, 4.0\], got 5.0"):
+        OdometryConfig(input_scale=5.0)
 
 
 def _write(tmp_path, body: str) -> Path:

@@ -101,3 +101,54 @@ def test_shipped_model_loads_by_default():
     m = OnnxHeatmapModel()
     hm = m(_image(480, 640))
     assert hm.shape == (480, 640) and np.isfinite(hm).all() and 0 <= hm.min() and hm.max() <= 1
+
+
+def test_resample_logits_identity_and_stride_centres():
+    from fpc_ros.core.heatmap import resample_logits
+    lg = np.arange(12, dtype=np.float32).reshape(3, 4)
+    np.testing.assert_array_equal(resample_logits(lg, 1, (3, 4), (3, 4)), lg)
+    # stride 4, same-size network image: cell (i, j) lands on pixel (4j + 1.5, 4i + 1.5)
+    up = resample_logits(lg, 4, (12, 16), (12, 16), cv2_interp("linear"))
+    assert up.shape == (12, 16)
+    # (lg is linear in i, j, so the bilinear value at a cell centre is exactly the cell's logit)
+    np.testing.assert_allclose(up[5:7, 5:7].mean(), lg[1, 1], atol=1e-5)
+    np.testing.assert_allclose(up[5:7, 9:11].mean(), lg[1, 2], atol=1e-5)
+    # network image twice the input: stride 4 there is stride 2 here, centres at 2j + 0.5
+    up2 = resample_logits(lg, 4, (12, 16), (6, 8), cv2_interp("linear"))
+    assert up2.shape == (6, 8)
+    np.testing.assert_allclose(up2[2:4, 2:4].mean(), lg[1, 1], atol=1e-5)
+    np.testing.assert_allclose(up2[2:4, 4:6].mean(), lg[1, 2], atol=1e-5)
+
+
+def cv2_interp(name):
+    import cv2
+    return {"linear": cv2.INTER_LINEAR, "cubic": cv2.INTER_CUBIC}[name]
+
+
+@pytest.mark.parametrize("scale", [1.5, 2.0, 0.75])
+def test_input_scale_runs_the_network_on_the_resized_image(tiny_model, scale):
+    import cv2
+    from fpc_ros.core.heatmap import resample_logits, scale_for_network
+    path, _net = tiny_model
+    img = _image(64, 96)
+    m = OnnxHeatmapModel(path, input_scale=scale)
+    assert m.input_scale == scale and m.name == f"fpc_net_x{scale:g}"
+    hm = m(img)
+    assert hm.shape == img.shape and hm.dtype == np.float32
+    big = scale_for_network(img, scale)
+    assert big.shape == (round(64 * scale), round(96 * scale))
+    lg, stride = OnnxHeatmapModel(path).logits(big)
+    ref = 1 / (1 + np.exp(-resample_logits(lg, stride, big.shape, img.shape, cv2.INTER_CUBIC)))
+    np.testing.assert_allclose(hm, ref, atol=1e-5)
+
+
+def test_input_scale_one_is_the_plain_model(tiny_model):
+    img = _image(64, 96)
+    np.testing.assert_array_equal(OnnxHeatmapModel(tiny_model[0], input_scale=1.0)(img),
+                                  OnnxHeatmapModel(tiny_model[0])(img))
+
+
+def test_input_scale_errors(tiny_model):
+    for bad in (0.1, 5.0, "2"):
+        with pytest.raises(ModelError, match=r"input_scale: must be a number in \[0.25, 4.0\]"):
+            OnnxHeatmapModel(tiny_model[0], input_scale=bad)

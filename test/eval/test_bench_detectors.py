@@ -88,6 +88,8 @@ SYN = ["--photos", "{photos}", "--photo-split", "all", "--synthetic-pairs", "1"]
     (["--photos", "{photos}", "--photo-split", "test"], "error: photo split: 'test' is not 'val' or 'all'"),
     (SYN + ["--teacher-homographies", "0"], "error: teacher.n_homographies: must be >= 1, got 0"),
     (SYN + ["--teacher-kind", "fast"], "error: teacher.kind: 'fast' is not 'shi' or 'harris'"),
+    (SYN + ["--methods", "fpc_net_xbig"], "error: --methods: 'fpc_net_xbig' is not one of"),
+    (SYN + ["--methods", "harris", "--input-scale", "9"], "error: input_scale: must be a number in [0.25, 4.0], got 9.0"),
 ])
 def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys, args, message):
     photos = _photos(tmp_path / "photos", n=1)
@@ -143,3 +145,15 @@ def test_cli_fpc_net_path_with_a_stand_in_model(tmp_path):
                                                                           ("fpc_net", "proximity+align")}
     assert all(r["n_keypoints"] == [50, 50] for r in block["pairs"])
     assert "FPC-Net model: `tiny.onnx`" in (out / "benchmark_detectors.md").read_text()
+
+
+def test_cli_input_scale_adds_a_scaled_fpc_net_method(tmp_path):
+    photos = _photos(tmp_path / "photos", n=2)
+    model = _tiny_onnx(tmp_path / "tiny.onnx")
+    out = tmp_path / "out"
+    assert main(["--photos", str(photos), "--photo-split", "all", "--synthetic-pairs", "1", "--size", "160x128",
+                 "--methods", "fpc_net,harris", "--input-scale", "1.5", "--model", str(model), "--top-k", "50",
+                 "--out", str(out), "--no-progress"]) == 0
+    block = json.loads((out / "benchmark_detectors.json").read_text())["blocks"][0]
+    assert {r["method"] for r in block["pairs"]} >= {"fpc_net", "fpc_net_x1.5", "harris"}
+    assert ("fpc_net_x1.5", "proximity") in {(r["method"], r["matcher"]) for r in block["homography"]}

@@ -38,8 +38,10 @@ def test_labels_train_export_onnx(photo_dir, tmp_path):
     assert (p1 / "last.ckpt").is_file() and (p1 / "best.ckpt").is_file()
     log = (p1 / "train.log").read_text()
     assert "val_rep" in log and "baseline repeatability" in log and "shi" in log
-    assert train.main(common + ["--out", str(p2), "--phase", "2", "--init", str(p1 / "last.ckpt")]) == 0
-    assert "huber" in (p2 / "train.log").read_text()
+    assert train.main(common + ["--out", str(p2), "--phase", "2", "--init", str(p1 / "last.ckpt"),
+                                "--scale-range", "1.0,2.0", "--val-input-scale", "1.5"]) == 0
+    log2 = (p2 / "train.log").read_text()
+    assert "huber" in log2 and "scale range (1.0, 2.0), val input scale 1.5" in log2
     # resume continues at the next epoch
     assert train.main(common[:4] + ["--epochs", "2"] + common[6:] + ["--out", str(p1), "--phase", "1",
                                                                      "--resume", str(p1 / "last.ckpt")]) == 0
@@ -72,6 +74,10 @@ def test_labels_train_export_onnx(photo_dir, tmp_path):
     with torch.no_grad():
         ref = torch.sigmoid(upsample_logits(model(torch.from_numpy(img / np.float32(255))[None, None])))[0, 0]
     np.testing.assert_allclose(hm, ref.numpy(), atol=1e-4)
+    # fpc_train's validation heatmap equals the core wrapper's, with and without input scaling
+    for scale in (1.0, 1.5):
+        np.testing.assert_allclose(train.heatmap_fn(model, scale)(img),
+                                   OnnxHeatmapModel(onnx_path, input_scale=scale)(img), atol=1e-4)
 
 
 def test_train_errors(photo_dir, tmp_path, capsys):
@@ -80,6 +86,13 @@ def test_train_errors(photo_dir, tmp_path, capsys):
     assert "label cache not found" in capsys.readouterr().err
     assert train.main(["--data", str(photo_dir), "--out", str(tmp_path), "--phase", "1", "--crop", "50x64"]) == 2
     assert "multiples of 32" in capsys.readouterr().err
+    assert train.main(["--data", str(photo_dir), "--out", str(tmp_path), "--phase", "1", "--scale-range", "2"]) == 2
+    assert "--scale-range: expected LO,HI such as 1.0,2.2, got '2'" in capsys.readouterr().err
+    assert train.main(["--data", str(photo_dir), "--out", str(tmp_path), "--phase", "1", "--scale-range", "2,1"]) == 2
+    assert "--scale-range: need 0.1 <= LO <= HI <= 4, got 2.0,1.0" in capsys.readouterr().err
+    assert train.main(["--data", str(photo_dir), "--out", str(tmp_path), "--phase", "1",
+                       "--val-input-scale", "9"]) == 2
+    assert "--val-input-scale: must be in [0.25, 4.0], got 9.0" in capsys.readouterr().err
     assert export.main([str(tmp_path / "missing.ckpt"), str(tmp_path / "x.onnx")]) == 2
     assert "checkpoint not found" in capsys.readouterr().err
     assert not (tmp_path / "x.onnx").exists()
