@@ -55,6 +55,21 @@ def heatmap_fn(model: FPCNet, input_scale: float = 1.0):
     return run
 
 
+@torch.no_grad()
+def distill_targets(teacher: FPCNet, x: torch.Tensor, scale: float) -> torch.Tensor:
+    """Images (B, 1, h, w) -> probabilities (B, 1, h, w) of the frozen ``teacher`` run on them enlarged
+    ``scale`` times (bilinear), its stride-4 logits resampled bicubically to (h, w): the same as the
+    core's OnnxHeatmapModel(input_scale=scale). h * scale and w * scale must be multiples of 32."""
+    h, w = x.shape[-2:]
+    H, W = h * scale, w * scale
+    if H != round(H) or W != round(W) or round(H) % PAD_MULTIPLE or round(W) % PAD_MULTIPLE:
+        raise InputError(f"--distill-scale {scale:g}: the crop {h}x{w} enlarged is {H:g}x{W:g}, "
+                         f"not multiples of {PAD_MULTIPLE}")
+    big = torch.nn.functional.interpolate(x, size=(round(H), round(W)), mode="bilinear", align_corners=False)
+    lg = torch.nn.functional.interpolate(teacher(big), size=(h, w), mode="bicubic", align_corners=False)
+    return torch.sigmoid(lg)
+
+
 def validate(model: FPCNet, pairs, input_scale: float = 1.0) -> float:
     was = model.training
     model.eval()
@@ -191,6 +206,9 @@ def main(argv: list[str] | None = None) -> int:
                          f"{CropConfig.scale_range[1]}); e.g. 1.0,2.2 to train for --val-input-scale 1.5")
     ap.add_argument("--val-input-scale", type=float, default=1.0,
                     help="validate with the network on the images enlarged this much (the core's input_scale)")
+    ap.add_argument("--distill-scale", type=float, default=None,
+                    help="self-distillation: the teacher targets are the --init model's own heatmaps with the "
+                         "network on the crops enlarged this much (frozen copy), instead of the label cache's")
     ap.add_argument("--iters-per-epoch", type=int, default=None, help="cap on iterations per epoch")
     ap.add_argument("--val-pairs", type=int, default=48)
     ap.add_argument("--val-size", default="480x640", help="validation image HxW (default 480x640)")
@@ -254,9 +272,17 @@ def _train(args) -> int:
     elif args.init:
         model = model_from_checkpoint(load_checkpoint(args.init), **net_over)
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
+    teacher_net = None
+    if args.distill_scale is not None:
+        if not args.init:
+            raise InputError("--distill-scale needs --init (the model whose enlarged-input heatmaps are the targets)")
+        teacher_net = model_from_checkpoint(load_checkpoint(args.init), **net_over).eval()
+        for p in teacher_net.parameters():
+            p.requires_grad_(False)
+        distill_targets(teacher_net, torch.zeros(1, 1, ch, cw), args.distill_scale)  # checks the sizes
     log(f"phase {args.phase}: {len(images)} train photos, {len(pairs)} val pairs {vw}x{vh}, crop {ch}x{cw}, "
         f"target {args.target} (sigma {args.target_sigma} px, soft blur {args.soft_blur} px), loss {args.loss}, "
-        f"w_teacher {args.w_teacher}, scale range {crop.scale_range}, val input scale {args.val_input_scale}, schedule {args.schedule}, fpn upsample {model.cfg.upsample}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
+        f"w_teacher {args.w_teacher}, distill scale {args.distill_scale}, scale range {crop.scale_range}, val input scale {args.val_input_scale}, schedule {args.schedule}, fpn upsample {model.cfg.upsample}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
         f"resume={args.resume} init={args.init}")
     log("baseline repeatability: " + ", ".join(f"{k} {v:.4f}" for k, v in base.items()))
     if start_epoch == 0 and (args.init or args.phase == 1):
@@ -288,9 +314,13 @@ def _train(args) -> int:
             set_lr(epoch * iters_per_epoch + it)
             if args.phase == 1:
                 x, t = batch
+                if teacher_net is not None:
+                    t = distill_targets(teacher_net, x, args.distill_scale)
                 terms = {"loss": teacher_loss(upsample_logits(model(x)), t, loss_cfg)}
             else:
                 x1, t1, x2, t2, v2, H = batch
+                if teacher_net is not None:
+                    t1, t2 = (distill_targets(teacher_net, v, args.distill_scale) for v in (x1, x2))
                 lg = upsample_logits(model(torch.cat([x1, x2])))
                 terms = phase2_loss(lg[:len(x1)], lg[len(x1):], t1, t2, v2, H, loss_cfg)
             opt.zero_grad(set_to_none=True)

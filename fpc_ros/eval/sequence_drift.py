@@ -1,0 +1,135 @@
+"""Endpoint drift of StereoOdometry on the generated 200-frame sequences, over several renderer seeds.
+
+The acceptance test (test/core/test_odometry_sequences.py) runs seed 3 only, and a single seed's
+endpoint drift is one draw. This command repeats a case on more seeds, with any configuration
+overrides, and prints one row per run and the mean. docs/vo.md quotes its tables.
+
+    python -m fpc_ros.eval.sequence_drift --kind drone --seeds 3,4,5 --set input_scale=1.5
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from fpc_ros.core.config import OdometryConfig, config_to_params, load_config, params_to_config
+from fpc_ros.core.fileio import write_text_atomic
+from fpc_ros.core.geometry import rotation_angle, se3_inverse
+from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
+from fpc_ros.datasets import synthetic
+from fpc_ros.errors import FpcError, InputError
+
+N_FRAMES = 200
+#: image sizes of the acceptance sequences: the car at half KITTI resolution, the drone at EuRoC's
+SIZES = {"car": (620, 188), "drone": (752, 480)}
+#: clean, and noise + brightness changes within 2 %, independent per camera
+CASES = {
+    "clean": dict(),
+    "noisy": dict(noise_sigma=2.0, brightness_jitter=0.02, brightness_per_camera=True),
+}
+
+
+def render(kind: str, case: str, seed: int = 3, n_frames: int = N_FRAMES):
+    """(calib, stamps_ns, gt T_world_cam (N, 4, 4), [(left, right)]) of one generated sequence."""
+    if kind not in SIZES:
+        raise InputError(f"kind: '{kind}' is not one of {sorted(SIZES)}")
+    if case not in CASES:
+        raise InputError(f"case: '{case}' is not one of {sorted(CASES)}")
+    w, h = SIZES[kind]
+    cfg = synthetic.SyntheticConfig(kind=kind, n_frames=n_frames, width=w, height=h, seed=seed, supersample=1,
+                                    **CASES[case])
+    seq = synthetic.render_sequence(cfg)
+    return seq.calib, seq.stamps_ns, seq.ground_truth.T_world_cam, [(l, r) for _s, l, r in seq.frames()]
+
+
+def drift(est: np.ndarray, gt: np.ndarray) -> tuple[float, float, float]:
+    """(final translation error / path length, final rotation error deg / path length m, path m)."""
+    g = se3_inverse(gt[0]) @ gt
+    err = se3_inverse(g[-1]) @ est[-1]
+    path = float(np.sum(np.linalg.norm(np.diff(g[:, :3, 3], axis=0), axis=1)))
+    return (float(np.linalg.norm(err[:3, 3])) / path, float(np.degrees(rotation_angle(err[:3, :3]))) / path, path)
+
+
+def run(calib, stamps, gt, frames, cfg: OdometryConfig) -> dict:
+    """One StereoOdometry run -> drift figures, keyframes and frames not TRACKING."""
+    vo = StereoOdometry(calib, cfg)
+    res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
+    t_frac, r_deg_m, path = drift(np.array([r.T_world_cam for r in res]), gt)
+    return {"trans_pct": 100 * t_frac, "rot_deg_per_m": r_deg_m, "path_m": path,
+            "keyframes": sum(r.is_keyframe for r in res),
+            "not_tracking": sum(r.status != TrackingStatus.TRACKING for r in res[1:]),
+            "inliers_mean": float(np.mean([r.n_inliers for r in res[1:]]))}
+
+
+def apply_overrides(cfg: OdometryConfig, items: list[str]) -> OdometryConfig:
+    """'input_scale=1.5', 'tracking.radius_px=10' (values parsed as YAML) -> a new OdometryConfig."""
+    flat = config_to_params(cfg)
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or key not in flat:
+            raise InputError(f"--set: '{item}' is not KEY=VALUE with KEY one of the dotted config names "
+                             f"(e.g. input_scale, tracking.radius_px)")
+        flat[key] = yaml.safe_load(text)
+    return params_to_config(flat, "--set")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m fpc_ros.eval.sequence_drift",
+        description="Endpoint drift of the VO on generated sequences over several renderer seeds.",
+        epilog="example: python -m fpc_ros.eval.sequence_drift --kind drone --seeds 3,4,5 --set input_scale=1.5")
+    ap.add_argument("--kind", default="drone", help="car (KITTI-like) or drone (EuRoC-like; default)")
+    ap.add_argument("--cases", default="clean,noisy", help="comma list of clean, noisy (default both)")
+    ap.add_argument("--seeds", default="3,4,5", help="renderer seeds (default 3,4,5; the test uses 3)")
+    ap.add_argument("--frames", type=int, default=N_FRAMES, help=f"frames per sequence (default {N_FRAMES})")
+    ap.add_argument("--config", help="fpc_vo.yaml-style file (default: the defaults)")
+    ap.add_argument("--frontend", help="override the config's front end (fpc_net, classical, sift, orb)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="config override by dotted name, repeatable (e.g. input_scale=1.5)")
+    ap.add_argument("--threads", type=int, default=1, help="onnxruntime / OpenCV threads (default 1)")
+    ap.add_argument("--json", help="also write the rows to this JSON file")
+    args = ap.parse_args(argv)
+    try:
+        cfg = load_config(args.config) if args.config else OdometryConfig()
+        items = list(args.set) + [f"threads={args.threads}"]
+        if args.frontend:
+            items.append(f"frontend={args.frontend}")
+        cfg = apply_overrides(cfg, items)
+        try:
+            seeds = [int(s) for s in args.seeds.split(",")]
+        except ValueError:
+            raise InputError(f"--seeds: expected a comma list of integers, got '{args.seeds}'") from None
+        cases = args.cases.split(",")
+        if args.frames < 2:
+            raise InputError(f"--frames: must be >= 2, got {args.frames}")
+        if args.kind not in SIZES:
+            raise InputError(f"kind: '{args.kind}' is not one of {sorted(SIZES)}")
+        bad = [c for c in cases if c not in CASES]
+        if bad:
+            raise InputError(f"case: '{bad[0]}' is not one of {sorted(CASES)}")
+        rows = []
+        for seed in tqdm(seeds, desc="seeds"):
+            for case in cases:
+                r = run(*render(args.kind, case, seed, args.frames), cfg)
+                rows.append({"kind": args.kind, "case": case, "seed": seed, **r})
+                tqdm.write(f"{args.kind} {case} seed {seed}: translation {r['trans_pct']:.3f} %, rotation "
+                           f"{r['rot_deg_per_m']:.4f} deg/m, keyframes {r['keyframes']}, "
+                           f"not tracking {r['not_tracking']}")
+    except FpcError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    rot = [r["rot_deg_per_m"] for r in rows]
+    print(f"{cfg.frontend} {' '.join(args.set) or '(defaults)'}: rotation drift mean {np.mean(rot):.4f} deg/m, "
+          f"max {max(rot):.4f}, {sum(v < 0.01 for v in rot)}/{len(rot)} below 0.01; translation mean "
+          f"{np.mean([r['trans_pct'] for r in rows]):.3f} %")
+    if args.json:
+        write_text_atomic(args.json, json.dumps({"config_overrides": args.set, "rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
