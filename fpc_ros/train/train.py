@@ -233,6 +233,8 @@ def _train(args) -> int:
     lo, hi = INPUT_SCALE_RANGE
     if not lo <= args.val_input_scale <= hi:
         raise InputError(f"--val-input-scale: must be in [{lo}, {hi}], got {args.val_input_scale}")
+    if args.distill_scale is not None and not args.init:
+        raise InputError("--distill-scale needs --init (the model whose enlarged-input heatmaps are the targets)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "train.log"
@@ -274,8 +276,6 @@ def _train(args) -> int:
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     teacher_net = None
     if args.distill_scale is not None:
-        if not args.init:
-            raise InputError("--distill-scale needs --init (the model whose enlarged-input heatmaps are the targets)")
         teacher_net = model_from_checkpoint(load_checkpoint(args.init), **net_over).eval()
         for p in teacher_net.parameters():
             p.requires_grad_(False)

@@ -7,6 +7,7 @@ ort = pytest.importorskip("onnxruntime")
 cv2 = pytest.importorskip("cv2")
 
 from fpc_ros.core.heatmap import OnnxHeatmapModel  # noqa: E402
+from fpc_ros.errors import InputError  # noqa: E402
 from fpc_ros.datasets.photos import is_validation  # noqa: E402
 from fpc_ros.train import export, teacher, train  # noqa: E402
 from fpc_ros.train.data import synthetic_images  # noqa: E402
@@ -74,6 +75,12 @@ def test_labels_train_export_onnx(photo_dir, tmp_path):
     with torch.no_grad():
         ref = torch.sigmoid(upsample_logits(model(torch.from_numpy(img / np.float32(255))[None, None])))[0, 0]
     np.testing.assert_allclose(hm, ref.numpy(), atol=1e-4)
+    # self-distillation targets (torch) equal the core wrapper's enlarged-input heatmap
+    img2 = synthetic_images(1, 128, 192, seed=10)[0]
+    t = train.distill_targets(model, torch.from_numpy(img2 / np.float32(255))[None, None], 1.5)[0, 0].numpy()
+    np.testing.assert_allclose(t, OnnxHeatmapModel(onnx_path, input_scale=1.5)(img2), atol=1e-4)
+    with pytest.raises(InputError, match="--distill-scale 1.25: the crop 64x96 enlarged is 80x120"):
+        train.distill_targets(model, torch.zeros(1, 1, 64, 96), 1.25)
     # fpc_train's validation heatmap equals the core wrapper's, with and without input scaling
     for scale in (1.0, 1.5):
         np.testing.assert_allclose(train.heatmap_fn(model, scale)(img),
@@ -93,6 +100,9 @@ def test_train_errors(photo_dir, tmp_path, capsys):
     assert train.main(["--data", str(photo_dir), "--out", str(tmp_path), "--phase", "1",
                        "--val-input-scale", "9"]) == 2
     assert "--val-input-scale: must be in [0.25, 4.0], got 9.0" in capsys.readouterr().err
+    assert train.main(["--data", str(photo_dir), "--out", str(tmp_path), "--phase", "1",
+                       "--distill-scale", "1.5"]) == 2
+    assert "--distill-scale needs --init" in capsys.readouterr().err
     assert export.main([str(tmp_path / "missing.ckpt"), str(tmp_path / "x.onnx")]) == 2
     assert "checkpoint not found" in capsys.readouterr().err
     assert not (tmp_path / "x.onnx").exists()
