@@ -11,7 +11,7 @@ from fpc_ros.errors import InputError  # noqa: E402
 from fpc_ros.datasets.photos import is_validation  # noqa: E402
 from fpc_ros.train import export, teacher, train  # noqa: E402
 from fpc_ros.train.data import synthetic_images  # noqa: E402
-from fpc_ros.train.network import upsample_logits  # noqa: E402
+from fpc_ros.train.network import FPCNet, upsample_logits  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -110,3 +110,18 @@ def test_train_errors(photo_dir, tmp_path, capsys):
     assert "'sift' is not 'shi' or 'harris'" in capsys.readouterr().err
     assert teacher.main(["--data", str(tmp_path / "nope"), "--out", str(tmp_path / "l.npz")]) == 2
     assert "photo folder not found" in capsys.readouterr().err
+
+
+def test_int8_quantize_measures_against_fp32(photo_dir, tmp_path, capsys):
+    from fpc_ros.train import quantize
+    torch.manual_seed(0)
+    fp32 = tmp_path / "m.onnx"
+    export.export_onnx(FPCNet().eval(), fp32, check_sizes=((64, 96),))
+    out = tmp_path / "m_int8.onnx"
+    assert quantize.main([str(fp32), str(out), "--data", str(photo_dir), "--calibration", "2", "--val-pairs", "2"]) == 0
+    text = capsys.readouterr().out
+    assert out.is_file() and "validation repeatability (2 pairs): fp32" in text and "of fp32; ship only if >= 97 %" in text
+    hm = OnnxHeatmapModel(out)(synthetic_images(1, 64, 96, seed=4)[0])
+    assert hm.shape == (64, 96) and np.isfinite(hm).all()
+    assert quantize.main([str(tmp_path / "none.onnx"), str(tmp_path / "x.onnx"), "--data", str(photo_dir)]) == 2
+    assert "model file not found" in capsys.readouterr().err and not (tmp_path / "x.onnx").exists()
