@@ -2,7 +2,9 @@
 
 Contract (fpc_ros/core/heatmap.py): input ``image`` float32 [1, 1, H, W] = gray / 255, H and W
 multiples of 32; output ``heatmap`` float32 [1, 1, H/4, W/4] logits. BatchNorm is folded into the
-convolutions by exporting in eval mode with constant folding.
+convolutions by exporting in eval mode with constant folding. By default the linear FPN + head is
+folded too (network.FoldedFPCNet: one-channel maps per level instead of 128-channel sums; the same
+function, about a third less time in onnxruntime); the export is checked against the unfolded model.
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ import numpy as np
 import torch
 
 from fpc_ros.errors import FpcError, ModelError
-from fpc_ros.train.network import UPSAMPLE_MODES, FPCNet
+from fpc_ros.train.network import UPSAMPLE_MODES, FoldedFPCNet
 from fpc_ros.train.train import load_checkpoint, model_from_checkpoint
 
 OPSET = 17
@@ -25,8 +27,10 @@ OPSET = 17
 CHECK_SIZES = ((96, 128), (480, 640))
 
 
-def export_onnx(model: FPCNet, out: str | Path, check_sizes=CHECK_SIZES, atol: float = 1e-4) -> float:
-    """Write ``model`` as ONNX to ``out`` (atomically); returns the largest |onnx - torch| over check_sizes."""
+def export_onnx(model: torch.nn.Module, out: str | Path, check_sizes=CHECK_SIZES, atol: float = 1e-4,
+                reference: torch.nn.Module | None = None) -> float:
+    """Write ``model`` as ONNX to ``out`` (atomically); returns the largest |onnx - reference| over
+    check_sizes, where the reference is ``model`` itself unless given (e.g. the unfolded FPCNet)."""
     import onnxruntime as ort
 
     out = Path(out)
@@ -49,7 +53,7 @@ def export_onnx(model: FPCNet, out: str | Path, check_sizes=CHECK_SIZES, atol: f
         for h, w in check_sizes:
             x = rng.random((1, 1, h, w), dtype=np.float32)
             with torch.no_grad():
-                ref = model(torch.from_numpy(x)).numpy()
+                ref = (reference if reference is not None else model).eval()(torch.from_numpy(x)).numpy()
             got = sess.run(["heatmap"], {"image": x})[0]
             if got.shape != ref.shape:
                 raise ModelError(f"{out}: ONNX output shape {got.shape} != torch {ref.shape} at {h}x{w}")
@@ -75,15 +79,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fpn-upsample", choices=UPSAMPLE_MODES, default=None,
                     help="export with this FPN top-down upsampling instead of the checkpoint's (same weights; "
                          "bicubic is ~10x slower in onnxruntime)")
+    ap.add_argument("--no-fold", action="store_true",
+                    help="export the FPN and head module for module (default: folded into one-channel maps, "
+                         "the same function, faster)")
     args = ap.parse_args(argv)
     try:
         ck = load_checkpoint(args.checkpoint)
         over = {"upsample": args.fpn_upsample} if args.fpn_upsample else {}
-        model = model_from_checkpoint(ck, **over)
-        err = export_onnx(model, args.out)
+        model = model_from_checkpoint(ck, **over).eval()
+        graph = model if args.no_fold else FoldedFPCNet(model)
+        err = export_onnx(graph, args.out, reference=model)
         size_mb = os.path.getsize(args.out) / 1e6
         print(f"{args.out}: {size_mb:.2f} MB, opset {OPSET}, max |onnx - torch| {err:.1e}, "
-              f"FPN upsample {model.cfg.upsample}, phase {ck.get('phase')} epoch {ck.get('epoch')} "
+              f"FPN upsample {model.cfg.upsample}{'' if args.no_fold else ' (folded)'}, phase {ck.get('phase')} epoch {ck.get('epoch')} "
               f"val_rep {ck.get('val_rep', float('nan')):.4f} (as trained), "
               f"sha256 {sha256(args.out)}")
     except FpcError as e:

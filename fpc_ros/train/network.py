@@ -184,3 +184,39 @@ def upsample_logits(logits: torch.Tensor, stride: int = HEAD_STRIDE) -> torch.Te
 
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
+
+
+class FoldedFPCNet(nn.Module):
+    """The same function as an FPCNet, with its linear FPN + head folded into one-channel maps.
+
+    Everything after the backbone taps is linear (lateral 1x1 convs, linear x2 upsampling, sums,
+    1x1 head conv, BatchNorm in eval mode), and a channel-mixing 1x1 conv commutes with a per-channel
+    spatial resampling. So logits = sum_i up^(3-i)(w_i . tap_i) + b with w_i = g * W_head @ W_lateral_i
+    (one output channel per level) and all biases in one constant: the 128-channel FPN maps are never
+    formed. Exact up to float rounding; fpc_export_onnx --fold-fpn checks it against the FPCNet.
+    """
+
+    def __init__(self, net: FPCNet):
+        super().__init__()
+        net = net.eval()
+        self.cfg = net.cfg
+        self.stem, self.backbone, self._up = net.stem, net.backbone, net._up
+        conv, bn = net.head
+        g = (bn.weight / torch.sqrt(bn.running_var + bn.eps)).detach()          # (1,)
+        w_head = conv.weight.detach()[:, :, 0, 0] * g[:, None]                     # (1, C)
+        self.levels = nn.ModuleList()
+        bias = bn.bias.detach() - g * bn.running_mean.detach()
+        for lat in net.lateral:
+            c = nn.Conv2d(lat.in_channels, 1, 1, bias=False)
+            c.weight.data = (w_head @ lat.weight.detach()[:, :, 0, 0])[:, :, None, None]
+            bias = bias + w_head @ lat.bias.detach()
+            self.levels.append(c)
+        self.register_buffer("bias", bias.reshape(1, 1, 1, 1))
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        """image (B, 1, H, W) gray / 255 -> logits (B, 1, H/4, W/4), as FPCNet.forward."""
+        taps = self.backbone(self.stem(image))
+        y = self.levels[3](taps[3])
+        for i in (2, 1, 0):
+            y = self._up(y) + self.levels[i](taps[i])
+        return y + self.bias

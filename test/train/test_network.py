@@ -47,3 +47,24 @@ def test_upsample_is_cell_centre_aligned():
     up = upsample_logits(x)[0, 0, 5]
     # pixel 4 * i + 1.5 is the centre of cell i; away from the border bicubic keeps a ramp exact
     assert abs(float((up[13] + up[14]) / 2) - 3.0) < 1e-5
+
+
+@pytest.mark.parametrize("mode", ["nearest", "bilinear", "bicubic"])
+def test_folded_fpn_is_the_same_function(mode):
+    """FoldedFPCNet (one-channel maps per level, all biases in one constant) equals FPCNet in eval mode."""
+    from fpc_ros.train.network import FoldedFPCNet
+    torch.manual_seed(0)
+    net = FPCNet(NetConfig(upsample=mode))
+    net.train()
+    with torch.no_grad():
+        for _ in range(2):  # non-trivial BatchNorm statistics, the head's included
+            net(torch.rand(2, 1, 64, 96))
+        net.head[1].weight.fill_(1.7)
+    net.eval()
+    folded = FoldedFPCNet(net).eval()
+    assert sum(p.numel() for p in folded.levels.parameters()) == sum(TAP_CHANNELS)
+    x = torch.rand(1, 1, 96, 160)
+    with torch.no_grad():
+        ref, got = net(x), folded(x)
+    assert got.shape == ref.shape == (1, 1, 24, 40)
+    assert float((got - ref).abs().max()) < 1e-4 * max(1.0, float(ref.abs().max()))

@@ -59,6 +59,13 @@ def test_labels_train_export_onnx(photo_dir, tmp_path):
         got = sess.run(["heatmap"], {"image": x})[0]
         assert got.shape == (1, 1, h // 4, w // 4)
         np.testing.assert_allclose(got, ref, atol=1e-4)
+    # module-for-module export (--no-fold): the same function as the default folded graph, a bigger file
+    nofold = tmp_path / "nofold.onnx"
+    assert export.main([str(p2 / "last.ckpt"), str(nofold), "--no-fold"]) == 0
+    x0 = np.random.default_rng(3).random((1, 1, 64, 96), dtype=np.float32)
+    got_nf = ort.InferenceSession(str(nofold), providers=["CPUExecutionProvider"]).run(["heatmap"], {"image": x0})[0]
+    np.testing.assert_allclose(got_nf, sess.run(["heatmap"], {"image": x0})[0], atol=1e-4)
+    assert nofold.stat().st_size > onnx_path.stat().st_size
     # the same weights exported with the bilinear FPN match that torch model
     bil = tmp_path / "bilinear.onnx"
     assert export.main([str(p2 / "last.ckpt"), str(bil), "--fpn-upsample", "bilinear"]) == 0
