@@ -20,14 +20,16 @@ from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 pytest.importorskip("fpc_ros.datasets.synthetic")
 from fpc_ros.eval.sequence_drift import drift, render  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 _CACHE: dict = {}
 
 
-def sequence(kind: str, case: str):
-    """(calib, stamps, gt T_world_cam (N, 4, 4), frames [(left, right)]) rendered once per session (seed 3)."""
-    key = (kind, case)
+def sequence(kind: str, case: str, seed: int = 3):
+    """(calib, stamps, gt T_world_cam (N, 4, 4), frames [(left, right)]) rendered once per session."""
+    key = (kind, case, seed)
     if key not in _CACHE:
-        _CACHE[key] = render(kind, case, seed=3)
+        _CACHE[key] = render(kind, case, seed=seed)
     return _CACHE[key]
 
 
@@ -53,10 +55,35 @@ def test_generated_sequence_drift(kind, case, frontend):
     assert t_frac < 0.01, f"translation drift {100 * t_frac:.3f} % of {path:.1f} m"
     if kind == "drone" and frontend == "fpc_net" and r_deg_m >= 0.01:
         # Known miss (issue 5 stays open): the shipped model places its points poorly (MODEL_CARD.md).
-        # On this seed the drone's rotation drift measured 0.0063 (clean, a pass) and 0.0291 (noisy)
-        # deg/m; over renderer seeds 3, 4 and 5 the six runs average 0.0200 and only one is below
-        # the bound (python -m fpc_ros.eval.sequence_drift; docs/vo.md). Tracking on every frame and
-        # the translation bound above are still enforced; this xfail turns into a pass by itself
-        # once a better model meets the bound.
+        # This seed's drone runs land on either side of the bound from one export to the next
+        # (0.0063 / 0.0291, then 0.0088 / 0.0088 deg/m with the folded file of the same weights);
+        # test_drone_rotation_drift_over_seeds below is the robust check. Tracking on every frame and
+        # the translation bound above are still enforced here.
         pytest.xfail(f"rotation drift {r_deg_m:.4f} deg/m over {path:.1f} m (bound 0.01) with the shipped model")
     assert r_deg_m < 0.01, f"rotation drift {r_deg_m:.4f} deg/m over {path:.1f} m"
+
+
+SEEDS = (3, 4, 5)
+
+
+@pytest.mark.parametrize("frontend", FRONTENDS)
+def test_drone_rotation_drift_over_seeds(frontend):
+    """The drone's rotation bound as a mean over three renderer seeds, clean and noisy (six runs).
+
+    One seed's endpoint drift is one draw (docs/vo.md, "Third session"): for FPC-Net it scatters
+    between 0.006 and 0.045 deg/m. The classical front end on the same back end must meet the bound
+    on the mean; FPC-Net's mean is reported as an xfail while it does not (issue 5 stays open)."""
+    rot = []
+    for seed in SEEDS:
+        for case in ("clean", "noisy"):
+            calib, stamps, gt, frames = sequence("drone", case, seed)
+            vo = StereoOdometry(calib, OdometryConfig(frontend=frontend))
+            res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
+            assert all(r.status == TrackingStatus.TRACKING for r in res[1:]), (seed, case)
+            rot.append(drift(np.array([r.T_world_cam for r in res]), gt)[1])
+    mean = float(np.mean(rot))
+    print(f"drone/{frontend}: rotation drift over seeds {SEEDS} clean+noisy: "
+          + " ".join(f"{v:.4f}" for v in rot) + f"; mean {mean:.4f} deg/m")
+    if frontend == "fpc_net" and mean >= 0.01:
+        pytest.xfail(f"mean rotation drift {mean:.4f} deg/m over 6 runs (bound 0.01) with the shipped model")
+    assert mean < 0.01, f"mean rotation drift {mean:.4f} deg/m over {len(rot)} runs"
