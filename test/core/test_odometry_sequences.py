@@ -6,7 +6,8 @@ translation drift < 1 % of the path length and rotation drift < 0.01 deg/m (issu
 
 Runtime: the car at half resolution (620x188 of 1241x376), the drone at full resolution (752x480:
 at 376x240 the rotation drift was 0.014..0.026 deg/m, above the bound), one ray per pixel
-(supersample 1), rendered once per session; each case is one 200-frame run. Marked
+(supersample 1), rendered once per session; each case is one 200-frame run on renderer seed 3, and
+the drone's rotation bound is checked again as a mean over seeds 3-5 (one seed is one draw). Marked
 ``slow``: ``pytest -m "not slow"`` leaves them out. FPC-Net runs skip (with the reason) while the
 shipped model file is absent; the classical heatmap runs the same back end meanwhile.
 """
