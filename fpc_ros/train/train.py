@@ -23,8 +23,8 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.config import INPUT_SCALE_RANGE
+from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.heatmap import PAD_MULTIPLE, resample_logits, scale_for_network
 from fpc_ros.datasets.photos import split_photos
 from fpc_ros.errors import DatasetError, FpcError, InputError
