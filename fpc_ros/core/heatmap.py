@@ -59,8 +59,19 @@ class HeatmapModel(Protocol):
         ...
 
 
-def _sigmoid(x: np.ndarray) -> np.ndarray:
+def sigmoid(x: np.ndarray) -> np.ndarray:
+    """Logistic function, float32 (tanh form: no overflow for large negative logits)."""
     return (0.5 * (np.tanh(0.5 * x) + 1.0)).astype(np.float32)
+
+
+def network_input(image: np.ndarray) -> np.ndarray:
+    """Gray uint8 (H, W) -> the contract's input float32 [1, 1, H', W'] = gray / 255, padded
+    (reflect, bottom and right) to multiples of PAD_MULTIPLE."""
+    h, w = image.shape
+    ph, pw = -h % PAD_MULTIPLE, -w % PAD_MULTIPLE
+    if ph or pw:
+        image = cv2.copyMakeBorder(image, 0, ph, 0, pw, cv2.BORDER_REFLECT_101)
+    return (image.astype(np.float32) * (1.0 / 255.0))[None, None]
 
 
 def scale_for_network(image: np.ndarray, input_scale: float) -> np.ndarray:
@@ -137,21 +148,15 @@ class OnnxHeatmapModel:
 
     def logits(self, image: np.ndarray) -> tuple[np.ndarray, int]:
         """image (H, W) uint8 -> (raw logits (h, w) float32 of the padded image, stride)."""
-        img = check_gray(image)
-        h, w = img.shape
-        ph, pw = -h % PAD_MULTIPLE, -w % PAD_MULTIPLE
-        if ph or pw:
-            img = cv2.copyMakeBorder(img, 0, ph, 0, pw, cv2.BORDER_REFLECT_101)
-        x = (img.astype(np.float32) * (1.0 / 255.0))[None, None]
+        x = network_input(check_gray(image))
         out = self.session.run([OUTPUT_NAME], {INPUT_NAME: x})[0][0, 0]
-        stride = img.shape[0] // out.shape[0]
-        return out, stride
+        return out, x.shape[2] // out.shape[0]
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         img = check_gray(image)
         x = scale_for_network(img, self.input_scale)
         lg, stride = self.logits(x)
-        return _sigmoid(resample_logits(lg, stride, x.shape, img.shape, self._interp))
+        return sigmoid(resample_logits(lg, stride, x.shape, img.shape, self._interp))
 
 
 class ClassicalHeatmap:

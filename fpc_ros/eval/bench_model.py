@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
-from fpc_ros.core.heatmap import PAD_MULTIPLE, OnnxHeatmapModel, default_model_path, scale_for_network
+from fpc_ros.core.heatmap import OnnxHeatmapModel, default_model_path, network_input, scale_for_network
 from fpc_ros.errors import FpcError, InputError
 
 
@@ -51,10 +51,7 @@ def bench(models: list[Path], height: int = 480, width: int = 640, threads: int 
     for path in models:
         for scale in input_scales:
             m = OnnxHeatmapModel(path, threads=threads, input_scale=scale)
-            net_img = scale_for_network(img, scale)
-            ph, pw = -net_img.shape[0] % PAD_MULTIPLE, -net_img.shape[1] % PAD_MULTIPLE
-            net_img = cv2.copyMakeBorder(net_img, 0, ph, 0, pw, cv2.BORDER_REFLECT_101)
-            x = (net_img.astype(np.float32) / 255.0)[None, None]
+            x = network_input(scale_for_network(img, scale))
             net = _median_ms(lambda: m.session.run(["heatmap"], {"image": x}), repeats, warmup)
             full = _median_ms(lambda: m(img), repeats, warmup)
             key = str(path) if scale == 1.0 else f"{path} x{scale:g}"

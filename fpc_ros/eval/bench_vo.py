@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.config import OdometryConfig, StereoConfig, load_config
+from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.geometry import Trajectory
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 from fpc_ros.errors import FpcError, InputError, ModelError

@@ -160,18 +160,24 @@ class FPCNet(nn.Module):
         # Start the head near the keypoint prior (~1% positives) so the focal loss does not explode.
         nn.init.constant_(self.head[1].bias, -4.6)
 
-    def _up(self, x: torch.Tensor) -> torch.Tensor:
-        if self.cfg.upsample == "nearest":
-            return F.interpolate(x, scale_factor=2.0, mode="nearest")
-        return F.interpolate(x, scale_factor=2.0, mode=self.cfg.upsample, align_corners=False)
-
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """image (B, 1, H, W) gray / 255 -> logits (B, 1, H/4, W/4)."""
-        taps = self.backbone(self.stem(image))
-        y = self.lateral[3](taps[3])
-        for i in (2, 1, 0):
-            y = self._up(y) + self.lateral[i](taps[i])
-        return self.head(y)
+        return self.head(top_down(self.backbone(self.stem(image)), self.lateral, self.cfg.upsample))
+
+
+def upsample2(x: torch.Tensor, mode: str) -> torch.Tensor:
+    """x2 upsampling of the FPN's top-down path (NetConfig.upsample)."""
+    if mode == "nearest":
+        return F.interpolate(x, scale_factor=2.0, mode="nearest")
+    return F.interpolate(x, scale_factor=2.0, mode=mode, align_corners=False)
+
+
+def top_down(taps: list[torch.Tensor], lateral: nn.ModuleList, mode: str) -> torch.Tensor:
+    """FPN top-down path: lateral[3](tap 3), then for levels 2, 1, 0: upsample x2 and add lateral[i](tap i)."""
+    y = lateral[3](taps[3])
+    for i in (2, 1, 0):
+        y = upsample2(y, mode) + lateral[i](taps[i])
+    return y
 
 
 def upsample_logits(logits: torch.Tensor, stride: int = HEAD_STRIDE) -> torch.Tensor:
@@ -193,14 +199,15 @@ class FoldedFPCNet(nn.Module):
     1x1 head conv, BatchNorm in eval mode), and a channel-mixing 1x1 conv commutes with a per-channel
     spatial resampling. So logits = sum_i up^(3-i)(w_i . tap_i) + b with w_i = g * W_head @ W_lateral_i
     (one output channel per level) and all biases in one constant: the 128-channel FPN maps are never
-    formed. Exact up to float rounding; fpc_export_onnx --fold-fpn checks it against the FPCNet.
+    formed. Exact up to float rounding; fpc_export_onnx (which folds by default) checks it against
+    the FPCNet.
     """
 
     def __init__(self, net: FPCNet):
         super().__init__()
         net = net.eval()
         self.cfg = net.cfg
-        self.stem, self.backbone, self._up = net.stem, net.backbone, net._up
+        self.stem, self.backbone = net.stem, net.backbone
         conv, bn = net.head
         g = (bn.weight / torch.sqrt(bn.running_var + bn.eps)).detach()          # (1,)
         w_head = conv.weight.detach()[:, :, 0, 0] * g[:, None]                     # (1, C)
@@ -215,8 +222,4 @@ class FoldedFPCNet(nn.Module):
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """image (B, 1, H, W) gray / 255 -> logits (B, 1, H/4, W/4), as FPCNet.forward."""
-        taps = self.backbone(self.stem(image))
-        y = self.levels[3](taps[3])
-        for i in (2, 1, 0):
-            y = self._up(y) + self.levels[i](taps[i])
-        return y + self.bias
+        return top_down(self.backbone(self.stem(image)), self.levels, self.cfg.upsample) + self.bias

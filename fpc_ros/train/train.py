@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import argparse
 import ast
+import io
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import asdict
@@ -24,8 +24,8 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from fpc_ros.core.config import INPUT_SCALE_RANGE
-from fpc_ros.core.fileio import write_text_atomic
-from fpc_ros.core.heatmap import PAD_MULTIPLE, resample_logits, scale_for_network
+from fpc_ros.core.fileio import write_bytes_atomic, write_text_atomic
+from fpc_ros.core.heatmap import PAD_MULTIPLE, network_input, resample_logits, scale_for_network, sigmoid
 from fpc_ros.datasets.photos import split_photos
 from fpc_ros.errors import DatasetError, FpcError, InputError
 from fpc_ros.train.data import CropConfig, TeacherCrops, WarpedPairs
@@ -45,12 +45,9 @@ def heatmap_fn(model: FPCNet, input_scale: float = 1.0):
     @torch.no_grad()
     def run(img: np.ndarray) -> np.ndarray:
         net_img = scale_for_network(img, input_scale)
-        h, w = net_img.shape
-        ph, pw = -h % PAD_MULTIPLE, -w % PAD_MULTIPLE
-        padded = cv2.copyMakeBorder(net_img, 0, ph, 0, pw, cv2.BORDER_REFLECT_101) if ph or pw else net_img
-        x = torch.from_numpy(padded.astype(np.float32) / 255.0)[None, None]
-        lg = model(x)[0, 0].numpy()
-        return 1.0 / (1.0 + np.exp(-resample_logits(lg, padded.shape[0] // lg.shape[0], net_img.shape, img.shape)))
+        x = network_input(net_img)
+        lg = model(torch.from_numpy(x))[0, 0].numpy()
+        return sigmoid(resample_logits(lg, x.shape[2] // lg.shape[0], net_img.shape, img.shape))
 
     return run
 
@@ -93,13 +90,9 @@ def baselines(pairs, out: Path, key: str, teacher: TeacherConfig) -> dict[str, f
 
 
 def save_checkpoint(path: Path, model, opt, state: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        torch.save({"model": model.state_dict(), "optimizer": opt.state_dict(), **state}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    buf = io.BytesIO()
+    torch.save({"model": model.state_dict(), "optimizer": opt.state_dict(), **state}, buf)
+    write_bytes_atomic(path, buf.getvalue())
 
 
 def load_checkpoint(path: str | Path) -> dict:
