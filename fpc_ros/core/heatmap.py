@@ -4,7 +4,8 @@ Every backend maps a gray image (H, W) uint8 to a heatmap (H, W) float32 in [0, 
 
 ONNX model contract (what fpc_export_onnx writes):
   input  ``image``   float32 [1, 1, H, W], gray / 255 (range [0, 1]); H, W multiples of 32
-  output ``heatmap`` float32 [1, 1, H/s, W/s] logits, s = 4 (stride-4 head) or 1
+  output ``heatmap`` float32 [1, 1, H/s, W/s] logits, s = 4 (the paper's stride-4 head) or 1
+  (FPC-Net+'s depth-to-space head); s is read from the shapes, so both kinds of model run here.
 The stride-4 logits are upsampled here with bicubic cv2.resize (as the paper does at
 inference: an ONNX bicubic Resize costs ~20 ms at 480x640, cv2 ~1 ms), then squashed by a sigmoid.
 
@@ -149,8 +150,17 @@ class OnnxHeatmapModel:
     def logits(self, image: np.ndarray) -> tuple[np.ndarray, int]:
         """image (H, W) uint8 -> (raw logits (h, w) float32 of the padded image, stride)."""
         x = network_input(check_gray(image))
-        out = self.session.run([OUTPUT_NAME], {INPUT_NAME: x})[0][0, 0]
-        return out, x.shape[2] // out.shape[0]
+        try:
+            out = self.session.run([OUTPUT_NAME], {INPUT_NAME: x})[0][0, 0]
+        except Exception as e:  # e.g. a model exported with a fixed input size
+            raise ModelError(f"{self.path}: onnxruntime cannot run it on a {x.shape[3]}x{x.shape[2]} input "
+                             f"(model input {self.session.get_inputs()[0].shape}): {str(e).splitlines()[0]}") from e
+        # The output stride is read from the shapes: 4 for the paper's head, 1 for FPC-Net+'s.
+        sh, sw = x.shape[2] / out.shape[0], x.shape[3] / out.shape[1]
+        if sh != sw or sh not in (1, 2, 4, 8):
+            raise ModelError(f"{self.path}: output {out.shape[1]}x{out.shape[0]} for input {x.shape[3]}x{x.shape[2]} "
+                             f"is not a stride of 1, 2, 4 or 8")
+        return out, int(sh)
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         img = check_gray(image)

@@ -1,10 +1,12 @@
 """fpc_export_onnx: checkpoint -> ONNX (opset 17, dynamic H and W), checked against torch with onnxruntime.
 
 Contract (fpc_ros/core/heatmap.py): input ``image`` float32 [1, 1, H, W] = gray / 255, H and W
-multiples of 32; output ``heatmap`` float32 [1, 1, H/4, W/4] logits. BatchNorm is folded into the
-convolutions by exporting in eval mode with constant folding. By default the linear FPN + head is
-folded too (network.FoldedFPCNet: one-channel maps per level instead of 128-channel sums; the same
-function, about a third less time in onnxruntime); the export is checked against the unfolded model.
+multiples of 32; output ``heatmap`` float32 [1, 1, H/s, W/s] logits, s = 4 for the 'paper' variant,
+1 for 'plus' (FPC-Net+: DepthToSpace, opset-17 ONNX). BatchNorm is folded into the convolutions by
+exporting in eval mode with constant folding. For 'paper' the linear FPN + head is folded too by default
+(network.FoldedFPCNet: one-channel maps per level instead of 128-channel sums; the same function, about a
+third less time in onnxruntime); FPC-Net+'s head is nonlinear and exports as it is. Every export is checked
+against the unfolded torch model.
 """
 from __future__ import annotations
 
@@ -44,7 +46,7 @@ def export_onnx(model: torch.nn.Module, out: str | Path, check_sizes=CHECK_SIZES
             torch.onnx.export(model, (dummy,), str(tmp), dynamo=False, opset_version=OPSET,
                               input_names=["image"], output_names=["heatmap"], do_constant_folding=True,
                               dynamic_axes={"image": {2: "height", 3: "width"},
-                                            "heatmap": {2: "height_4", 3: "width_4"}})
+                                            "heatmap": {2: "out_height", 3: "out_width"}})
         so = ort.SessionOptions()
         so.intra_op_num_threads = 2
         sess = ort.InferenceSession(str(tmp), sess_options=so, providers=["CPUExecutionProvider"])
@@ -80,18 +82,19 @@ def main(argv: list[str] | None = None) -> int:
                     help="export with this FPN top-down upsampling instead of the checkpoint's (same weights; "
                          "bicubic is ~10x slower in onnxruntime)")
     ap.add_argument("--no-fold", action="store_true",
-                    help="export the FPN and head module for module (default: folded into one-channel maps, "
-                         "the same function, faster)")
+                    help="export the FPN and head module for module (default for the 'paper' variant: folded "
+                         "into one-channel maps, the same function, faster; 'plus' never folds)")
     args = ap.parse_args(argv)
     try:
         ck = load_checkpoint(args.checkpoint)
         over = {"upsample": args.fpn_upsample} if args.fpn_upsample else {}
         model = model_from_checkpoint(ck, **over).eval()
-        graph = model if args.no_fold else FoldedFPCNet(model)
+        fold = not args.no_fold and model.cfg.variant == "paper"
+        graph = FoldedFPCNet(model) if fold else model
         err = export_onnx(graph, args.out, reference=model)
         size_mb = os.path.getsize(args.out) / 1e6
         print(f"{args.out}: {size_mb:.2f} MB, opset {OPSET}, max |onnx - torch| {err:.1e}, "
-              f"FPN upsample {model.cfg.upsample}{'' if args.no_fold else ' (folded)'}, phase {ck.get('phase')} epoch {ck.get('epoch')} "
+              f"variant {model.cfg.variant}, FPN upsample {model.cfg.upsample}{' (folded)' if fold else ''}, phase {ck.get('phase')} epoch {ck.get('epoch')} "
               f"val_rep {ck.get('val_rep', float('nan')):.4f} (as trained), "
               f"sha256 {sha256(args.out)}")
     except FpcError as e:

@@ -4,9 +4,18 @@ The backbone is written out here module for module as torchvision names it
 (``features.0`` .. ``features.12``), so a torchvision state dict would load into ``backbone``;
 none is used: there are no pretrained weights on this machine and the network trains from scratch.
 
+Two variants (``NetConfig.variant``):
+
+- ``paper``: the network as the paper builds it, linear after the backbone taps: lateral 1x1 convs
+  to 128 channels, top-down sums, 1x1 conv + BatchNorm -> one logit at stride 4, upsampled outside.
+- ``plus`` (FPC-Net+): the same backbone and FPN (64 channels) with a nonlinear head at stride 4
+  (depthwise 3x3 + BN + ReLU, 1x1 + BN + ReLU, depthwise 3x3 + BN + ReLU, 1x1 to 16 logits) and
+  depth-to-space x4, so every full-resolution pixel gets its own logit from a nonlinear function of
+  the fine FPN level instead of a bicubic blend of a linear readout.
+
 Input  (B, 1, H, W) float32, gray / 255, H and W multiples of 32.
-Output (B, 1, H/4, W/4) float32 logits (stride-4 head); see :func:`upsample_logits` for the
-full-resolution map the paper's losses and the core wrapper use.
+Output (B, 1, H/s, W/s) float32 logits, s = ``output_stride`` (4 for ``paper``, 1 for ``plus``); see
+:func:`upsample_logits` for the full-resolution map the losses and the core wrapper use.
 """
 from __future__ import annotations
 
@@ -37,6 +46,10 @@ TAP_STRIDES = (4, 8, 16, 32)
 HEAD_STRIDE = 4
 #: FPN top-down upsampling modes (NetConfig.upsample)
 UPSAMPLE_MODES = ("nearest", "bilinear", "bicubic")
+#: network variants (NetConfig.variant): the paper's linear head, FPC-Net+'s nonlinear full-resolution head
+VARIANTS = ("paper", "plus")
+#: the keypoint prior the last layer's bias starts at (logit of ~1% positives)
+PRIOR_LOGIT = -4.6
 
 
 def _make_divisible(v: float, divisor: int = 8, min_value: int | None = None) -> int:
@@ -130,6 +143,41 @@ class NetConfig:
     #: top-down upsampling: 'nearest' (exact and cheapest in onnxruntime), 'bilinear', or
     #: 'bicubic' (the paper's; smooth coarse-level terms)
     upsample: str = "nearest"
+    #: 'paper' (linear head, one logit at stride 4) or 'plus' (nonlinear head, depth-to-space to stride 1)
+    variant: str = "paper"
+    #: 'plus' only: channels of the head's middle 1x1 conv
+    head_channels: int = 32
+
+    def __post_init__(self):
+        if self.variant not in VARIANTS:
+            raise ValueError(f"NetConfig.variant: '{self.variant}' is not one of {', '.join(VARIANTS)}")
+        if self.upsample not in UPSAMPLE_MODES:
+            raise ValueError(f"NetConfig.upsample: '{self.upsample}' is not 'nearest', 'bilinear' or 'bicubic'")
+        if self.fpn_channels < 1 or self.head_channels < 1:
+            raise ValueError(f"NetConfig: fpn_channels ({self.fpn_channels}) and head_channels "
+                             f"({self.head_channels}) must be >= 1")
+
+    @property
+    def output_stride(self) -> int:
+        """Pixels per output logit: 4 for 'paper', 1 for 'plus'."""
+        return HEAD_STRIDE if self.variant == "paper" else 1
+
+
+#: FPC-Net+ as shipped: FPN at 64 channels, bilinear top-down, nonlinear full-resolution head
+PLUS = NetConfig(fpn_channels=64, upsample="bilinear", variant="plus")
+
+
+def plus_head(cin: int, mid: int, stride: int = HEAD_STRIDE) -> nn.Sequential:
+    """FPC-Net+ head on the stride-``stride`` FPN map: dw 3x3 + BN + ReLU, 1x1 -> mid + BN + ReLU,
+    dw 3x3 + BN + ReLU, 1x1 -> stride^2 logits, depth-to-space -> (B, 1, stride*h, stride*w)."""
+    last = nn.Conv2d(mid, stride * stride, 1)
+    return nn.Sequential(
+        Conv2dNormActivation(cin, cin, 3, groups=cin),
+        Conv2dNormActivation(cin, mid, 1),
+        Conv2dNormActivation(mid, mid, 3, groups=mid),
+        last,
+        nn.PixelShuffle(stride),
+    )
 
 
 class FPCNet(nn.Module):
@@ -137,15 +185,20 @@ class FPCNet(nn.Module):
 
     def __init__(self, cfg: NetConfig = NetConfig()):
         super().__init__()
-        if cfg.upsample not in UPSAMPLE_MODES:
-            raise ValueError(f"NetConfig.upsample: '{cfg.upsample}' is not 'nearest', 'bilinear' or 'bicubic'")
         self.cfg = cfg
         self.stem = nn.Conv2d(1, 3, 1)
         self.backbone = MobileNetV3SmallFeatures()
         c = cfg.fpn_channels
         self.lateral = nn.ModuleList(nn.Conv2d(ci, c, 1) for ci in TAP_CHANNELS)
-        self.head = nn.Sequential(nn.Conv2d(c, 1, 1, bias=False), nn.BatchNorm2d(1))
+        if cfg.variant == "paper":
+            self.head = nn.Sequential(nn.Conv2d(c, 1, 1, bias=False), nn.BatchNorm2d(1))
+        else:
+            self.head = plus_head(c, cfg.head_channels)
         self._init_weights()
+
+    @property
+    def output_stride(self) -> int:
+        return self.cfg.output_stride
 
     def _init_weights(self) -> None:
         # torchvision's MobileNetV3 initialisation.
@@ -158,10 +211,11 @@ class FPCNet(nn.Module):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
         # Start the head near the keypoint prior (~1% positives) so the focal loss does not explode.
-        nn.init.constant_(self.head[1].bias, -4.6)
+        last = self.head[1] if self.cfg.variant == "paper" else self.head[3]
+        nn.init.constant_(last.bias, PRIOR_LOGIT)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
-        """image (B, 1, H, W) gray / 255 -> logits (B, 1, H/4, W/4)."""
+        """image (B, 1, H, W) gray / 255 -> logits (B, 1, H/s, W/s), s = output_stride."""
         return self.head(top_down(self.backbone(self.stem(image)), self.lateral, self.cfg.upsample))
 
 
@@ -183,8 +237,10 @@ def top_down(taps: list[torch.Tensor], lateral: nn.ModuleList, mode: str) -> tor
 def upsample_logits(logits: torch.Tensor, stride: int = HEAD_STRIDE) -> torch.Tensor:
     """Stride-s logits (B, 1, h, w) -> full resolution (B, 1, s*h, s*w), bicubic, cell-centre aligned.
 
-    The same interpolation as the core wrapper's cv2 bicubic warp.
+    The same interpolation as the core wrapper's cv2 bicubic warp; stride 1 returns the logits as they are.
     """
+    if stride == 1:
+        return logits
     return F.interpolate(logits, scale_factor=float(stride), mode="bicubic", align_corners=False)
 
 
@@ -205,6 +261,8 @@ class FoldedFPCNet(nn.Module):
 
     def __init__(self, net: FPCNet):
         super().__init__()
+        if net.cfg.variant != "paper":
+            raise ValueError(f"FoldedFPCNet: only the linear 'paper' head folds, not '{net.cfg.variant}'")
         net = net.eval()
         self.cfg = net.cfg
         self.stem, self.backbone = net.stem, net.backbone

@@ -30,7 +30,7 @@ from fpc_ros.datasets.photos import split_photos
 from fpc_ros.errors import DatasetError, FpcError, InputError
 from fpc_ros.train.data import CropConfig, TeacherCrops, WarpedPairs
 from fpc_ros.train.losses import LossConfig, phase2_loss, teacher_loss
-from fpc_ros.train.network import UPSAMPLE_MODES, FPCNet, NetConfig, upsample_logits
+from fpc_ros.train.network import PLUS, UPSAMPLE_MODES, VARIANTS, FPCNet, NetConfig, upsample_logits
 from fpc_ros.train.repeatability import (classical_detectors, heatmap_detector, make_val_pairs,
                                          mean_repeatability)
 from fpc_ros.train.teacher import TeacherConfig, TeacherDetector, load_labels, load_soft_maps
@@ -42,11 +42,13 @@ def heatmap_fn(model: FPCNet, input_scale: float = 1.0):
     """Torch model -> gray uint8 (H, W) -> probability (H, W), exactly what the ONNX wrapper computes
     (the same resizing and logit resampling, fpc_ros.core.heatmap)."""
 
+    device = next(model.parameters()).device
+
     @torch.no_grad()
     def run(img: np.ndarray) -> np.ndarray:
         net_img = scale_for_network(img, input_scale)
         x = network_input(net_img)
-        lg = model(torch.from_numpy(x))[0, 0].numpy()
+        lg = model(torch.from_numpy(x).to(device))[0, 0].cpu().numpy()
         return sigmoid(resample_logits(lg, x.shape[2] // lg.shape[0], net_img.shape, img.shape))
 
     return run
@@ -63,7 +65,9 @@ def distill_targets(teacher: FPCNet, x: torch.Tensor, scale: float) -> torch.Ten
         raise InputError(f"--distill-scale {scale:g}: the crop {h}x{w} enlarged is {H:g}x{W:g}, "
                          f"not multiples of {PAD_MULTIPLE}")
     big = torch.nn.functional.interpolate(x, size=(round(H), round(W)), mode="bilinear", align_corners=False)
-    lg = torch.nn.functional.interpolate(teacher(big), size=(h, w), mode="bicubic", align_corners=False)
+    lg = teacher(big)
+    lg = torch.nn.functional.interpolate(lg, size=(h, w), mode="bilinear" if lg.shape[-1] == big.shape[-1]
+                                         else "bicubic", align_corners=False)
     return torch.sigmoid(lg)
 
 
@@ -108,9 +112,21 @@ def load_checkpoint(path: str | Path) -> dict:
     return ck
 
 
+def net_config(variant: str, **overrides) -> NetConfig:
+    """The NetConfig a new model of ``variant`` gets ('paper': NetConfig(); 'plus': network.PLUS)."""
+    if variant not in VARIANTS:
+        raise InputError(f"--variant: '{variant}' is not one of {', '.join(VARIANTS)}")
+    base = asdict(PLUS) if variant == "plus" else asdict(NetConfig())
+    return NetConfig(**{**base, **overrides})
+
+
 def model_from_checkpoint(ck: dict, **net_overrides) -> FPCNet:
     """The FPCNet of a checkpoint; ``net_overrides`` replace NetConfig fields (weights must still fit)."""
-    model = FPCNet(NetConfig(**{**ck.get("net", {}), **net_overrides}))
+    try:
+        cfg = NetConfig(**{**ck.get("net", {}), **net_overrides})
+    except (TypeError, ValueError) as e:
+        raise InputError(f"checkpoint network config: {e}") from e
+    model = FPCNet(cfg)
     try:
         model.load_state_dict(ck["model"])
     except RuntimeError as e:
@@ -170,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True, help="photo folder (train split trains, val split validates)")
     ap.add_argument("--out", required=True, help="output folder (checkpoints, train.log)")
     ap.add_argument("--phase", type=int, choices=(1, 2), required=True)
+    ap.add_argument("--variant", choices=VARIANTS, default="paper",
+                    help="network for a new model: 'paper' (the reference: linear head at stride 4) or "
+                         "'plus' (FPC-Net+: nonlinear full-resolution head); --resume / --init keep theirs")
     ap.add_argument("--labels", default=DEFAULT_LABELS, help=f"teacher label cache (default {DEFAULT_LABELS})")
     ap.add_argument("--resume", help="continue a run: model, optimiser and epoch from this checkpoint")
     ap.add_argument("--init", help="start from these model weights (e.g. phase 1's best.ckpt for phase 2)")
@@ -207,6 +226,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val-size", default="480x640", help="validation image HxW (default 480x640)")
     ap.add_argument("--max-photos", type=int, default=None, help="use only the first N training photos")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--workers", type=int, default=0, help="data-loading worker processes (default 0: in the main one)")
+    ap.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
+    ap.add_argument("--state", default=None,
+                    help="also write last.ckpt here, replaced in place (e.g. fpc_ros/models/train_state/last.ckpt, "
+                         "the one resumable checkpoint kept in git)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
@@ -217,6 +241,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _train(args) -> int:
+    if args.threads < 1 or args.workers < 0 or args.batch < 1 or args.epochs < 1:
+        raise InputError(f"--threads ({args.threads}) and --batch ({args.batch}) and --epochs ({args.epochs}) "
+                         f"must be >= 1, --workers ({args.workers}) >= 0")
+    if not (math.isfinite(args.lr) and args.lr > 0):
+        raise InputError(f"--lr: must be a positive number, got {args.lr}")
+    if args.max_minutes is not None and not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
+        raise InputError(f"--max-minutes: must be a positive number, got {args.max_minutes}")
+    try:
+        device = torch.device(args.device)
+        torch.zeros(1, device=device)
+    except (RuntimeError, AssertionError) as e:
+        raise InputError(f"--device {args.device}: not usable here ({str(e).splitlines()[0]})") from None
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(1)
     torch.manual_seed(args.seed)
@@ -251,10 +287,12 @@ def _train(args) -> int:
                       scale_range=scale_range)
     ds_cls = TeacherCrops if args.phase == 1 else WarpedPairs
     ds = ds_cls(images, kps, crop, seed=args.seed, soft_maps=soft)
-    loader = DataLoader(ds, batch_size=args.batch, shuffle=True, drop_last=True, num_workers=0,
-                        generator=torch.Generator().manual_seed(args.seed))
+    # The shuffle is re-seeded from (seed, epoch) every epoch, so a resumed run sees the order it would have.
+    shuffle_gen = torch.Generator()
+    loader = DataLoader(ds, batch_size=args.batch, shuffle=True, drop_last=True, num_workers=args.workers,
+                        generator=shuffle_gen, persistent_workers=False)
     net_over = {"upsample": args.fpn_upsample} if args.fpn_upsample else {}
-    model = FPCNet(NetConfig(**net_over))
+    model = FPCNet(net_config(args.variant, **net_over))
     opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     loss_cfg = LossConfig(teacher_loss=args.loss, w_teacher=args.w_teacher)
     start_epoch, best, elapsed0 = 0, -1.0, 0.0
@@ -264,18 +302,26 @@ def _train(args) -> int:
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
         opt.load_state_dict(ck["optimizer"])
         start_epoch, best, elapsed0 = ck["epoch"] + 1, ck.get("best_rep", -1.0), ck.get("wall_s", 0.0)
+        iters_done = ck.get("iters_total", 0)
     elif args.init:
         model = model_from_checkpoint(load_checkpoint(args.init), **net_over)
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
+    if not args.resume:
+        iters_done = 0
+    model = model.to(device)
+    for st in opt.state.values():  # a resumed optimiser's moments follow the model to the device
+        for k, v in st.items():
+            if torch.is_tensor(v) and k != "step":
+                st[k] = v.to(device)
     teacher_net = None
     if args.distill_scale is not None:
-        teacher_net = model_from_checkpoint(load_checkpoint(args.init), **net_over).eval()
+        teacher_net = model_from_checkpoint(load_checkpoint(args.init), **net_over).eval().to(device)
         for p in teacher_net.parameters():
             p.requires_grad_(False)
-        distill_targets(teacher_net, torch.zeros(1, 1, ch, cw), args.distill_scale)  # checks the sizes
+        distill_targets(teacher_net, torch.zeros(1, 1, ch, cw, device=device), args.distill_scale)  # sizes
     log(f"phase {args.phase}: {len(images)} train photos, {len(pairs)} val pairs {vw}x{vh}, crop {ch}x{cw}, "
         f"target {args.target} (sigma {args.target_sigma} px, soft blur {args.soft_blur} px), loss {args.loss}, "
-        f"w_teacher {args.w_teacher}, distill scale {args.distill_scale}, scale range {crop.scale_range}, val input scale {args.val_input_scale}, schedule {args.schedule}, fpn upsample {model.cfg.upsample}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
+        f"w_teacher {args.w_teacher}, distill scale {args.distill_scale}, scale range {crop.scale_range}, val input scale {args.val_input_scale}, schedule {args.schedule}, variant {model.cfg.variant}, fpn {model.cfg.fpn_channels} ch {model.cfg.upsample}, device {device}, workers {args.workers}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
         f"resume={args.resume} init={args.init}")
     log("baseline repeatability: " + ", ".join(f"{k} {v:.4f}" for k, v in base.items()))
     if start_epoch == 0 and (args.init or args.phase == 1):
@@ -295,8 +341,10 @@ def _train(args) -> int:
     t0 = time.time()
     deadline = t0 + args.max_minutes * 60 if args.max_minutes else math.inf
     stop = False
+    stride = model.output_stride
     for epoch in range(start_epoch, args.epochs):
         ds.epoch = epoch
+        shuffle_gen.manual_seed(args.seed * 100003 + epoch)
         model.train()
         sums: dict[str, float] = {}
         n = 0
@@ -306,15 +354,15 @@ def _train(args) -> int:
                 break
             set_lr(epoch * iters_per_epoch + it)
             if args.phase == 1:
-                x, t = batch
+                x, t = (b.to(device, non_blocking=True) for b in batch)
                 if teacher_net is not None:
                     t = distill_targets(teacher_net, x, args.distill_scale)
-                terms = {"loss": teacher_loss(upsample_logits(model(x)), t, loss_cfg)}
+                terms = {"loss": teacher_loss(upsample_logits(model(x), stride), t, loss_cfg)}
             else:
-                x1, t1, x2, t2, v2, H = batch
+                x1, t1, x2, t2, v2, H = (b.to(device, non_blocking=True) for b in batch)
                 if teacher_net is not None:
                     t1, t2 = (distill_targets(teacher_net, v, args.distill_scale) for v in (x1, x2))
-                lg = upsample_logits(model(torch.cat([x1, x2])))
+                lg = upsample_logits(model(torch.cat([x1, x2])), stride)
                 terms = phase2_loss(lg[:len(x1)], lg[len(x1):], t1, t2, v2, H, loss_cfg)
             opt.zero_grad(set_to_none=True)
             terms["loss"].backward()
@@ -330,13 +378,17 @@ def _train(args) -> int:
         wall = elapsed0 + time.time() - t0
         is_best = rep > best
         best = max(best, rep)
+        iters_done += n
         state = {"epoch": epoch, "phase": args.phase, "val_rep": rep, "best_rep": best, "wall_s": wall,
+                 "iters_total": iters_done,
                  "net": asdict(model.cfg), "crop": [ch, cw], "args": vars(args), "baselines": base}
         save_checkpoint(out / "last.ckpt", model, opt, state)
+        if args.state:
+            save_checkpoint(Path(args.state), model, opt, state)
         if is_best:
             save_checkpoint(out / "best.ckpt", model, opt, state)
         terms_txt = " ".join(f"{k} {v / max(n, 1):.4f}" for k, v in sums.items())
-        log(f"epoch {epoch} iters {n} lr {opt.param_groups[0]['lr']:.2e} {terms_txt} val_rep {rep:.4f} best {best:.4f}"
+        log(f"epoch {epoch} iters {n} total {iters_done} lr {opt.param_groups[0]['lr']:.2e} {terms_txt} val_rep {rep:.4f} best {best:.4f}"
             f"{' *' if is_best else ''} wall {wall / 60:.1f} min")
         if stop:
             log(f"stopped: --max-minutes {args.max_minutes} reached")

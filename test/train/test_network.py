@@ -68,3 +68,36 @@ def test_folded_fpn_is_the_same_function(mode):
         ref, got = net(x), folded(x)
     assert got.shape == ref.shape == (1, 1, 24, 40)
     assert float((got - ref).abs().max()) < 1e-4 * max(1.0, float(ref.abs().max()))
+
+
+def test_plus_variant_full_resolution_nonlinear_head():
+    from fpc_ros.train.network import PLUS
+    torch.manual_seed(0)
+    net = FPCNet(PLUS).eval()
+    assert net.output_stride == 1 and FPCNet().output_stride == 4
+    x = torch.rand(2, 1, 96, 128)
+    with torch.no_grad():
+        y = net(x)
+    assert y.shape == (2, 1, 96, 128)
+    assert upsample_logits(y, net.output_stride) is y
+    # starts at the keypoint prior
+    assert abs(float(y.mean()) + 4.6) < 1.0
+    # depth-to-space: pixel (4i + a, 4j + b) is channel 4a + b of cell (i, j) of the last 1x1 conv
+    with torch.no_grad():
+        pre = net.head[:4](__import__("fpc_ros.train.network", fromlist=["top_down"]).top_down(
+            net.backbone(net.stem(x)), net.lateral, net.cfg.upsample))
+    assert pre.shape == (2, 16, 24, 32)
+    assert torch.allclose(y[0, 0, 4 * 3 + 2, 4 * 5 + 1], pre[0, 4 * 2 + 1, 3, 5])
+    # nonlinear: the response to a sum is not the sum of the responses
+    with torch.no_grad():
+        a, b = torch.rand(1, 1, 64, 64), torch.rand(1, 1, 64, 64)
+        lin_err = (net(a + b) - net(a) - net(b) + net(torch.zeros_like(a))).abs().max()
+    assert float(lin_err) > 1e-3
+
+
+def test_plus_variant_does_not_fold_and_bad_variant():
+    from fpc_ros.train.network import PLUS, FoldedFPCNet
+    with pytest.raises(ValueError, match="only the linear 'paper' head folds"):
+        FoldedFPCNet(FPCNet(PLUS))
+    with pytest.raises(ValueError, match="'tiny' is not one of paper, plus"):
+        NetConfig(variant="tiny")

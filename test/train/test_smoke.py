@@ -26,6 +26,31 @@ def photo_dir(tmp_path_factory):
     return d
 
 
+@pytest.fixture(scope="module")
+def labels(photo_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("labels") / "labels_gftt.npz"
+    assert teacher.main(["--data", str(photo_dir), "--out", str(out), "--kind", "harris", "-n", "1",
+                         "--selection", "gftt", "--density", "2e-3"]) == 0
+    return out
+
+
+def test_gftt_selection_matches_opencv(photo_dir):
+    """The teacher's 'gftt' selection on a plain Harris response picks what cv2.goodFeaturesToTrack picks."""
+    img = cv2.imread(str(sorted(photo_dir.iterdir())[0]), cv2.IMREAD_GRAYSCALE)
+    cfg = teacher.TeacherConfig(kind="harris", n_homographies=1, selection="gftt", density=2e-3, rel_floor=0.0)
+    resp = teacher.adapted_response(img, cfg, np.random.default_rng(0))
+    xy, score = teacher.keypoints_from_response(resp, cfg)
+    k = max(16, round(2e-3 * img.size))
+    ref = cv2.goodFeaturesToTrack(img, k, 1e-6, cfg.nms_radius_px, blockSize=3, useHarrisDetector=True,
+                                  k=0.04)[:, 0]
+    assert 0 < len(xy) <= k and np.all(np.diff(score) <= 0)
+    d = np.linalg.norm(xy[:, None] - ref[None], axis=2)
+    assert np.mean(d.min(axis=1) < 0.5) > 0.9      # the same points, up to OpenCV's border and ties
+    # every kept pair is at least the minimum distance apart
+    dd = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(len(xy)) * 1e9
+    assert dd.min() >= cfg.nms_radius_px
+
+
 def test_labels_train_export_onnx(photo_dir, tmp_path):
     torch.manual_seed(0)
     labels = tmp_path / "labels.npz"
@@ -132,3 +157,50 @@ def test_int8_quantize_measures_against_fp32(photo_dir, tmp_path, capsys):
     assert hm.shape == (64, 96) and np.isfinite(hm).all()
     assert quantize.main([str(tmp_path / "none.onnx"), str(tmp_path / "x.onnx"), "--data", str(photo_dir)]) == 2
     assert "model file not found" in capsys.readouterr().err and not (tmp_path / "x.onnx").exists()
+
+
+def test_plus_variant_exports_and_runs_in_the_core(tmp_path):
+    """FPC-Net+ (stride-1 output via DepthToSpace) exports at opset 17 and the core reads its stride from
+    the shapes: the heatmap equals torch's sigmoid map on an image that needs padding."""
+    import onnx
+    from fpc_ros.train.network import PLUS
+    torch.manual_seed(0)
+    net = FPCNet(PLUS)
+    net.train()
+    with torch.no_grad():
+        net(torch.rand(2, 1, 64, 96))  # non-trivial BatchNorm statistics
+        net.head[3].weight.mul_(30.0)  # an untrained head is flat at the prior; give the map a real range
+    net.eval()
+    out = tmp_path / "plus.onnx"
+    err = export.export_onnx(net, out, check_sizes=((64, 96), (96, 128)))
+    assert err < 1e-4
+    m = onnx.load(str(out))
+    assert m.opset_import[0].version == 17
+    assert any(n.op_type == "DepthToSpace" for n in m.graph.node)
+    img = synthetic_images(1, 70, 100, seed=3)[0]          # 70x100: padded to 96x128
+    model = OnnxHeatmapModel(out)
+    lg, stride = model.logits(img)
+    assert stride == 1 and lg.shape == (96, 128)
+    hm = model(img)
+    pad = np.pad(img, ((0, 26), (0, 28)), mode="reflect")
+    with torch.no_grad():
+        ref = torch.sigmoid(net(torch.from_numpy(pad / np.float32(255))[None, None]))[0, 0, :70, :100].numpy()
+    assert hm.shape == (70, 100)
+    assert float(ref.max() - ref.min()) > 0.01            # a map with a real range, not a flat one
+    np.testing.assert_allclose(hm, ref, atol=2e-5)
+
+
+def test_train_plus_variant_and_resume_continues_the_count(photo_dir, labels, tmp_path):
+    state = tmp_path / "state" / "last.ckpt"
+    args = ["--data", str(photo_dir), "--labels", str(labels), "--phase", "1", "--variant", "plus",
+            "--crop", "64x96", "--batch", "2", "--iters-per-epoch", "2", "--val-pairs", "2",
+            "--val-size", "64x96", "--threads", "1", "--target", "points", "--target-sigma", "1.5"]
+    assert train.main(args + ["--out", str(tmp_path / "a"), "--epochs", "1", "--state", str(state)]) == 0
+    ck = train.load_checkpoint(state)
+    assert ck["net"]["variant"] == "plus" and ck["iters_total"] == 2 and ck["epoch"] == 0
+    assert train.main(args + ["--out", str(tmp_path / "a"), "--epochs", "2", "--resume", str(state),
+                              "--state", str(state)]) == 0
+    ck = train.load_checkpoint(state)
+    assert ck["epoch"] == 1 and ck["iters_total"] == 4
+    assert train.model_from_checkpoint(ck).output_stride == 1
+    assert train.main(args + ["--out", str(tmp_path / "b"), "--device", "nodevice"]) == 2
