@@ -64,6 +64,7 @@ fpc_vo:
       qos_depth: 5
       pair_tolerance_ms: 0.0       # 0: left/right stamps must be equal
       pair_buffer: 10
+      max_stamp_gap_s: 1.0         # a stamp jump forward beyond this (or any jump back) resets pairing + odometry
       odom_frame_id: odom
       base_frame_id: base_link
       camera_frame_id: ""          # "": the left image's header frame_id

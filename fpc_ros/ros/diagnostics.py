@@ -7,10 +7,11 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 #: counters reported in diagnostics, in this order
 COUNTERS = ("processed", "dropped", "unpaired_left", "unpaired_right", "bad_encoding", "bad_image",
             "size_mismatch", "no_camera_info", "bad_calibration", "calibration_changes", "step_errors",
-            "lost", "resets", "reinitialisations", "dds_lost_left", "dds_lost_right")
+            "lost", "resets", "reinitialisations", "dds_lost_left", "dds_lost_right", "stream_resets",
+            "duplicates")
 #: counters whose increase since the previous report makes the status WARN
 PROBLEM_COUNTERS = ("dropped", "unpaired_left", "unpaired_right", "bad_encoding", "bad_image", "size_mismatch",
-                    "no_camera_info", "bad_calibration", "step_errors")
+                    "no_camera_info", "bad_calibration", "step_errors", "stream_resets", "duplicates")
 
 
 def level_and_message(status: str, reason: str, new_problems: dict) -> tuple[bytes, str]:

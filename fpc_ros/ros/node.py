@@ -101,7 +101,9 @@ class FpcVoNode(Node):
         self.t_process_ms, self.t_step_ms = WindowStats(), WindowStats()
         self.t_stamp_latency_ms, self.t_recv_latency_ms = WindowStats(), WindowStats()
 
-        self._pairer = StereoPairer(int(round(s["node.pair_tolerance_ms"] * 1e6)), int(s["node.pair_buffer"]))
+        self._pairer = StereoPairer(int(round(s["node.pair_tolerance_ms"] * 1e6)), int(s["node.pair_buffer"]),
+                                    int(round(s["node.max_stamp_gap_s"] * 1e9)))
+        self._epoch = 0                         # pairer epoch the pipeline's state belongs to
         self._slot = LatestSlot()
         self._make_io()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -208,7 +210,10 @@ class FpcVoNode(Node):
         now = time.monotonic()
         if now - self._last_warn.get(key, -1e9) >= period_s:
             self._last_warn[key] = now
-            (self.get_logger().error if error else self.get_logger().warning)(text)
+            if error:  # two call sites: rclpy refuses one site logging at two severities
+                self.get_logger().error(text)
+            else:
+                self.get_logger().warning(text)
 
     def _on_lost(self, side: str, status) -> None:
         self.counters[f"dds_lost_{side}"] = int(status.total_count)
@@ -222,9 +227,15 @@ class FpcVoNode(Node):
         pair = self._pairer.push(side, cv.stamp_to_ns(msg.header.stamp), msg)
         c = self._pairer.counters
         self.counters["unpaired_left"], self.counters["unpaired_right"] = c.unpaired["left"], c.unpaired["right"]
+        self.counters["duplicates"] = c.duplicates["left"] + c.duplicates["right"]
+        why = self._pairer.take_reset()
+        if why is not None:  # one line per discontinuity; the worker resets the odometry on the new epoch
+            self.counters["stream_resets"] = c.resets
+            self.get_logger().warning(f"{self.topics[f'{side}_image']}: {why}; pairing and odometry reset "
+                                      f"(stream reset {c.resets})")
         if pair is not None:
             self.rates["pairs"].tick()
-            if self._slot.put((pair[0], pair[1], pair[2], time.monotonic())):
+            if self._slot.put((pair[0], pair[1], pair[2], time.monotonic(), pair[3])):
                 self.counters["dropped"] = self._slot.dropped
 
     # --- processing ------------------------------------------------------------------------
@@ -241,8 +252,10 @@ class FpcVoNode(Node):
                 self.status_text, self.reason = "ERROR", self.last_problem
                 self._warn("worker", f"processing failed: {e}\n{traceback.format_exc()}", error=True)
 
-    def _calibration(self) -> bool:
-        """Build or refresh the pipeline from the latest camera_info pair; False when unusable."""
+    def _calibration(self, image_shape: tuple) -> bool:
+        """Build or refresh the pipeline from the latest camera_info pair; False when unusable.
+        ``image_shape`` (H, W) of the images: a camera_info of another size is refused before any
+        map is built (memory stays bounded whatever its header claims)."""
         li, ri = self._infos["left"], self._infos["right"]
         if li is None or ri is None:
             self.counters["no_camera_info"] += 1
@@ -250,6 +263,16 @@ class FpcVoNode(Node):
             self.status_text, self.reason = "WAITING", f"no camera_info yet on {', '.join(missing)}"
             self._warn("no_info", f"skipping frames: {self.reason}")
             return False
+        h_img, w_img = image_shape
+        for side, info in (("left", li), ("right", ri)):
+            if (int(info.width), int(info.height)) != (int(w_img), int(h_img)):
+                self.counters["size_mismatch"] += 1
+                self.status_text, self.reason = "ERROR", (
+                    f"{self.topics[f'{side}_image']}: image is {w_img}x{h_img} but {self.topics[f'{side}_info']} "
+                    f"says {info.width}x{info.height}; no rectification map is built until they agree")
+                self.last_problem = self.reason
+                self._warn("info_size", f"skipping frames: {self.reason}", error=True)
+                return False
         key = (cv.camera_info_key(li), cv.camera_info_key(ri))
         if key == self._calib_key:
             if self._pipeline is None:  # this calibration was refused already
@@ -273,7 +296,7 @@ class FpcVoNode(Node):
                 self._pipeline = None
             self.counters["bad_calibration"] += 1
             self.status_text, self.reason = "ERROR", f"bad camera_info: {e}"
-            self.get_logger().error(f"skipping frames until camera_info changes: {self.reason}")
+            self._warn("bad_calib_new", f"skipping frames until camera_info changes: {self.reason}", error=True)
             return False
         if not first:
             self.counters["calibration_changes"] += 1
@@ -313,11 +336,12 @@ class FpcVoNode(Node):
             return None
         return out
 
-    def process_pair(self, stamp_ns: int, lmsg: Image, rmsg: Image, t_recv: float) -> None:
-        """Convert, run one odometry step and publish everything for one stereo pair."""
+    def process_pair(self, stamp_ns: int, lmsg: Image, rmsg: Image, t_recv: float, epoch: int = 0) -> None:
+        """Convert, run one odometry step and publish everything for one stereo pair (``epoch``: the
+        pairer's; a newer one than the pipeline's resets the odometry first)."""
         t0 = time.perf_counter()
         imgs = self._images(lmsg, rmsg)
-        if imgs is None or not self._calibration():
+        if imgs is None or not self._calibration(imgs[0].shape):
             return
         left, right = imgs
         w, h = self._calib.image_size
@@ -337,6 +361,10 @@ class FpcVoNode(Node):
                     self.counters["step_errors"] += 1
                     self.last_problem = f"parameters could not be applied, the previous pipeline runs on: {e}"
                     self.get_logger().error(self.last_problem)
+            if epoch != self._epoch:  # the stream restarted or jumped: start over at the current pose
+                self._epoch = epoch
+                self._pipeline.reset()
+                self._prev_T_odom_base, self._prev_stamp_ns = None, None
             try:
                 t_step = time.perf_counter()
                 res = self._pipeline.step(stamp_ns, left, right, want_heatmap=want_heat)

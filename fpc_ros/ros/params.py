@@ -37,6 +37,9 @@ NODE_PARAMS: dict[str, tuple[Any, str, tuple | None, bool]] = {
     "node.pair_tolerance_ms": (
         0.0, "largest left/right stamp difference that still pairs, ms (0: exact stamps)", (0.0, 1000.0), False),
     "node.pair_buffer": (10, "unpaired messages kept per side while waiting for a partner", (1, 1000), True),
+    "node.max_stamp_gap_s": (
+        1.0, "a stamp this much newer than the previous one on its side resets pairing and odometry like a "
+        "stamp going backwards (a restarted or looped stream), s; 0: only backwards jumps reset", (0.0, 3600.0), True),
     "node.odom_frame_id": ("odom", "frame of odom, pose and path headers", None, True),
     "node.base_frame_id": ("base_link", "child frame of odom (the body whose pose is published)", None, True),
     "node.camera_frame_id": (

@@ -11,8 +11,43 @@ import numpy as np
 
 from fpc_ros.core.calibration import StereoCalibration
 
-#: the node tests' DDS settings (node tests own domain ids 40-59)
+#: the node tests' DDS settings
 LOCALHOST = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+#: Domain ids. Every ROS test names a fixed *slot* (FIRST_SLOT .. FIRST_SLOT + SLOTS - 1, one per
+#: test or pair of tests that may talk) and gets its real domain id from domain_id(slot). The slots
+#: are a block of SLOTS consecutive ids; ROS_DOMAIN_ID (as set when the suite starts) picks the
+#: block, so two copies of the suite started with different ROS_DOMAIN_ID (modulo BLOCKS) never
+#: share a domain. Unset (or 0) gives ids 40-71, the suite's historical ids, away from the default 0.
+FIRST_SLOT = 40
+SLOTS = 32
+#: the ring of ids used: 1..BLOCKS * SLOTS (224, under Fast DDS's limit of 232 with default ports)
+BLOCKS = 7
+#: ROS_DOMAIN_ID as the suite was started, read once: tests set the variable for the programs they start
+SUITE_DOMAIN_ID = os.environ.get("ROS_DOMAIN_ID", "")
+
+
+def suite_block(env_value: str | None = None) -> int:
+    """The block index 0..BLOCKS-1 chosen by ROS_DOMAIN_ID (``env_value``; default: as the suite started)."""
+    text = (SUITE_DOMAIN_ID if env_value is None else env_value).strip()
+    if not text:
+        return 0
+    try:
+        value = int(text)
+    except ValueError:
+        raise ValueError(f"ROS_DOMAIN_ID: '{text}' is not an integer") from None
+    if value < 0:
+        raise ValueError(f"ROS_DOMAIN_ID: must be >= 0, got {value}")
+    return value % BLOCKS
+
+
+def domain_id(slot: int, env_value: str | None = None) -> int:
+    """The real ROS domain id of a test's ``slot`` (FIRST_SLOT..FIRST_SLOT+SLOTS-1) in this copy's block."""
+    k = int(slot) - FIRST_SLOT
+    if not 0 <= k < SLOTS:
+        raise ValueError(f"domain slot {slot}: must be in {FIRST_SLOT}..{FIRST_SLOT + SLOTS - 1} "
+                         f"(add slots in test/ros/node_helpers.py)")
+    return 1 + (FIRST_SLOT - 1 + SLOTS * suite_block(env_value) + k) % (BLOCKS * SLOTS)
 
 
 @dataclass
@@ -41,14 +76,15 @@ def camera_infos(calib: StereoCalibration, stamp_ns: int):
 
 
 @contextmanager
-def ros_context(domain_id: int):
-    """A private, initialised rclpy Context on ``domain_id`` with localhost discovery; shut down after."""
+def ros_context(slot: int):
+    """A private, initialised rclpy Context on the domain of ``slot`` (see domain_id) with localhost
+    discovery; shut down after."""
     import rclpy
 
     old = {k: os.environ.get(k) for k in LOCALHOST}
     os.environ.update(LOCALHOST)
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
+    rclpy.init(context=ctx, domain_id=domain_id(slot))
     try:
         yield ctx
     finally:

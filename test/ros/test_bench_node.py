@@ -1,7 +1,7 @@
-"""fpc_bench_node: argument errors, and a tiny end-to-end run (domain 53) that prints its table."""
+"""fpc_bench_node: argument errors, and a tiny end-to-end run (domain slot 53) that prints its table."""
 import json
 
-import pytest
+from node_helpers import domain_id
 
 from fpc_ros.core.heatmap import default_model_path
 from fpc_ros.ros import bench_node
@@ -19,7 +19,7 @@ def test_tiny_run_prints_rates_latency_and_threads(tmp_path, capsys, monkeypatch
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out = tmp_path / "b.json"
     rc = bench_node.main(["--preset", "euroc", "--frontend", "classical", "--frames", "3", "--seconds", "1.5",
-                          "--warmup", "0.5", "--domain-id", "53", "--json", str(out)])
+                          "--warmup", "0.5", "--domain-id", str(domain_id(53)), "--json", str(out)])
     text = capsys.readouterr().out
     assert rc == 0
     assert "2 CPU cores" in text or "CPU cores on this machine" in text

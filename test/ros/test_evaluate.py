@@ -15,6 +15,7 @@ from fpc_ros.datasets.bag import TOPIC_GT, read_bag_sequence, write_bag  # noqa:
 from fpc_ros.errors import DatasetError, InputError  # noqa: E402
 from fpc_ros.eval.metrics import read_tum  # noqa: E402
 from fpc_ros.ros import evaluate, record, replay  # noqa: E402
+from node_helpers import domain_id  # noqa: E402
 
 N_FRAMES = 15
 
@@ -25,7 +26,7 @@ def car_bag(car_seq_small, tmp_path_factory):
 
 
 def test_live_and_offline_agree_to_a_millimetre(car_bag, tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("ROS_DOMAIN_ID", "64")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id(64)))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out = tmp_path / "eval"
     rc = evaluate.main(["both", str(car_bag), "--out", str(out), "--frontend", "classical", "--rate", "2",
@@ -57,7 +58,7 @@ def test_live_and_offline_agree_to_a_millimetre(car_bag, tmp_path, monkeypatch, 
 
 
 def test_a_bag_recorded_by_fpc_record_replays_and_evaluates(car_bag, tmp_path, monkeypatch):
-    monkeypatch.setenv("ROS_DOMAIN_ID", "65")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id(65)))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -102,7 +103,7 @@ def test_a_bag_recorded_by_fpc_record_replays_and_evaluates(car_bag, tmp_path, m
 
 
 def test_bad_inputs(car_bag, tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("ROS_DOMAIN_ID", "66")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id(66)))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     assert evaluate.main(["offline", str(tmp_path / "nobag"), "--out", str(tmp_path / "o")]) == 2
     assert "error: " in capsys.readouterr().err
@@ -123,7 +124,7 @@ def test_bad_inputs(car_bag, tmp_path, monkeypatch, capsys):
 
 def test_demo_runs_end_to_end(tmp_path, monkeypatch, capsys):
     from fpc_ros import demo
-    monkeypatch.setenv("ROS_DOMAIN_ID", "67")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id(67)))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     rc = demo.main(["--out", str(tmp_path / "demo"), "--frames", "8", "--width", "320", "--height", "96",
                     "--frontend", "classical", "--no-pairs", "--no-progress"])

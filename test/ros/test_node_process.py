@@ -1,5 +1,5 @@
 """fpc_vo in its own process (started by launch_scripts/fpc_vo.sh), fed by this test process over
-DDS on loopback (domains 50-51): stamps, poses, overlays, reset, a flood, clean shutdown."""
+DDS on loopback (domain slots 50-51, node_helpers.domain_id): stamps, poses, overlays, reset, a flood, clean shutdown."""
 import os
 import signal
 import subprocess
@@ -17,7 +17,7 @@ from std_srvs.srv import Trigger
 from fpc_ros.core.geometry import se3_inverse
 from fpc_ros.ros import convert as cv
 
-from node_helpers import DRONE, as_sequence, camera_infos, diag_values, ros_context, spin_until
+from node_helpers import DRONE, as_sequence, camera_infos, diag_values, domain_id, ros_context, spin_until
 from test_node import camera_poses
 
 REPO = Path(__file__).resolve().parents[2]
@@ -30,7 +30,7 @@ def seq(render_cached):
 
 
 def start_node(domain: int, log: Path, *ros_args: str) -> subprocess.Popen:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(domain)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1")
     return subprocess.Popen(["bash", str(LAUNCHER), str(REPO / "config" / "fpc_vo.yaml"), "-p", "frontend:=classical",
                              *ros_args], env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
@@ -199,7 +199,7 @@ def test_launcher_help_and_bad_params_file(tmp_path):
 
 
 def test_fpc_vo_cli_errors_and_help(tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID="52", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(52)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     r = subprocess.run([sys.executable, "-m", "fpc_ros.ros.node", "--help"], capture_output=True, text=True,
                        timeout=60, env=env)
     assert r.returncode == 0 and "example:" in r.stdout and "--params-file" in r.stdout

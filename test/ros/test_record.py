@@ -22,6 +22,7 @@ from fpc_ros.eval.metrics import read_kitti_poses, read_tum  # noqa: E402
 from fpc_ros.ros import record, replay  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
+from node_helpers import domain_id  # noqa: E402
 from test_replay import make_bag  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -30,7 +31,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 @pytest.fixture
 def ros_ctx(monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_DOMAIN_ID", "62")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id(62)))
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     yield ctx
@@ -154,7 +155,7 @@ def test_records_a_replayed_bag_and_refuses_existing_output(tmp_path, ros_ctx):
 
 
 def test_cli_stops_cleanly_on_sigint(tmp_path):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="63", PYTHONPATH=REPO)
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id(63)), PYTHONPATH=REPO)
     out = tmp_path / "sig"
     p = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.record", str(out), "--duration", "60",
                           "--tum", str(tmp_path / "t.tum")], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

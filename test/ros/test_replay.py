@@ -17,6 +17,7 @@ from std_msgs.msg import String  # noqa: E402
 from fpc_ros.datasets.bag import TYPESTORE, image_msg  # noqa: E402
 from fpc_ros.errors import DatasetError, InputError  # noqa: E402
 from fpc_ros.ros import replay  # noqa: E402
+from node_helpers import domain_id  # noqa: E402
 
 
 def make_bag(path, stamps_ns, storage="mcap", extra_type=None):
@@ -39,7 +40,7 @@ def make_bag(path, stamps_ns, storage="mcap", extra_type=None):
 @pytest.fixture
 def ros_ctx(monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_DOMAIN_ID", "61")
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id(61)))
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     nodes = []
