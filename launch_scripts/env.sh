@@ -20,6 +20,12 @@ if [ ! -f "$_stamp" ] || [ "$(cat "$_stamp")" != "$_hash" ]; then
   "$FPC_VENV/bin/python" -c "import fpc_ros" || { echo "[fpc_ros] install failed" >&2; exit 1; }
   echo "$_hash" > "$_stamp"
 fi
+# tf2_msgs is not on PyPI: build it into the venv once (skipped when importable, e.g. a sourced ROS
+# install). Without it the node runs without TF, so a failure warns instead of stopping here.
+case ",$FPC_EXTRAS," in
+  *,ros,*) bash "$FPC_ROOT/launch_scripts/build_tf2_msgs.sh" "$FPC_VENV" \
+             || echo "[fpc_ros] warning: tf2_msgs not built: fpc_vo will publish no /tf" >&2 ;;
+esac
 export PATH="$FPC_VENV/bin:$PATH"
 # Keep DDS traffic on this machine unless the user chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
