@@ -69,7 +69,7 @@ fpc_vo:
       base_frame_id: base_link
       camera_frame_id: ""          # "": the left image's header frame_id
       base_T_camera: [0.0, 0.0, 0.0, -0.5, 0.5, -0.5, 0.5]   # x y z qx qy qz qw; REP-103 optical -> body
-      publish_tf: false            # needs tf2_ros (a full ROS 2 install)
+      publish_tf: true             # /tf odom -> base_link, /tf_static camera mount (needs tf2_msgs)
       path_max_length: 1000
       path_period_s: 0.5           # path messages at most this often (0: every frame), only while subscribed
       lost_covariance: 9999.0

@@ -5,7 +5,8 @@ hands the newest pair to a worker thread that runs ``StereoOdometry.step``, and 
 Topics (relative names, remappable with --ros-args -r):
   in   <input_namespace>/{left,right}/image_raw (image_rect with node.rectified_input),
        <input_namespace>/{left,right}/camera_info   (input_namespace defaults to 'stereo')
-  out  odom, pose, path, keypoints/image, matches/image, heatmap/image, landmarks, /diagnostics
+  out  odom, pose, path, keypoints/image, matches/image, heatmap/image, landmarks, /diagnostics,
+       /tf (odom -> base_link) and /tf_static (base_link -> left and right optical frames)
   srv  ~/reset (std_srvs/Trigger)
 """
 from __future__ import annotations
@@ -33,11 +34,11 @@ from nav_msgs.msg import Odometry
 from std_srvs.srv import Trigger
 
 from fpc_ros.core import config as cfgmod
-from fpc_ros.core.geometry import se3_inverse
-from fpc_ros.errors import CalibrationError, FpcError, InputError
+from fpc_ros.errors import FpcError, InputError
 from fpc_ros.ros import convert as cv
 from fpc_ros.ros import diagnostics as dg
 from fpc_ros.ros import params as pm
+from fpc_ros.ros import tf as tfm
 from fpc_ros.ros.pairing import LatestSlot, StereoPairer
 from fpc_ros.ros.stats import RateMeter, WindowStats
 
@@ -197,13 +198,19 @@ class FpcVoNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(float(s["node.diagnostics_period_s"]), self.publish_diagnostics)
-        self._tf = None
+        self.pub_tf = self.pub_tf_static = None
+        self._static_tree = tfm.StaticTree()
+        self._mount_source = "parameter node.base_T_camera"
+        self._static_sent = None                 # {child: (parent, T)} last sent on /tf_static
+        self._cam_frames = None                  # (left, right) optical frame ids, from the first pair
         if s["node.publish_tf"]:
-            try:
-                from tf2_ros import TransformBroadcaster  # only with a full ROS 2 install
-                self._tf = TransformBroadcaster(self)
-            except ImportError:
-                self.get_logger().warning("node.publish_tf is true but tf2_ros is not importable: no TF broadcast")
+            if tfm.TFMessage is None:
+                self.get_logger().warning("node.publish_tf is true but tf2_msgs is not importable: no /tf, "
+                                          "no /tf_static (launch_scripts/build_tf2_msgs.sh builds it into the venv)")
+            else:
+                self.pub_tf = self.create_publisher(tfm.TFMessage, "/tf", tfm.TF_QOS)
+                self.pub_tf_static = self.create_publisher(tfm.TFMessage, "/tf_static", tfm.TF_STATIC_QOS)
+                self.create_subscription(tfm.TFMessage, "/tf_static", self._on_tf_static, tfm.TF_STATIC_QOS)
 
     def _warn(self, key: str, text: str, period_s: float = 5.0, error: bool = False) -> None:
         """Log at most once per ``period_s`` per ``key`` (bad input comes at camera rate)."""
@@ -382,18 +389,21 @@ class FpcVoNode(Node):
         if status == "LOST":
             self.counters["lost"] += 1
         self.status_text, self.reason = status, res.reason
-        self._publish(res, stamp_ns, lmsg, left, T_world_cam)
+        self._publish(res, stamp_ns, lmsg, left, T_world_cam, rmsg)
         self.rates["processed"].tick()
         self.t_process_ms.add((time.perf_counter() - t0) * 1e3)
         self.t_stamp_latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
         self.t_recv_latency_ms.add((time.monotonic() - t_recv) * 1e3)
 
     # --- outputs ---------------------------------------------------------------------------
-    def _publish(self, res, stamp_ns: int, lmsg: Image, left: np.ndarray, T_world_cam: np.ndarray) -> None:
+    def _publish(self, res, stamp_ns: int, lmsg: Image, left: np.ndarray, T_world_cam: np.ndarray,
+                 rmsg: Image | None = None) -> None:
         s = self._p
         stamp = lmsg.header.stamp
         odom_f, base_f = s["node.odom_frame_id"], s["node.base_frame_id"]
         cam_f = s["node.camera_frame_id"] or lmsg.header.frame_id or "camera_left_optical"
+        if self.pub_tf_static is not None:
+            self._send_static(lmsg, rmsg)
         T_ob = cv.odom_from_camera(T_world_cam, self._T_base_cam)
         lost = getattr(res.status, "name", "") == "LOST"
         prev = None if self._prev_T_odom_base is None else (self._prev_T_odom_base, self._prev_stamp_ns)
@@ -415,8 +425,8 @@ class FpcVoNode(Node):
                     path = None
             if path is not None:
                 self.pub_path.publish(path)
-        if self._tf is not None:
-            self._tf.sendTransform(cv.transform_msg(stamp, odom_f, base_f, T_ob))
+        if self.pub_tf is not None:
+            self.pub_tf.publish(tfm.TFMessage(transforms=[cv.transform_msg(stamp, odom_f, base_f, T_ob)]))
         if self.pub_cloud.get_subscription_count() > 0:
             self.pub_cloud.publish(cv.xyz_to_cloud(res.landmarks_cam, stamp, cam_f))
         want_kp = self.pub_kp.get_subscription_count() > 0
@@ -431,6 +441,60 @@ class FpcVoNode(Node):
                 self.pub_matches.publish(cv.array_to_image(img, "bgr8", stamp, cam_f))
         if res.heatmap is not None and self.pub_heat.get_subscription_count() > 0:
             self.pub_heat.publish(cv.array_to_image(cv.heatmap_overlay(res.heatmap), "bgr8", stamp, cam_f))
+
+    # --- TF ------------------------------------------------------------------------------
+    def _frames(self, lmsg: Image, rmsg: Image | None) -> tuple[str, str]:
+        """(left, right) optical frame ids: node.camera_frame_id or the images' header frame ids."""
+        left = self._p["node.camera_frame_id"] or lmsg.header.frame_id or "camera_left_optical"
+        right = (rmsg.header.frame_id if rmsg is not None else "") or "camera_right_optical"
+        return left.strip("/"), right.strip("/")
+
+    def _on_tf_static(self, msg) -> None:
+        """Static transforms of other nodes (a URDF): a base -> left camera chain replaces node.base_T_camera."""
+        with self._lock:
+            if self._static_tree.add(msg) and self._cam_frames is not None:
+                self._resolve_mount()
+
+    def _resolve_mount(self) -> bool:
+        """Take the camera mount from /tf_static when it holds base -> left camera (lock held); True if so."""
+        base, left = self._p["node.base_frame_id"], self._cam_frames[0]
+        T = self._static_tree.lookup(base, left)
+        if T is None:
+            return False
+        if self._mount_source != "/tf_static" or not np.allclose(T, self._T_base_cam, atol=1e-9):
+            self._T_base_cam, self._mount_source = T, "/tf_static"
+            q = cv.T_to_pose(T).orientation
+            self.get_logger().info(
+                f"camera mount {base} -> {left} taken from /tf_static (xyz {np.round(T[:3, 3], 4).tolist()}, "
+                f"quat xyzw {[round(v, 4) for v in (q.x, q.y, q.z, q.w)]}); node.base_T_camera is not used")
+        return True
+
+    def _send_static(self, lmsg: Image, rmsg: Image | None) -> None:
+        """/tf_static: base -> left camera (unless /tf_static already has it) and left -> right camera
+        (from camera_info, unless already there); sent again only when it changes."""
+        with self._lock:
+            if self._cam_frames is None:
+                self._cam_frames = self._frames(lmsg, rmsg)
+            left, right = self._cam_frames
+            base = self._p["node.base_frame_id"]
+            want = {}
+            if not self._resolve_mount():
+                want[left] = (base, self._T_base_cam)
+            if right != left and self._calib is not None and self._static_tree.lookup(left, right) is None \
+                    and right not in self._static_tree.edges:
+                want[right] = (left, tfm.T_left_right(self._calib))
+            sent = self._static_sent
+            if sent is not None and sent.keys() == want.keys() and all(
+                    sent[k][0] == want[k][0] and np.allclose(sent[k][1], want[k][1]) for k in want):
+                return
+            self._static_tree.ours.update(want)
+            self._static_sent = want
+        stamp = lmsg.header.stamp
+        self.pub_tf_static.publish(tfm.TFMessage(
+            transforms=[cv.transform_msg(stamp, parent, child, T) for child, (parent, T) in want.items()]))
+        if sent is None:
+            self.get_logger().info(f"/tf_static: {', '.join(f'{p} -> {c}' for c, (p, _T) in want.items()) or 'nothing'}"
+                                   f" (camera mount from {self._mount_source})")
 
     def _rectified_left(self, left: np.ndarray) -> np.ndarray:
         """The left image in the rectified geometry the keypoints live in (overlays only)."""

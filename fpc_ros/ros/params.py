@@ -48,7 +48,10 @@ NODE_PARAMS: dict[str, tuple[Any, str, tuple | None, bool]] = {
         [0.0, 0.0, 0.0, -0.5, 0.5, -0.5, 0.5],
         "pose of the left camera optical frame in the base frame: x, y, z (m), qx, qy, qz, qw; "
         "default: same origin, REP-103 optical-to-body rotation", None, True),
-    "node.publish_tf": (False, "broadcast odom -> base frame on /tf (needs tf2_ros)", None, True),
+    "node.publish_tf": (
+        True, "broadcast odom -> base frame on /tf at the odometry rate and the camera mount on /tf_static "
+        "(base -> left optical frame, left -> right optical frame); a base -> left camera chain already on "
+        "/tf_static (a URDF) replaces node.base_T_camera. Needs tf2_msgs", None, True),
     "node.path_max_length": (1000, "poses kept in the path message (oldest dropped); 0 publishes no path",
                              (0, 1000000), False),
     "node.path_period_s": (0.5, "publish the path at most this often, s (0: every frame); only while subscribed "

@@ -1,0 +1,81 @@
+"""TF for fpc_vo without tf2_ros: tf2_msgs/TFMessage on /tf and /tf_static with tf2's own QoS, the
+camera mount from camera_info, and the static tree other nodes (robot_state_publisher) publish.
+
+tf2_msgs comes from a full ROS install or, in the pip venv, from launch_scripts/build_tf2_msgs.sh;
+``TFMessage`` is None when neither provides it (the node then broadcasts no TF and says so).
+"""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fpc_ros.core.calibration import StereoCalibration
+from fpc_ros.core.geometry import R_from_quat, make_T
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pip venv without the tf2_msgs build
+    TFMessage = None
+
+#: tf2_ros's TransformBroadcaster and TransformListener QoS (DynamicBroadcasterQoS / DynamicListenerQoS)
+TF_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+#: tf2_ros's StaticBroadcasterQoS / StaticListenerQoS: latched, so late listeners get the mount
+TF_STATIC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: longest parent chain followed from a camera frame up to the base frame
+MAX_CHAIN = 64
+
+
+def transform_to_T(tr) -> np.ndarray:
+    """geometry_msgs/Transform -> (4, 4) pose of the child in the parent."""
+    q = tr.rotation
+    n = float(np.sqrt(q.w * q.w + q.x * q.x + q.y * q.y + q.z * q.z))
+    if not np.isfinite(n) or n < 1e-9:
+        raise ValueError(f"quaternion ({q.x}, {q.y}, {q.z}, {q.w}) has no direction")
+    R = R_from_quat(np.array([q.w, q.x, q.y, q.z]) / n)
+    return make_T(R, np.array([tr.translation.x, tr.translation.y, tr.translation.z], dtype=np.float64))
+
+
+def T_left_right(calib: StereoCalibration) -> np.ndarray:
+    """Pose (4, 4) of the raw right optical frame in the raw left one, from camera_info R and P:
+    the rectified right camera sits at x = baseline in the rectified left frame, same axes."""
+    R1, R2 = calib.left.R, calib.right.R
+    return make_T(R1.T @ R2, R1.T @ np.array([calib.baseline_m, 0.0, 0.0]))
+
+
+class StaticTree:
+    """The static transforms others publish on /tf_static: child -> (parent, T_parent_child).
+    Our own transforms coming back are recognised (same parent, same value) and left out."""
+
+    def __init__(self):
+        self.edges: dict[str, tuple[str, np.ndarray]] = {}
+        self.ours: dict[str, tuple[str, np.ndarray]] = {}
+
+    def add(self, msg) -> list[str]:
+        """Take one TFMessage; returns the child frames that came from another publisher."""
+        new = []
+        for t in msg.transforms:
+            parent, child = t.header.frame_id.strip("/"), t.child_frame_id.strip("/")
+            try:
+                T = transform_to_T(t.transform)
+            except ValueError:
+                continue
+            mine = self.ours.get(child)
+            if mine is not None and mine[0] == parent and np.allclose(mine[1], T, atol=1e-9):
+                continue
+            self.edges[child] = (parent, T)
+            new.append(child)
+        return new
+
+    def lookup(self, parent: str, child: str) -> np.ndarray | None:
+        """T_parent_child through the chain of static parents above ``child``; None without one."""
+        T, frame = np.eye(4), child
+        for _ in range(MAX_CHAIN):
+            if frame == parent:
+                return T
+            edge = self.edges.get(frame)
+            if edge is None:
+                return None
+            frame, T = edge[0], edge[1] @ T
+        return None
