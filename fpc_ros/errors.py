@@ -19,3 +19,27 @@ class InputError(FpcError):
 
 class ModelError(FpcError):
     """A model file is missing, unreadable or has the wrong inputs/outputs."""
+
+
+def number_arg(kind=float, lo=None, hi=None, *, lo_open: bool = False):
+    """An argparse ``type=`` that accepts only finite numbers of ``kind`` in [lo, hi] (lo excluded when
+    ``lo_open``): 'nan', 'inf' and out-of-range values stop the command at parse time (exit 2, one line)."""
+    import argparse
+    import math
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(
+                f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo}, got {text!r}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi}, got {text!r}")
+        return v
+
+    parse.__name__ = kind.__name__
+    return parse

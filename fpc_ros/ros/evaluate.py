@@ -59,8 +59,9 @@ def node_command(frontend: str, config_path=None, extra=()) -> list[str]:
 
 def run_live(bag, frontend: str, out_dir, config_path=None, rate: float = 1.0, lockstep: bool = True,
              domain_id: str | None = None, startup_timeout_s: float = 90.0, frame_timeout_s: float = 30.0,
-             progress: bool = True, n_input: int | None = None) -> vo_eval.Run:
-    """Replay ``bag`` into a fresh fpc_vo subprocess and record its /odom. Returns the live Run."""
+             progress: bool = True, n_input: int | None = None, loops: int = 1) -> vo_eval.Run:
+    """Replay ``bag`` (``loops`` passes) into a fresh fpc_vo subprocess and record its /odom. Returns the
+    live Run (its ``counters`` hold the node's final diagnostics counters)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
@@ -118,7 +119,7 @@ def run_live(bag, frontend: str, out_dir, config_path=None, rate: float = 1.0, l
         opts = rep_mod.ReplayOptions(
             rate=rate, topics=IMAGE_TOPICS + INFO_TOPICS, qos="reliable", depth=100, progress=progress,
             ack_topic="/odom" if lockstep else "", ack_after=IMAGE_TOPICS[0] if lockstep else "",
-            ack_timeout_s=frame_timeout_s, prime=INFO_TOPICS)
+            ack_timeout_s=frame_timeout_s, prime=INFO_TOPICS, loop=loops > 1, max_loops=max(0, loops) if loops > 1 else 0)
         player = rep_mod.Player(pub_node, bag, opts)
         # wait for the node: its four input subscriptions, and the recorder on /odom
         end = time.monotonic() + startup_timeout_s
@@ -180,7 +181,8 @@ def run_live(bag, frontend: str, out_dir, config_path=None, rate: float = 1.0, l
             rclpy.shutdown(context=ctx)
     run.est = rec.trajectory()
     run.counters = {k: int(diag[k]) for k in ("processed", "dropped", "unpaired_left", "unpaired_right",
-                                              "no_camera_info", "step_errors", "lost") if k in diag and diag[k].isdigit()}
+                                              "no_camera_info", "step_errors", "lost", "stream_resets", "duplicates")
+                    if k in diag and diag[k].isdigit()}
     if not diag:
         run.notes.append("no /diagnostics received from the node: drop counters unknown")
     else:

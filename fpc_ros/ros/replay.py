@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fpc_ros.errors import DatasetError, FpcError, InputError
+from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg
 
 EXAMPLE = """example:
   fpc_replay out/kitti06_bag --rate 0.5 --clock
@@ -30,6 +30,7 @@ class ReplayOptions:
 
     rate: float = 1.0
     loop: bool = False
+    max_loops: int = 0                 # with ``loop``: stop after this many passes (0: until stopped)
     start_s: float = 0.0
     duration_s: float | None = None
     topics: tuple[str, ...] = ()
@@ -48,6 +49,14 @@ class ReplayOptions:
     prime: tuple[str, ...] = ()
 
     def __post_init__(self):
+        import math
+        for name, v in (("--rate", self.rate), ("--start", self.start_s), ("--clock", self.clock_hz),
+                        ("--lockstep-timeout", self.ack_timeout_s), ("--wait-subscribers", self.wait_subscribers_s),
+                        ("--duration", 1.0 if self.duration_s is None else self.duration_s)):
+            if not math.isfinite(v):
+                raise InputError(f"{name} must be a finite number, got {v}")
+        if self.max_loops < 0:
+            raise InputError(f"--loops must be >= 1 passes, got {self.max_loops}")
         if not self.rate > 0:
             raise InputError(f"--rate must be > 0, got {self.rate}")
         if self.start_s < 0:
@@ -280,7 +289,7 @@ class Player:
         opts = self.opts
         summary = ReplaySummary(bag=str(self.bag), types=dict(self.types), sent={t: 0 for t in self.publishers})
         late = []
-        bar = tqdm(total=self.total * (1 if not opts.loop else 0) or None, unit="msg", desc="replay",
+        bar = tqdm(total=self.total * (1 if not opts.loop else opts.max_loops) or None, unit="msg", desc="replay",
                    disable=not opts.progress, file=sys.stderr, dynamic_ncols=True)
         if opts.prime:
             self._prime(summary)
@@ -325,7 +334,7 @@ class Player:
                                        f"{(self.stop_ns - self.reader.start_time) / 1e9:.3f} s")
                 summary.loops += 1
                 summary.bag_s += (last_ns - self.start_ns) / 1e9
-                if not opts.loop:
+                if not opts.loop or (opts.max_loops and summary.loops >= opts.max_loops):
                     break
                 # next pass starts one mean inter-message gap after the last message of this one
                 gap_s = (last_ns - self.start_ns) / 1e9 / max(1, sum(summary.sent.values()) / summary.loops - 1)
@@ -352,22 +361,29 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fpc_replay", description=__doc__.splitlines()[0], epilog=EXAMPLE,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="rosbag2 folder (with metadata.yaml; mcap or sqlite3)")
-    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    p.add_argument("--rate", type=number_arg(float, 0, lo_open=True), default=1.0,
+                   help="playback speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="play again from --start when the end is reached")
-    p.add_argument("--start", type=float, default=0.0, help="skip the first S seconds of bag time")
-    p.add_argument("--duration", type=float, default=None, help="play only D seconds of bag time")
+    p.add_argument("--loops", type=number_arg(int, 1), default=None, metavar="N",
+                   help="with or without --loop: play N passes in all, then stop")
+    p.add_argument("--start", type=number_arg(float, 0), default=0.0, help="skip the first S seconds of bag time")
+    p.add_argument("--duration", type=number_arg(float, 0, lo_open=True), default=None,
+                   help="play only D seconds of bag time")
     p.add_argument("--topics", nargs="+", default=(), help="topics to play (default: all)")
-    p.add_argument("--clock", type=float, nargs="?", const=100.0, default=0.0, metavar="HZ",
+    p.add_argument("--clock", type=number_arg(float, 0, 1e6, lo_open=True), nargs="?", const=100.0, default=0.0,
+                   metavar="HZ",
                    help="publish /clock (rosgraph_msgs/Clock) in bag time, at HZ between messages (default 100)")
     p.add_argument("--qos", choices=QOS_CHOICES, default="reliable", help="reliability of the publishers")
-    p.add_argument("--depth", type=int, default=100, help="publisher history depth (default 100)")
-    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+    p.add_argument("--depth", type=number_arg(int, 1, 100000), default=100,
+                   help="publisher history depth (default 100)")
+    p.add_argument("--wait-subscribers", type=number_arg(float, 0), default=0.0, metavar="S",
                    help="wait up to S seconds for every topic to have a subscriber before playing")
     p.add_argument("--lockstep", nargs=2, metavar=("ANSWER", "AFTER"), default=None,
                    help="before each message on AFTER wait until topic ANSWER has answered all earlier ones "
                         "(e.g. --lockstep /odom /stereo/left/image_raw: no frame is dropped by a slow node)")
     p.add_argument("--lockstep-type", default="nav_msgs/msg/Odometry", help="message type of ANSWER")
-    p.add_argument("--lockstep-timeout", type=float, default=10.0, help="seconds to wait for one answer")
+    p.add_argument("--lockstep-timeout", type=number_arg(float, 0, lo_open=True), default=10.0,
+                   help="seconds to wait for one answer")
     p.add_argument("--prime", nargs="+", default=(), metavar="TOPIC",
                    help="send the first message of these topics once before playing (e.g. camera_info)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -377,7 +393,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        opts = ReplayOptions(rate=args.rate, loop=args.loop, start_s=args.start, duration_s=args.duration,
+        opts = ReplayOptions(rate=args.rate, loop=args.loop or args.loops is not None, max_loops=args.loops or 0,
+                             start_s=args.start, duration_s=args.duration,
                              topics=tuple(args.topics), clock_hz=args.clock or 0.0, qos=args.qos, depth=args.depth,
                              wait_subscribers_s=args.wait_subscribers, progress=not args.no_progress,
                              ack_topic=args.lockstep[0] if args.lockstep else "",
