@@ -15,6 +15,9 @@ def _check(cond: bool, name: str, msg: str) -> None:
         raise InputError(f"{name}: {msg}")
 
 
+KEYPOINT_SELECTIONS = ("nms", "greedy")
+
+
 @dataclass(frozen=True)
 class KeypointConfig:
     """Heatmap -> keypoints: quantile threshold, NMS, top-k, border margin, sub-pixel."""
@@ -31,8 +34,14 @@ class KeypointConfig:
     border_px: int = 8
     #: refine positions with a quadratic fit of the 3x3 neighbourhood
     subpixel: bool = True
+    #: peak selection: 'nms' (a peak is the maximum of its (2r+1)^2 window) or 'greedy'
+    #: (goodFeaturesToTrack's: 3x3 maxima taken strongest first, each at least nms_radius_px away,
+    #: Euclidean, from every one already taken, so a suppressed peak suppresses nothing)
+    selection: str = "nms"
 
     def __post_init__(self):
+        _check(self.selection in KEYPOINT_SELECTIONS, "keypoints.selection",
+               f"'{self.selection}' is not one of {', '.join(KEYPOINT_SELECTIONS)}")
         _check(0.0 <= self.quantile < 1.0, "keypoints.quantile", f"must be in [0, 1), got {self.quantile}")
         _check(0.0 <= self.min_score <= 1.0, "keypoints.min_score", f"must be in [0, 1], got {self.min_score}")
         _check(0 <= self.nms_radius_px <= 32, "keypoints.nms_radius_px", f"must be in [0, 32], got {self.nms_radius_px}")
@@ -47,6 +56,9 @@ FRONTENDS = ("fpc_net", "classical", "sift", "orb")
 #: allowed range of the FPC-Net input scale (OdometryConfig.input_scale, OnnxHeatmapModel)
 INPUT_SCALE_RANGE = (0.25, 4.0)
 STEREO_MODES = ("epipolar", "keypoints")
+#: sub-pixel disparity: 'parabola' or 'equiangular' fit through the three best ZNCC scores
+#: (epipolar mode only), or 'lk': Gauss-Newton on the right patch position (every stereo mode)
+SUBPIXEL_MODES = ("parabola", "equiangular", "lk")
 REFINE_MODES = ("none", "klt")
 MEASURE_MODES = ("keypoint", "keyframe_lk")
 LK_FAILED_MODES = ("drop", "keypoint")
@@ -78,6 +90,11 @@ class StereoConfig:
     max_depth_m: float = 200.0
     #: descriptor front ends: Lowe ratio on the epipolar band
     descriptor_ratio: float = 0.8
+    #: sub-pixel disparity (SUBPIXEL_MODES; core/stereo.py, docs/vo.md for the measured bias)
+    subpixel: str = "parabola"
+    #: 'lk': Gauss-Newton iterations, and the largest move from the initial disparity (else dropped)
+    lk_iterations: int = 6
+    lk_max_shift_px: float = 1.0
 
     def __post_init__(self):
         _check(self.mode in STEREO_MODES, "stereo.mode", f"must be one of {STEREO_MODES}, got '{self.mode}'")
@@ -93,6 +110,10 @@ class StereoConfig:
         _check(self.max_depth_m > self.min_depth_m, "stereo.max_depth_m",
                f"must be > min_depth_m, got {self.max_depth_m}")
         _check(0 < self.descriptor_ratio <= 1, "stereo.descriptor_ratio", f"must be in (0, 1], got {self.descriptor_ratio}")
+        _check(self.subpixel in SUBPIXEL_MODES, "stereo.subpixel",
+               f"must be one of {SUBPIXEL_MODES}, got '{self.subpixel}'")
+        _check(1 <= self.lk_iterations <= 50, "stereo.lk_iterations", f"must be in [1, 50], got {self.lk_iterations}")
+        _check(self.lk_max_shift_px > 0, "stereo.lk_max_shift_px", f"must be > 0, got {self.lk_max_shift_px}")
 
 
 @dataclass(frozen=True)

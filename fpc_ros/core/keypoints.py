@@ -44,7 +44,8 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
     thr = max(float(np.quantile(sample, cfg.quantile)) if cfg.quantile > 0 else -np.inf, cfg.min_score)
     r = cfg.nms_radius_px
     if r > 0:
-        dil = cv2.dilate(hm, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1)))
+        win = 3 if cfg.selection == "greedy" else 2 * r + 1
+        dil = cv2.dilate(hm, cv2.getStructuringElement(cv2.MORPH_RECT, (win, win)))
         peak = (hm >= dil) & (hm > thr)
     else:
         peak = hm > thr
@@ -52,6 +53,8 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
     peak[h - b:, :] = False
     peak[:, :b] = False
     peak[:, w - b:] = False
+    if cfg.selection == "greedy" and r > 0:
+        peak = _greedy_top(hm, peak, float(r), k)
     ys, xs = np.nonzero(peak)
     if len(xs) == 0:
         return Keypoints.empty()
@@ -65,6 +68,74 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
     if cfg.subpixel:
         xy += _quadratic_offsets(hm, xs, ys)
     return Keypoints(xy, s.astype(np.float32))
+
+
+#: rounds of the parallel greedy selection before the rest is dropped (chains of ever stronger
+#: neighbours are short on real heatmaps)
+GREEDY_MAX_ROUNDS = 64
+
+
+def greedy_select(xs: np.ndarray, ys: np.ndarray, order: np.ndarray, min_dist_px: float) -> np.ndarray:
+    """goodFeaturesToTrack's selection, computed in parallel: which points (xs, ys) (N,) int greedy
+    selection takes when it visits them by ``order`` (N,) int (0 = strongest; all distinct) and skips any
+    point closer than min_dist_px (Euclidean) to one already taken. Returns (N,) bool.
+
+    Each round takes every remaining point with no stronger remaining point within min_dist_px (greedy
+    takes it: nothing that could block it is left) and drops the points it blocks (all weaker, so greedy
+    skips them); dropped points block nothing, as in greedy selection. Neighbours come from a grid of
+    cells min_dist_px wide, so the cost is linear in N.
+    """
+    n = len(xs)
+    if n == 0:
+        return np.zeros(0, bool)
+    cell = max(float(min_dist_px), 1.0)
+    cx = (xs // cell).astype(np.int64) + 1
+    cy = (ys // cell).astype(np.int64) + 1
+    gw, gh = int(cx.max()) + 2, int(cy.max()) + 2
+    key = cy * gw + cx
+    srt = np.argsort(key, kind="stable")
+    ks = key[srt]
+    first = np.searchsorted(ks, ks, side="left")
+    rank = np.empty(n, np.int64)
+    rank[srt] = np.arange(n) - first
+    slots = int(rank.max()) + 1
+    table = np.full((gh, gw, slots), -1, np.int64)
+    table[cy, cx, rank] = np.arange(n)
+    nb = np.concatenate([table[cy + dy, cx + dx] for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=1)
+    ok = nb >= 0
+    nbc = np.where(ok, nb, 0)
+    d2 = (xs[nbc] - xs[:, None]).astype(np.float64) ** 2 + (ys[nbc] - ys[:, None]).astype(np.float64) ** 2
+    adj = ok & (nbc != np.arange(n)[:, None]) & (d2 < min_dist_px * min_dist_px)
+    stronger = adj & (order[nbc] < order[:, None])
+    remaining = np.ones(n, bool)
+    taken = np.zeros(n, bool)
+    for _ in range(GREEDY_MAX_ROUNDS):
+        new = remaining & ~np.any(stronger & remaining[nbc], axis=1)
+        taken |= new
+        remaining &= ~new & ~np.any(adj & new[nbc], axis=1)
+        if not remaining.any():
+            break
+    return taken
+
+
+def _greedy_top(hm: np.ndarray, peak: np.ndarray, min_dist_px: float, k: int) -> np.ndarray:
+    """The greedy selection's k strongest points as an (H, W) bool mask, exactly, from the strongest
+    candidates only: whether a point is taken depends on stronger points alone, so greedy over the
+    strongest m candidates takes the same first points as over all of them once it takes k (m doubles
+    until it does)."""
+    ys, xs = np.nonzero(peak)
+    s = hm[ys, xs]
+    m = 2 * k
+    while True:
+        sel = np.argpartition(-s, m - 1)[:m] if m < len(s) else np.arange(len(s))
+        o = np.empty(len(sel), np.int64)
+        o[np.argsort(-s[sel], kind="stable")] = np.arange(len(sel))
+        taken = greedy_select(xs[sel], ys[sel], o, min_dist_px)
+        if m >= len(s) or int(taken.sum()) >= k:
+            out = np.zeros_like(peak)
+            out[ys[sel][taken], xs[sel][taken]] = True
+            return out
+        m *= 2
 
 
 def _quadratic_offsets(hm: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:

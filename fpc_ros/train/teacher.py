@@ -73,53 +73,17 @@ def adapted_response(image: np.ndarray, cfg: TeacherConfig, rng: np.random.Gener
                                             cfg.block_size, cfg.ksize, cfg.harris_k)
 
 
-def greedy_peaks(resp: np.ndarray, k: int, min_dist_px: float, border_px: int,
-                 floor: float) -> tuple[np.ndarray, np.ndarray]:
-    """goodFeaturesToTrack's selection on any response (H, W): 3x3 local maxima above ``floor``,
-    strongest first, each kept only if no kept point lies within ``min_dist_px``; at most k.
-    Returns (xy (K, 2) float32 integer pixels, score (K,) float32)."""
-    h, w = resp.shape
-    peak = (resp >= cv2.dilate(resp, np.ones((3, 3), np.uint8))) & (resp > floor)
-    b = max(border_px, 1)
-    peak[:b], peak[-b:], peak[:, :b], peak[:, -b:] = False, False, False, False
-    ys, xs = np.nonzero(peak)
-    order = np.argsort(-resp[ys, xs], kind="stable")
-    cell = max(min_dist_px, 1.0)
-    gw, gh = int(w // cell) + 1, int(h // cell) + 1
-    grid: dict[tuple[int, int], list[tuple[int, int]]] = {}
-    r2 = min_dist_px * min_dist_px
-    kept: list[int] = []
-    for i in order:
-        x, y = int(xs[i]), int(ys[i])
-        cx, cy = int(x // cell), int(y // cell)
-        ok = True
-        for gx in range(max(cx - 1, 0), min(cx + 2, gw)):
-            for gy in range(max(cy - 1, 0), min(cy + 2, gh)):
-                for px, py in grid.get((gx, gy), ()):
-                    if (px - x) ** 2 + (py - y) ** 2 < r2:
-                        ok = False
-                        break
-                if not ok:
-                    break
-            if not ok:
-                break
-        if ok:
-            grid.setdefault((cx, cy), []).append((x, y))
-            kept.append(i)
-            if len(kept) >= k:
-                break
-    kept_a = np.array(kept, np.int64)
-    xy = np.stack([xs[kept_a], ys[kept_a]], axis=1).astype(np.float32) if kept else np.zeros((0, 2), np.float32)
-    return xy, resp[ys[kept_a], xs[kept_a]].astype(np.float32) if kept else np.zeros((0,), np.float32)
-
-
 def keypoints_from_response(resp: np.ndarray, cfg: TeacherConfig) -> tuple[np.ndarray, np.ndarray]:
     """Stable peaks of an adapted response: (xy (K, 2) float32, score (K,) float32), best first."""
     h, w = resp.shape
     k = max(16, int(round(cfg.density * h * w)))
     floor = cfg.rel_floor * float(np.percentile(resp, 99)) if resp.size else 0.0
     if cfg.selection == "gftt":
-        return greedy_peaks(resp, k, float(cfg.nms_radius_px), cfg.border_px, max(floor, 1e-12))
+        kp = detect_keypoints(resp, KeypointConfig(quantile=0.0, min_score=0.0, nms_radius_px=cfg.nms_radius_px,
+                                                   top_k=k, border_px=cfg.border_px, subpixel=False,
+                                                   selection="greedy"))
+        keep = kp.score > max(floor, 1e-12)
+        return kp.xy[keep], kp.score[keep]
     kp = detect_keypoints(resp, KeypointConfig(quantile=0.0, min_score=0.0, nms_radius_px=cfg.nms_radius_px,
                                                top_k=k, border_px=cfg.border_px, subpixel=True))
     keep = kp.score > max(floor, 1e-12)
