@@ -63,6 +63,8 @@ fpc_vo:
       image_qos: sensor_data       # sensor_data (best effort) | reliable
       qos_depth: 5
       pair_tolerance_ms: 0.0       # 0: left/right stamps must be equal
+      queue: newest                # newest (live: drop what waited) | all (bag: every pair, in order)
+      queue_size: 200              # queue all: pairs that may wait
       pair_buffer: 10
       max_stamp_gap_s: 1.0         # a stamp jump forward beyond this (or any jump back) resets pairing + odometry
       odom_frame_id: odom

@@ -29,3 +29,10 @@ esac
 export PATH="$FPC_VENV/bin:$PATH"
 # Keep DDS traffic on this machine unless the user chose otherwise.
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# Fast DDS: shared memory for whole images + loopback UDP (config/fastdds_localhost.xml), only while
+# DDS stays local and no profile of the user's is set (fpc_ros/ros/transport.py has the same rule).
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}${FASTDDS_DEFAULT_PROFILES_FILE:-}" ] \
+   && [ "${ROS_AUTOMATIC_DISCOVERY_RANGE^^}" = "LOCALHOST" ] \
+   && [[ "${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}" == rmw_fastrtps* ]]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$FPC_ROOT/config/fastdds_localhost.xml"
+fi

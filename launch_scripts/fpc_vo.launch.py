@@ -44,4 +44,12 @@ def generate_launch_description() -> LaunchDescription:
                     ("stereo/right/camera_info", LaunchConfiguration("right_info"))])
     keep_local = SetEnvironmentVariable(
         "ROS_AUTOMATIC_DISCOVERY_RANGE", EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", default_value="LOCALHOST"))
-    return LaunchDescription([keep_local, *args, node])
+    actions = [keep_local]
+    # Fast DDS shared memory for whole images + loopback UDP, unless the user has a profile or DDS leaves the machine
+    profile = os.path.join(os.path.dirname(_default_params()), "fastdds_localhost.xml")
+    if (not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") and not os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE")
+            and os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST").upper() == "LOCALHOST"
+            and os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp").startswith("rmw_fastrtps")
+            and os.path.isfile(profile)):
+        actions.append(SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", profile))
+    return LaunchDescription([*actions, *args, node])

@@ -7,15 +7,22 @@
 # Examples:
 #   launch_scripts/fpc_vo.sh
 #   launch_scripts/fpc_vo.sh config/fpc_vo.yaml -p frontend:=classical -r stereo/left/image_raw:=/cam0/image_raw
-# DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless you set it yourself.
+# DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless you set it yourself;
+# then Fast DDS uses config/fastdds_localhost.xml unless FASTRTPS_DEFAULT_PROFILES_FILE is set.
 set -eo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 if [ "${1:-}" = "-h" ] || [ "${1:-}" = "--help" ]; then
-  sed -n '2,10p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
+  sed -n '2,11p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'
   exit 0
 fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 ROOT="$(cd "$HERE/.." && pwd)"
+# Shared-memory + loopback Fast DDS profile unless the user has one (see env.sh).
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}${FASTDDS_DEFAULT_PROFILES_FILE:-}" ] \
+   && [ "${ROS_AUTOMATIC_DISCOVERY_RANGE^^}" = "LOCALHOST" ] \
+   && [[ "${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}" == rmw_fastrtps* ]]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$ROOT/config/fastdds_localhost.xml"
+fi
 PARAMS="$ROOT/config/fpc_vo.yaml"
 if [ $# -gt 0 ] && [[ "$1" != -* ]]; then
   PARAMS="$1"

@@ -39,6 +39,8 @@ from fpc_ros.ros import convert as cv
 from fpc_ros.ros import diagnostics as dg
 from fpc_ros.ros import params as pm
 from fpc_ros.ros import tf as tfm
+from fpc_ros.ros import transport
+from fpc_ros.ros.fifo import FifoSlot
 from fpc_ros.ros.pairing import LatestSlot, StereoPairer
 from fpc_ros.ros.stats import RateMeter, WindowStats
 
@@ -105,7 +107,7 @@ class FpcVoNode(Node):
         self._pairer = StereoPairer(int(round(s["node.pair_tolerance_ms"] * 1e6)), int(s["node.pair_buffer"]),
                                     int(round(s["node.max_stamp_gap_s"] * 1e9)))
         self._epoch = 0                         # pairer epoch the pipeline's state belongs to
-        self._slot = LatestSlot()
+        self._slot = LatestSlot() if s["node.queue"] == "newest" else FifoSlot(int(s["node.queue_size"]))
         self._make_io()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._stop = threading.Event()
@@ -573,6 +575,7 @@ def main(argv=None) -> int:
     argv = list(sys.argv if argv is None else [sys.argv[0]] + list(argv))
     try:
         _parser().parse_args(remove_ros_args(argv)[1:])
+        transport.default_env()  # before the first participant: Fast DDS reads its profile once
         ctx = rclpy.Context()
         rclpy.init(args=argv, context=ctx)
     except _impl.RCLError as e:  # a bad remap rule, a params file that cannot be read...

@@ -36,6 +36,12 @@ NODE_PARAMS: dict[str, tuple[Any, str, tuple | None, bool]] = {
     "node.qos_depth": (5, "history depth of the input subscriptions (messages)", (1, 100), True),
     "node.pair_tolerance_ms": (
         0.0, "largest left/right stamp difference that still pairs, ms (0: exact stamps)", (0.0, 1000.0), False),
+    "node.queue": (
+        "newest", "hand-off from the callbacks to the processing thread: 'newest' processes the newest pair and "
+        "drops pairs that waited (live cameras: no backlog); 'all' processes every pair in stamp order "
+        "(bag replay: nothing skipped, output lags when input is faster)", None, True),
+    "node.queue_size": (200, "node.queue 'all': pairs that may wait; beyond it the oldest is dropped (counted)",
+                        (1, 100000), True),
     "node.pair_buffer": (10, "unpaired messages kept per side while waiting for a partner", (1, 1000), True),
     "node.max_stamp_gap_s": (
         1.0, "a stamp this much newer than the previous one on its side resets pairing and odometry like a "
@@ -314,6 +320,8 @@ def check_node_value(name: str, value: Any) -> None:
     """Checks beyond the descriptor range; InputError with the reason."""
     if name == "node.image_qos" and value not in ("sensor_data", "reliable"):
         raise InputError(f"parameter 'node.image_qos': '{value}' is not 'sensor_data' or 'reliable'")
+    if name == "node.queue" and value not in ("newest", "all"):
+        raise InputError(f"parameter 'node.queue': '{value}' is not 'newest' or 'all'")
     if name == "node.base_T_camera":
         check_base_T_camera(value)
     for key in ("node.odom_frame_id", "node.base_frame_id"):

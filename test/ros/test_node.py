@@ -299,6 +299,41 @@ def test_flood_keeps_the_newest_pair_and_drops_the_rest(seq):
             h.close()
 
 
+def test_queue_all_processes_every_pair_in_order(seq):
+    """node.queue: all (a bag user): a flood into a blocked pipeline is processed whole, oldest first;
+    past node.queue_size the oldest waiting pairs are dropped and counted."""
+    gate = threading.Event()
+    made = []
+
+    def factory(calib, config, frontend):
+        made.append(GatedPipeline(StereoOdometry(calib, config, frontend), gate))
+        return made[-1]
+
+    n, size = 30, 25
+    stamps = [int(seq.stamps_ns[0]) + k * 50_000_000 for k in range(n)]
+    with ros_context(56) as ctx:
+        h = Harness(ctx, overrides={"node.queue": "all", "node.queue_size": size}, subscribe=("odom",),
+                    pipeline_factory=factory)
+        try:
+            h.publish_infos(seq.calib, stamps[0])
+            h.spin_until(lambda: h.node._infos["right"] is not None, 5)
+            for k, s in enumerate(stamps):
+                h.publish_pair(s, *seq.frames[k])
+                h.ex.spin_once(timeout_sec=0)
+            assert h.spin_until(lambda: h.node._pairer.counters.paired >= n, 10), h.node._pairer.counters
+            gate.set()
+            assert h.spin_until(lambda: len(h.got["odom"]) >= n - h.node.counters["dropped"], 20)
+            got = [cv.stamp_to_ns(m.header.stamp) for m in h.got["odom"]]
+            dropped = h.node.counters["dropped"]
+            # one pair is in the blocked step, `size` wait behind it, the oldest of the rest were dropped
+            assert dropped == n - 1 - size, dropped
+            assert got == sorted(got) and got[1:] == stamps[-size:]
+            assert made[0].stamps == got and h.node.counters["processed"] == len(got) == size + 1
+        finally:
+            gate.set()
+            h.close()
+
+
 def test_parameters_are_declared_with_descriptions_and_ranges():
     with ros_context(47) as ctx:
         node = FpcVoNode(context=ctx, parameter_overrides=[Parameter("frontend", value="classical")])
@@ -341,6 +376,7 @@ def cv_params():
     ("keypoints.top_k", 2.5, r"parameter 'keypoints.top_k': wrong type .* expected int"),
     ("stereo.max_disparity_px", 101.0, r"stereo.max_disparity_px: must be > min_disparity_px \+ 2"),
     ("node.image_qos", "fast", r"node.image_qos': 'fast' is not 'sensor_data' or 'reliable'"),
+    ("node.queue", "oldest", r"node.queue': 'oldest' is not 'newest' or 'all'"),
     ("node.base_T_camera", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], r"quaternion .* has zero norm"),
     ("frontend", "surf", r"frontend: must be one of"),
 ])
