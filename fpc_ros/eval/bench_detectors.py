@@ -28,10 +28,11 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from fpc_ros.core.config import KEYPOINT_SELECTIONS
 from fpc_ros.errors import FpcError, InputError
 from fpc_ros.eval import detector_report as report
-from fpc_ros.eval.detectors import (ALL_METHODS, DESCRIPTOR_METHODS, FPC_SCALED_PREFIX, HEATMAP_METHODS, TOP_K,
-                                    TeacherParams, available_methods, fpc_input_scale, make_method)
+from fpc_ros.eval.detectors import (ALL_METHODS, BENCH_KEYPOINTS, DESCRIPTOR_METHODS, FPC_SCALED_PREFIX,
+                                    HEATMAP_METHODS, TOP_K, TeacherParams, available_methods, fpc_input_scale, make_method)
 from fpc_ros.eval.hpatches import HomographyPair, read_benchmark
 from fpc_ros.eval.matching import MatchConfig, estimate_descriptors, estimate_proximity
 from fpc_ros.eval.repeatability import DEFAULT_EPS, corner_error, repeatability
@@ -148,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"homographies of the teacher's adaptation (default {TeacherParams.n_homographies}; "
                          "use the model card's figure)")
     ap.add_argument("--top-k", type=int, default=TOP_K, help=f"keypoints per image (default {TOP_K})")
+    ap.add_argument("--selection", choices=KEYPOINT_SELECTIONS, default=BENCH_KEYPOINTS.selection,
+                    help="peak selection of the heatmap methods: greedy (goodFeaturesToTrack's minimum distance, "
+                         "as the harris / shi_tomasi rows; default) or nms (max filter)")
     ap.add_argument("--eps", default=",".join(f"{e:g}" for e in DEFAULT_EPS), help="table thresholds in px (default 1,3,8)")
     ap.add_argument("--threads", type=int, default=1, help="OpenCV and onnxruntime threads (default 1)")
     ap.add_argument("--out", required=True, help="output folder (JSON, Markdown, PNG)")
@@ -204,7 +208,8 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
                                     f"seed {args.seed})", pairs))
 
     teacher = TeacherParams(kind=args.teacher_kind, n_homographies=args.teacher_homographies)
-    methods = {m: make_method(m, args.model, args.threads, args.top_k, teacher) for m in methods_list}
+    methods = {m: make_method(m, args.model, args.threads, args.top_k, teacher, args.selection)
+               for m in methods_list}
     match_cfg = MatchConfig()
     t0 = time.time()
     result = {
@@ -214,7 +219,7 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
         "load_average_start": [round(v, 2) for v in os.getloadavg()],
         "machine": {"cpu": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
                     "threads": args.threads, "opencv": cv2.__version__},
-        "protocol": {"top_k": args.top_k, "eps_px": list(eps), "size": list(size),
+        "protocol": {"top_k": args.top_k, "selection": args.selection, "eps_px": list(eps), "size": list(size),
                      "teacher": dataclasses.asdict(teacher),
                      "match": dataclasses.asdict(match_cfg)},
         "model": model_info(methods["fpc_net"]) if "fpc_net" in methods else None,

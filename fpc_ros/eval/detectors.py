@@ -22,16 +22,18 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from fpc_ros.core.config import KeypointConfig
+from fpc_ros.core.config import KEYPOINT_SELECTIONS, KeypointConfig
 from fpc_ros.core.heatmap import ClassicalHeatmap, OnnxHeatmapModel, check_gray
 from fpc_ros.core.homography import HomographyConfig, adapted_response, random_homography
 from fpc_ros.core.keypoints import detect_keypoints
 from fpc_ros.errors import InputError
 
 TOP_K = 300
-#: keypoint extraction for every heatmap method (the training validation uses the same)
+#: keypoint extraction for every heatmap method: goodFeaturesToTrack's greedy minimum-distance selection,
+#: the one the harris / shi_tomasi rows get from OpenCV, so every corner response is ranked the same way
+#: (fpc_bench_detectors --selection nms gives the max-filter NMS the training validation uses)
 BENCH_KEYPOINTS = KeypointConfig(quantile=0.0, min_score=0.0, nms_radius_px=4, top_k=TOP_K, border_px=8,
-                                 subpixel=True)
+                                 subpixel=True, selection="greedy")
 HEATMAP_METHODS = ("fpc_net", "classical", "teacher")
 POINT_METHODS = ("harris", "shi_tomasi", "fast")
 DESCRIPTOR_METHODS = ("sift", "orb", "brisk")
@@ -205,11 +207,15 @@ def available_methods() -> tuple[str, ...]:
 
 
 def make_method(name: str, model_path: str | None = None, threads: int = 1, top_k: int = TOP_K,
-                teacher: TeacherParams = TeacherParams()):
-    """A benchmark method by name (see ALL_METHODS); fpc_net loads ``model_path`` or the shipped model."""
+                teacher: TeacherParams = TeacherParams(), selection: str = BENCH_KEYPOINTS.selection):
+    """A benchmark method by name (see ALL_METHODS); fpc_net loads ``model_path`` or the shipped model.
+    ``selection`` is the heatmap methods' peak selection (KEYPOINT_SELECTIONS)."""
+    if selection not in KEYPOINT_SELECTIONS:
+        raise InputError(f"selection: '{selection}' is not one of {', '.join(KEYPOINT_SELECTIONS)}")
     cfg = KeypointConfig(quantile=BENCH_KEYPOINTS.quantile, min_score=BENCH_KEYPOINTS.min_score,
                          nms_radius_px=BENCH_KEYPOINTS.nms_radius_px, top_k=top_k,
-                         border_px=BENCH_KEYPOINTS.border_px, subpixel=BENCH_KEYPOINTS.subpixel)
+                         border_px=BENCH_KEYPOINTS.border_px, subpixel=BENCH_KEYPOINTS.subpixel,
+                         selection=selection)
     scale = fpc_input_scale(name)
     if scale is not None:
         return HeatmapMethod(name, OnnxHeatmapModel(model_path, threads=threads, input_scale=scale), cfg)
