@@ -147,9 +147,11 @@ def test_records_a_replayed_bag_and_refuses_existing_output(tmp_path, ros_ctx):
         record.Recorder(rec_node, tmp_path / "copy")
     with pytest.raises(InputError, match=r"--frame must be 'camera' or 'base'"):
         record.RecordOptions(frame="world")
-    r2 = record.Recorder(rec_node, tmp_path / "gone")
-    r2.abort()
-    assert not (tmp_path / "gone").exists() and not list(tmp_path.glob(".gone*"))
+    r2 = record.Recorder(rec_node, tmp_path / "kept")
+    r2.abort()  # an error elsewhere: the bag is closed, nothing recorded is deleted
+    assert (tmp_path / "kept" / "metadata.yaml").is_file() and not list(tmp_path.glob(".kept*"))
+    with Reader(tmp_path / "kept") as r:
+        assert r.message_count == 0
     pub_node.destroy_node()
     rec_node.destroy_node()
 
@@ -162,7 +164,7 @@ def test_cli_stops_cleanly_on_sigint(tmp_path):
                          text=True)
     try:
         end = time.monotonic() + 20
-        while time.monotonic() < end and not list(tmp_path.glob(".sig.tmp-*")):
+        while time.monotonic() < end and not (out / "sig.mcap").is_file():
             time.sleep(0.05)
         time.sleep(0.5)
         p.send_signal(signal.SIGINT)
@@ -172,6 +174,6 @@ def test_cli_stops_cleanly_on_sigint(tmp_path):
             p.kill()
             p.wait()
     assert p.returncode == 0, se
-    assert (out / "metadata.yaml").is_file() and not list(tmp_path.glob(".sig.tmp-*"))
+    assert (out / "metadata.yaml").is_file() and not list(tmp_path.glob(".sig*"))
     assert "0 messages" in so and "no poses on /odom" in se
     assert record.main([str(out)]) == 2  # exists: one-line error, exit 2
