@@ -19,13 +19,15 @@ from pathlib import Path
 
 import numpy as np
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2 import Reader, StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
 from fpc_ros.core.geometry import R_from_quat, Trajectory, make_T, quat_from_R
 from fpc_ros.datasets.base import StereoSequence, log
+from fpc_ros.datasets.mcap_safe import SafeWriter as Writer
+from fpc_ros.datasets.mcap_safe import check_bag
 from fpc_ros.errors import CalibrationError, DatasetError
 
 TOPIC_LEFT = "/stereo/left/image_raw"
@@ -103,7 +105,8 @@ def write_bag(seq: StereoSequence, out: str | Path, storage: str = "mcap", start
     gt_at = {} if gt is None else {int(s): T for s, T in zip(gt.stamps_ns, gt.T_world_cam)}
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise DatasetError(f"{out}: output path exists (expected a new path; pass overwrite=True or --overwrite)")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    from fpc_ros.core.fileio import check_output_dir
+    check_output_dir(out.parent, str(out))
     tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
     try:
         # the bag folder keeps its final name inside tmp so its storage file is named after it
@@ -126,6 +129,9 @@ def write_bag(seq: StereoSequence, out: str | Path, storage: str = "mcap", start
             shutil.rmtree(out) if out.is_dir() and not out.is_symlink() else out.unlink()
         os.rename(tmp / out.name, out)
         tmp.rmdir()
+    except OSError as e:  # full or read-only disk mid-write: nothing half-written is left behind
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise DatasetError(f"{out}: cannot write the bag: {e.strerror or e} (nothing was left at {out})") from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -161,16 +167,73 @@ def _open(bag: Path) -> Reader:
         raise DatasetError(f"{bag}: bag not found")
     if not bag.is_dir():
         raise DatasetError(f"{bag}: not a rosbag2 bag (expected a folder holding metadata.yaml)")
+    if not (bag / "metadata.yaml").is_file() and any(bag.glob("*.mcap")):
+        raise DatasetError(f"{bag}: missing metadata.yaml; a recording cut off by a kill or power loss: "
+                           f"fpc_record --recover {bag}")
     try:
         reader = Reader(bag)
         reader.open()
     except Exception as e:  # rosbags raises several unrelated types on a corrupt bag
-        raise DatasetError(f"{bag}: cannot open as a rosbag2 bag ({type(e).__name__}: {e})") from None
+        raise DatasetError(f"{bag}: cannot open as a rosbag2 bag ({_problem(bag) or f'{type(e).__name__}: {e}'})") from None
     return reader
 
 
+def _problem(bag: Path) -> str:
+    try:
+        return check_bag(bag)
+    except Exception as e:  # noqa: BLE001 - the scan met a broken file itself
+        return f"{type(e).__name__}: {e}"
+
+
+def _messages(reader: Reader, bag: Path, conns):
+    """reader.messages(conns); a torn or corrupt chunk becomes a DatasetError naming it."""
+    it = reader.messages(connections=conns)
+    n = 0
+    while True:
+        try:
+            item = next(it)
+        except StopIteration:
+            return
+        except Exception as e:  # noqa: BLE001 - CRC mismatch, zstd, struct errors on broken bytes
+            raise DatasetError(f"{bag}: corrupt bag data after {n} messages: "
+                               f"{_problem(bag) or f'{type(e).__name__}: {e}'}") from None
+        n += 1
+        yield item
+
+
 def _deserialize(raw, conn):
-    return TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+    try:
+        return TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+    except Exception as e:  # noqa: BLE001 - a message whose bytes do not decode as its type
+        raise DatasetError(f"bag topic {conn.topic}: a message does not decode as {conn.msgtype} "
+                           f"({type(e).__name__}: {e})") from None
+
+
+def stamp_notes(stamps_ns, where: str, jump_factor: float = 5.0) -> tuple[list[str], str]:
+    """Reports on header stamps in arrival order: (notes on duplicates and forward jumps beyond
+    ``jump_factor`` x the median interval, the first backwards step as text or '')."""
+    s = np.asarray(stamps_ns, dtype=np.int64)
+    notes, back = [], ""
+    if s.size < 2:
+        return notes, back
+    d = np.diff(s)
+    b = np.flatnonzero(d < 0)
+    if b.size:
+        k = int(b[0]) + 1
+        back = (f"{where}: header stamps go back {b.size} time(s) (first at message {k}: {int(s[k])} ns after "
+                f"{int(s[k - 1])} ns)")
+    u, c = np.unique(s, return_counts=True)
+    if (c > 1).any():
+        notes.append(f"{where}: {int((c - 1).sum())} messages repeat a stamp (first {int(u[c > 1][0])} ns); "
+                     "one image per stamp is used")
+    g = np.diff(u)
+    med = float(np.median(g)) if g.size else 0.0
+    j = np.flatnonzero(g > jump_factor * med) if med > 0 else np.array([], int)
+    if j.size:
+        k = int(j[0])
+        notes.append(f"{where}: {j.size} time jump(s) over {jump_factor:g}x the median frame interval "
+                     f"{med / 1e6:.1f} ms (first {int(u[k])} -> {int(u[k + 1])} ns, {g[k] / 1e9:.3f} s)")
+    return notes, back
 
 
 def _conns(reader: Reader, bag: Path, topic: str, required: bool = True):
@@ -194,7 +257,7 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
         cli, cri = _conns(reader, bag, TOPIC_LEFT_INFO), _conns(reader, bag, TOPIC_RIGHT_INFO)
         cgt = _conns(reader, bag, TOPIC_GT, required=False)
         info, left_s, right_s, gt = {}, [], [], {}
-        for conn, _t, raw in reader.messages(connections=cl + cr + cli + cri + cgt):
+        for conn, _t, raw in _messages(reader, bag, cl + cr + cli + cri + cgt):
             if conn.topic in (TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO):
                 if conn.topic not in info:
                     info[conn.topic] = _deserialize(raw, conn)
@@ -220,6 +283,12 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
         raise DatasetError(f"{bag}: {TOPIC_LEFT_INFO} and {TOPIC_RIGHT_INFO} do not form a stereo pair: {e}") from None
 
     skipped = []
+    for topic, st in ((TOPIC_LEFT, left_s), (TOPIC_RIGHT, right_s)):
+        notes, back = stamp_notes(st, f"{bag}: {topic}")
+        if back:
+            raise DatasetError(f"{back}; the frames cannot be put in one time order (a looped or restarted "
+                               "recording?): cut the bag into its parts")
+        skipped += notes
     ls, rs = set(left_s), set(right_s)
     for topic, only in ((TOPIC_LEFT, ls - rs), (TOPIC_RIGHT, rs - ls)):
         if only:
@@ -243,8 +312,7 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
         nxt = start
         r = _open(bag)
         try:
-            for conn, _t, raw in r.messages(connections=[c for c in r.connections
-                                                         if c.topic in (TOPIC_LEFT, TOPIC_RIGHT)]):
+            for conn, _t, raw in _messages(r, bag, [c for c in r.connections if c.topic in (TOPIC_LEFT, TOPIC_RIGHT)]):
                 msg = _deserialize(raw, conn)
                 k = want.get(_stamp_ns(msg.header))
                 if k is None:

@@ -1,17 +1,19 @@
 """fpc_record: record topics into a rosbag2 bag (raw subscriptions into a rosbags Writer) and write
 the odometry (nav_msgs/Odometry or geometry_msgs/PoseStamped) as TUM and KITTI trajectory files.
 
-The bag is written under a temporary name beside OUT and renamed when the recording ends
-(SIGINT, SIGTERM, --duration or --idle-stop), so OUT is either complete or absent.
+The bag is written incrementally under its final name, MCAP chunk by chunk (each with its CRC,
+synced, at least once a second): a SIGKILL or power loss leaves every complete chunk on disk and
+``fpc_record --recover OUT`` closes the bag there (like ``ros2 bag reindex``). A full disk stops the
+recording with a one-line error and the bag is closed at its last complete chunk. Messages the
+middleware reports lost are counted and reported.
 """
 from __future__ import annotations
 
 import argparse
-import os
+import errno
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -20,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.geometry import Trajectory, make_T, R_from_quat, se3_inverse
-from fpc_ros.errors import DatasetError, FpcError, InputError
+from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg
 from fpc_ros.eval.metrics import write_kitti_poses, write_tum
 
 EXAMPLE = """example:
@@ -66,12 +68,14 @@ class RecordSummary:
     skipped_poses: int = 0
     wall_s: float = 0.0
     files: list[str] = field(default_factory=list)
+    lost: dict[str, int] = field(default_factory=dict)   # topic -> messages the middleware reported lost
 
     def table(self) -> str:
-        lines = [f"{'topic':40s} {'type':32s} {'messages':>8s}"]
+        lines = [f"{'topic':40s} {'type':32s} {'messages':>8s} {'lost':>6s}"]
         for t in sorted(self.counts):
-            lines.append(f"{t:40s} {self.types.get(t, ''):32s} {self.counts[t]:8d}")
+            lines.append(f"{t:40s} {self.types.get(t, ''):32s} {self.counts[t]:8d} {self.lost.get(t, 0):6d}")
         lines.append(f"{sum(self.counts.values())} messages in {self.wall_s:.2f} s -> {self.out}; "
+                     f"{sum(self.lost.values())} lost in the middleware; "
                      f"{self.poses} trajectory poses ({self.skipped_poses} skipped: stamp not after the previous)")
         lines += [f"wrote {f}" for f in self.files]
         return "\n".join(lines)
@@ -88,17 +92,25 @@ class Recorder:
     """Raw subscriptions on ``node`` written to a bag; call ``discover()`` now and then, ``close()`` at the end."""
 
     def __init__(self, node, out, opts: RecordOptions = RecordOptions()):
-        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.rosbag2 import StoragePlugin
         from rosbags.typesys import Stores, get_typestore
+
+        from fpc_ros.core.fileio import check_output_dir
+        from fpc_ros.datasets.mcap_safe import SafeWriter
         self.node, self.opts, self.out = node, opts, Path(out)
         if (self.out.exists() or self.out.is_symlink()) and not opts.overwrite:
             raise DatasetError(f"{self.out}: output exists (give a new path or --overwrite)")
-        self.out.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.tmp-", dir=self.out.parent))
+        check_output_dir(self.out.parent, f"{self.out}")
+        if self.out.exists() or self.out.is_symlink():  # --overwrite: the old bag goes before recording starts
+            shutil.rmtree(self.out) if self.out.is_dir() and not self.out.is_symlink() else self.out.unlink()
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
         plugin = StoragePlugin.MCAP if opts.storage == "mcap" else StoragePlugin.SQLITE3
-        self.writer = Writer(self._tmp / self.out.name, version=8, storage_plugin=plugin)
-        self.writer.open()
+        self.writer = SafeWriter(self.out, version=8, storage_plugin=plugin)
+        try:
+            self.writer.open()
+        except OSError as e:
+            raise DatasetError(f"{self.out}: cannot create the bag: {e.strerror or e}") from None
+        self.failure: OSError | None = None
         self.lock = threading.Lock()
         self.conns, self.subs = {}, {}
         self.summary = RecordSummary(out=str(self.out))
@@ -140,16 +152,37 @@ class Recorder:
             self.summary.types[topic] = msgtype
             self.summary.counts[topic] = 0
             is_traj = topic == self.opts.trajectory_topic and msgtype in TRAJECTORY_TYPES
+            from rclpy.event_handler import SubscriptionEventCallbacks
+            ev = SubscriptionEventCallbacks(message_lost=lambda st, t=topic: self._on_lost(t, st))
             self.subs[topic] = self.node.create_subscription(
-                cls, topic, lambda raw, t=topic, c=cls, tr=is_traj: self._on_msg(t, c, tr, raw), self._qos(), raw=True)
+                cls, topic, lambda raw, t=topic, c=cls, tr=is_traj: self._on_msg(t, c, tr, raw), self._qos(), raw=True,
+                event_callbacks=ev)
             new.append(topic)
         return new
 
+    def _on_lost(self, topic: str, status) -> None:
+        self.summary.lost[topic] = int(status.total_count)
+
+    def tick(self) -> None:
+        """Put a pending chunk older than a second on disk (the main loop calls this)."""
+        with self.lock:
+            st = getattr(self.writer, "storage", None)
+            if self._closed or self.failure is not None or not hasattr(st, "tick"):
+                return
+            try:
+                st.tick()
+            except OSError as e:
+                self.failure = e
+
     def _on_msg(self, topic, cls, is_traj, raw: bytes) -> None:
         with self.lock:
-            if self._closed:
+            if self._closed or self.failure is not None:
                 return
-            self.writer.write(self.conns[topic], time.time_ns(), raw)
+            try:
+                self.writer.write(self.conns[topic], time.time_ns(), raw)
+            except OSError as e:  # full disk, I/O error: stop; close() keeps what is on disk
+                self.failure = e
+                return
             self.summary.counts[topic] += 1
             self.last_msg_time = time.monotonic()
         if is_traj:
@@ -169,22 +202,38 @@ class Recorder:
             T = se3_inverse(self.T_base_cam) @ T @ self.T_base_cam
         return Trajectory(np.array([p[0] for p in self.poses], dtype=np.int64), T)
 
+    def _finish_bag(self) -> None:
+        """Close the bag; after a failed write, at its last complete chunk (DatasetError says what is kept)."""
+        from fpc_ros.datasets.mcap_safe import repair_bag
+        problem = self.failure
+        try:
+            self.writer.close()
+        except OSError as e:
+            problem = problem or e
+        if problem is None:
+            return
+        why = "disk full" if problem.errno == errno.ENOSPC else "write failed"
+        try:
+            kept = repair_bag(self.out) if self.opts.storage == "mcap" else None
+        except FpcError as e:
+            raise DatasetError(f"{self.out}: {why} ({problem.strerror or problem}); the complete chunks stay in "
+                               f"{self.out}, but it could not be closed: {e}") from None
+        what = f"{kept.messages} messages in {kept.chunks} complete chunks" if kept else "what was committed"
+        raise DatasetError(f"{self.out}: {why} ({problem.strerror or problem}) after "
+                           f"{sum(self.summary.counts.values())} messages; recording stopped, the bag keeps "
+                           f"{what} and opens")
+
     def close(self, tum=None, kitti=None) -> RecordSummary:
-        """Finish the bag (rename into place) and write the trajectory files. Idempotent."""
+        """Finish the bag and write the trajectory files. Idempotent. After a failed write the bag is
+        closed at its last complete chunk and DatasetError says so."""
         with self.lock:
             if self._closed:
                 return self.summary
             self._closed = True
         for s in self.subs.values():
             self.node.destroy_subscription(s)
-        try:
-            self.writer.close()
-            if self.out.exists() or self.out.is_symlink():
-                shutil.rmtree(self.out) if self.out.is_dir() and not self.out.is_symlink() else self.out.unlink()
-            os.rename(self._tmp / self.out.name, self.out)
-        finally:
-            shutil.rmtree(self._tmp, ignore_errors=True)
         self.summary.wall_s = time.monotonic() - self.t_start
+        self._finish_bag()
         self.summary.poses = len(self.poses)
         self.summary.files.append(str(self.out))
         traj = self.trajectory()
@@ -199,30 +248,34 @@ class Recorder:
         return self.summary
 
     def abort(self) -> None:
-        """Drop everything (nothing is left at OUT or in the temporary folder)."""
+        """Stop on an error elsewhere: close the bag as far as it goes; what was recorded stays."""
         with self.lock:
+            if self._closed:
+                return
             self._closed = True
         try:
-            self.writer.close()
-        except Exception:  # noqa: BLE001 - best effort on the way out
-            pass
-        shutil.rmtree(self._tmp, ignore_errors=True)
+            self._finish_bag()
+        except Exception as e:  # noqa: BLE001 - best effort on the way out; the chunks stay on disk
+            print(f"warning: {e}", file=sys.stderr)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fpc_record", description=__doc__.splitlines()[0], epilog=EXAMPLE,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("out", help="bag folder to create")
+    p.add_argument("out", help="bag folder to create (with --recover: the cut-off bag to close)")
+    p.add_argument("--recover", action="store_true",
+                   help="close a bag cut off by a kill or power loss at its last complete chunk and write its "
+                        "metadata.yaml (like ros2 bag reindex), then exit")
     p.add_argument("--topics", nargs="+", default=(), help="topics to record (default: all that appear)")
-    p.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    p.add_argument("--idle-stop", type=float, default=None, metavar="S",
+    p.add_argument("--duration", type=number_arg(float, 0, lo_open=True), default=None, help="stop after S seconds")
+    p.add_argument("--idle-stop", type=number_arg(float, 0, lo_open=True), default=None, metavar="S",
                    help="stop when no message came for S seconds (after the first one)")
     p.add_argument("--tum", type=Path, default=None, help="write the trajectory topic as a TUM file")
     p.add_argument("--kitti", type=Path, default=None, help="write the trajectory topic as a KITTI poses file")
     p.add_argument("--trajectory-topic", default="/odom", help="Odometry or PoseStamped topic (default /odom)")
     p.add_argument("--frame", choices=("camera", "base"), default="camera",
                    help="trajectory of the camera (T_world_cam, undoing --base-T-camera; default) or of the base")
-    p.add_argument("--base-T-camera", type=float, nargs=7, default=DEFAULT_BASE_T_CAMERA, metavar="V",
+    p.add_argument("--base-T-camera", type=number_arg(float), nargs=7, default=DEFAULT_BASE_T_CAMERA, metavar="V",
                    help="camera pose in the base frame, x y z qx qy qz qw (default: fpc_vo's default)")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
     p.add_argument("--qos", choices=("reliable", "best_effort"), default="reliable")
@@ -233,6 +286,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     rec = None
+    if args.recover:
+        from fpc_ros.datasets.mcap_safe import repair_bag
+        try:
+            print(repair_bag(Path(args.out)).line())
+            return 0
+        except FpcError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     try:
         opts = RecordOptions(topics=tuple(args.topics), trajectory_topic=args.trajectory_topic, frame=args.frame,
                              base_T_camera=tuple(args.base_T_camera), storage=args.storage, qos=args.qos,
@@ -262,6 +323,9 @@ def main(argv=None) -> int:
                         print(f"recording {t} ({rec.summary.types[t]})", file=sys.stderr)
                     next_discover = now + 0.25
                 ex.spin_once(timeout_sec=0.05)
+                rec.tick()
+                if rec.failure is not None:
+                    break
                 if args.duration is not None and now - rec.t_start >= args.duration:
                     break
                 if args.idle_stop is not None and rec.last_msg_time is not None \
@@ -272,6 +336,10 @@ def main(argv=None) -> int:
             summary = rec.close(args.tum, args.kitti)
             ex.shutdown()
             print(summary.table())
+            if sum(summary.lost.values()):
+                print(f"warning: {sum(summary.lost.values())} messages were lost in the middleware before the "
+                      f"recorder got them ({', '.join(f'{t} {n}' for t, n in summary.lost.items() if n)}); "
+                      "record fewer topics or replay slower", file=sys.stderr)
             return 0
         finally:
             for n, h in prev.items():

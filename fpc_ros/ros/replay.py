@@ -124,13 +124,24 @@ def open_bag(path):
             raise DatasetError(f"{path}: a rosbag2 bag is a folder with metadata.yaml; give that folder "
                                f"(a lone .mcap/.db3 without metadata.yaml cannot be played)")
     if not (path / "metadata.yaml").is_file():
-        raise DatasetError(f"{path}: missing metadata.yaml (not a rosbag2 bag folder, or the recording was cut off)")
+        hint = (f"; a recording cut off by a kill or power loss: fpc_record --recover {path}"
+                if any(path.glob("*.mcap")) else " (not a rosbag2 bag folder)")
+        raise DatasetError(f"{path}: missing metadata.yaml{hint}")
     try:
         reader = Reader(path)
         reader.open()
     except Exception as e:  # noqa: BLE001 - ReaderError, OSError, struct/zstd errors on a broken file
-        raise DatasetError(f"{path}: cannot open bag: {type(e).__name__}: {e}") from None
+        raise DatasetError(f"{path}: cannot open bag: {bag_problem(path) or f'{type(e).__name__}: {e}'}") from None
     return reader
+
+
+def bag_problem(path) -> str:
+    """The first torn or corrupt chunk of a bag's MCAP file, named ('' when none is found)."""
+    from fpc_ros.datasets.mcap_safe import check_bag
+    try:
+        return check_bag(path)
+    except Exception as e:  # noqa: BLE001 - the scan itself met a broken file
+        return f"{type(e).__name__}: {e}"
 
 
 def message_class(msgtype: str, topic: str, bag):
@@ -280,7 +291,7 @@ class Player:
                 return
             except Exception as e:  # noqa: BLE001 - the storage readers raise anything on broken bytes
                 raise DatasetError(f"{self.bag}: corrupt or unreadable bag data after {n} messages: "
-                                   f"{type(e).__name__}: {e}") from None
+                                   f"{bag_problem(self.bag) or f'{type(e).__name__}: {e}'}") from None
             n += 1
             yield item
 
