@@ -55,6 +55,63 @@ def _gates(index, disp, score, xy, K_rect, baseline_m, cfg: StereoConfig) -> Ste
     return StereoMatches(index[ok].astype(np.int64), disp[ok], pts[ok], score[ok])
 
 
+def refine_disparity(left: np.ndarray, right: np.ndarray, xy: np.ndarray, disparity_px: np.ndarray,
+                     cfg: StereoConfig = StereoConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel disparity by Gauss-Newton on the right patch position (1-D Lucas-Kanade on the row).
+
+    left, right (H, W) uint8 rectified; xy (N, 2) left pixels (the patch is centred on the nearest
+    pixel, so the result is that pixel's disparity); disparity_px (N,) initial disparities.
+    The right patch is sampled with linear interpolation along the row at x - d and matched to the
+    left patch after a gain and offset correction (the ZNCC model), so no parabola through scores
+    (and its pull towards integer disparities) is involved. Returns (disparity (N,) float64, ok (N,) bool):
+    not ok when the patch leaves an image, is flat, or moves more than lk_max_shift_px.
+    """
+    h, w = left.shape
+    r = cfg.patch_radius_px
+    d0 = np.asarray(disparity_px, np.float64)
+    n = len(d0)
+    if n == 0:
+        return d0.copy(), np.zeros(0, bool)
+    xi = np.rint(xy[:, 0]).astype(np.int64)
+    yi = np.rint(xy[:, 1]).astype(np.int64)
+    ok = (xi >= r) & (xi < w - r) & (yi >= r) & (yi < h - r) & np.isfinite(d0)
+    xi, yi = np.clip(xi, r, w - r - 1), np.clip(yi, r, h - r - 1)
+    L = _patches(left, xi, yi, r).reshape(n, -1).astype(np.float64)
+    L -= L.mean(axis=1, keepdims=True)
+    ln = np.sqrt((L * L).sum(axis=1))
+    ok &= ln > 1.0
+    zl = L / np.maximum(ln, 1e-6)[:, None]
+    rf = right.astype(np.float64)
+    o = np.arange(-r, r + 1)
+    rows = (yi[:, None] + o)[:, :, None]  # (N, P, 1)
+    d = np.where(np.isfinite(d0), d0, 0.0)
+    for _ in range(cfg.lk_iterations):
+        xs = (xi - d)[:, None, None] + o[None, None, :]  # (N, 1, P) right columns of the patch
+        x0 = np.floor(xs).astype(np.int64)
+        ok &= (x0.min(axis=(1, 2)) >= 0) & (x0.max(axis=(1, 2)) <= w - 2)
+        x0 = np.clip(x0, 0, w - 2)
+        a = xs - x0
+        i0, i1 = rf[rows, x0], rf[rows, x0 + 1]
+        # linear interpolation along the row (rows are integer) and its exact derivative: OpenCV's
+        # remap quantises positions to 1/32 px, and a central-difference gradient leaves a
+        # measured +-0.02 px bias by fraction; this leaves < 0.01 px (test_disparity_bias.py)
+        R = ((1 - a) * i0 + a * i1).reshape(n, -1)
+        G = (i1 - i0).reshape(n, -1)
+        Rc = R - R.mean(axis=1, keepdims=True)
+        rn = np.sqrt((Rc * Rc).sum(axis=1))
+        ok &= rn > 1.0
+        e = Rc - rn[:, None] * zl  # the right patch minus the left one at the right's mean and contrast
+        Gc = G - G.mean(axis=1, keepdims=True)
+        den = (Gc * Gc).sum(axis=1)
+        # d grows -> the sample moves left: de/dd = -G, so the Gauss-Newton step is +sum(G e) / sum(G^2)
+        step = np.where(den > 1e-9, (Gc * e).sum(axis=1) / np.maximum(den, 1e-9), 0.0)
+        d = d + np.clip(step, -0.5, 0.5)
+        if np.all(np.abs(step[ok]) < 1e-3):
+            break
+    ok &= np.abs(d - d0) <= cfg.lk_max_shift_px
+    return d, ok
+
+
 def _patches(img: np.ndarray, xi: np.ndarray, yi: np.ndarray, r: int) -> np.ndarray:
     """(N, P, P) float32 patches centred on integer pixels (caller guarantees they fit)."""
     o = np.arange(-r, r + 1)
@@ -136,10 +193,16 @@ def match_epipolar(left: np.ndarray, right: np.ndarray, xy: np.ndarray, K_rect: 
     # sub-pixel: parabola through the best score and its neighbours
     sm = score[n, np.clip(best - 1, 0, D - 1)]
     sp = score[n, np.clip(best + 1, 0, D - 1)]
-    den = sm - 2 * s0 + sp
     with np.errstate(divide="ignore", invalid="ignore"):
-        off = np.where(den < 0, 0.5 * (sm - sp) / den, 0.0)
+        if cfg.subpixel == "equiangular":
+            # two lines of equal and opposite slope through the best score and its neighbours
+            den = 2 * (s0 - np.minimum(sm, sp))
+            off = np.where(den > 0, (sp - sm) / den, 0.0)
+        else:
+            den = sm - 2 * s0 + sp
+            off = np.where(den < 0, 0.5 * (sm - sp) / den, 0.0)
     ok &= (sm > -2) & (sp > -2)
+    # the score index runs with the disparity: the offset is towards the better neighbour
     disp = d0 + best + np.clip(off, -0.5, 0.5)
     # left-right consistency: the right patch must find its way back to the left keypoint
     if np.any(ok):
@@ -152,8 +215,17 @@ def match_epipolar(left: np.ndarray, right: np.ndarray, xy: np.ndarray, K_rect: 
         consistent = xr_ok & (np.abs(bbest - best[sel]) <= cfg.lr_check_px)
         ok[sel[~consistent]] = False
     keep = np.nonzero(ok)[0]
-    return _gates(idx[keep], disp[keep].astype(np.float64), s0[keep].astype(np.float64), xy, K_rect,
-                  baseline_m, cfg)
+    index, disp, s0 = _refined(left, right, xy, idx[keep], disp[keep].astype(np.float64),
+                               s0[keep].astype(np.float64), cfg)
+    return _gates(index, disp, s0, xy, K_rect, baseline_m, cfg)
+
+
+def _refined(left, right, xy, index, disp, score, cfg: StereoConfig):
+    """With stereo.subpixel = 'lk': (index, disparity, score) of the matches LK refines, others dropped."""
+    if cfg.subpixel != "lk" or left is None or right is None or len(index) == 0:
+        return index, disp, score
+    d, ok = refine_disparity(left, right, xy[index], disp, cfg)
+    return index[ok], d[ok], score[ok]
 
 
 def _row_candidates(lxy: np.ndarray, rxy: np.ndarray, cfg: StereoConfig):
@@ -196,7 +268,8 @@ def match_keypoints(left: np.ndarray, right: np.ndarray, xy: np.ndarray, right_x
     ok = (s0 >= cfg.min_zncc) & (s0 - s2 >= cfg.uniqueness) & (back[best] == n)
     keep = np.nonzero(ok)[0]
     disp = (xy[li[keep], 0] - right_xy[ri[best[keep]], 0]).astype(np.float64)
-    return _gates(li[keep], disp, s0[keep].astype(np.float64), xy, K_rect, baseline_m, cfg)
+    index, disp, s0 = _refined(left, right, xy, li[keep], disp, s0[keep].astype(np.float64), cfg)
+    return _gates(index, disp, s0, xy, K_rect, baseline_m, cfg)
 
 
 def descriptor_match(d1: np.ndarray, d2: np.ndarray, norm: int, allowed: np.ndarray,
@@ -230,10 +303,15 @@ def descriptor_match(d1: np.ndarray, d2: np.ndarray, norm: int, allowed: np.ndar
 
 def match_descriptors(xy: np.ndarray, desc: np.ndarray, right_xy: np.ndarray, right_desc: np.ndarray,
                       norm: int, K_rect: np.ndarray, baseline_m: float,
-                      cfg: StereoConfig = StereoConfig()) -> StereoMatches:
-    """SIFT/ORB stereo: descriptor matching restricted to the epipolar band, ratio test, mutual best."""
+                      cfg: StereoConfig = StereoConfig(), left: np.ndarray | None = None,
+                      right: np.ndarray | None = None) -> StereoMatches:
+    """SIFT/ORB stereo: descriptor matching restricted to the epipolar band, ratio test, mutual best.
+
+    With the rectified images (left, right) and stereo.subpixel = 'lk' the disparities are refined
+    by refine_disparity (the keypoints' own positions are detected independently in each image)."""
     if len(xy) == 0 or len(right_xy) == 0:
         return StereoMatches.empty()
     i, j, d = descriptor_match(desc, right_desc, norm, _row_candidates(xy, right_xy, cfg), cfg.descriptor_ratio)
     disp = (xy[i, 0] - right_xy[j, 0]).astype(np.float64)
-    return _gates(i, disp, -d.astype(np.float64), xy, K_rect, baseline_m, cfg)
+    i, disp, score = _refined(left, right, xy, i, disp, -d.astype(np.float64), cfg)
+    return _gates(i, disp, score, xy, K_rect, baseline_m, cfg)
