@@ -246,7 +246,7 @@ class StereoOdometry:
             timings["frontend_right"] = (time.perf_counter() - t) * 1e3
             t = time.perf_counter()
             m = match_descriptors(feats.xy, feats.desc, rf.xy, rf.desc, self.frontend.norm, self.K,
-                                  self.baseline_m, cfg)
+                                  self.baseline_m, cfg, left=lrect, right=right)
         elif cfg.mode == "keypoints":
             rf = self.frontend(right)
             timings["frontend_right"] = (time.perf_counter() - t) * 1e3
