@@ -25,6 +25,26 @@ from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.errors import FpcError, InputError
 
 PRESETS = {"euroc": ("drone", 752, 480, 20.0), "kitti": ("car", 1241, 376, 10.0)}
+#: real sequences from --data (../shared/data by default): name -> (reader, sub-folder, camera Hz)
+REAL = {"kitti06": ("kitti", "kitti", 10.0), "euroc_v101": ("euroc", "euroc/V1_01_easy", 20.0)}
+DEFAULT_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+
+
+def _load_real(name: str, data: Path):
+    """(calib, frames, size) of a real sequence: every stereo pair it has, in order."""
+    reader, sub, _rate = REAL[name]
+    root = data / sub
+    if not root.exists():
+        raise InputError(f"--preset {name}: {root} not found (give the data folder with --data)")
+    if reader == "kitti":
+        from fpc_ros.datasets.kitti import read_kitti
+        seq = read_kitti(root, "06")
+    else:
+        from fpc_ros.datasets.euroc import read_euroc
+        seq = read_euroc(root)
+    frames = [(lf, rf) for _s, lf, rf in seq.frames()]
+    w, h = seq.calib.image_size
+    return seq.calib, frames, w, h
 
 
 def _render(kind: str, w: int, h: int, n: int, seed: int):
@@ -80,8 +100,9 @@ def _proc_threads(pid: int) -> int:
 
 
 def _run_node(calib, frames, rate_hz: float, seconds: float, frontend: str, threads: int, domain: int,
-              warmup_s: float, node_params=()) -> dict:
-    """Start fpc_vo, feed it at rate_hz for seconds, return the measurements."""
+              warmup_s: float, node_params=(), record: bool = False) -> dict:
+    """Start fpc_vo (and fpc_record on /odom and /tf with ``record``), feed it at rate_hz for seconds,
+    return the measurements."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
@@ -90,13 +111,21 @@ def _run_node(calib, frames, rate_hz: float, seconds: float, frontend: str, thre
 
     from fpc_ros.ros import convert as cv
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from fpc_ros.ros import transport
+
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    transport.default_env()  # this process publishes the images: its transport matters most
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED="1")
     log = tempfile.NamedTemporaryFile("w+", prefix="fpc_bench_node_", suffix=".log", delete=False)
     proc = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.node", "--ros-args", "-p", f"frontend:={frontend}",
                              "-p", f"threads:={threads}", *[x for p in node_params for x in ("-p", p)]],
                             env=env, stdout=log, stderr=subprocess.STDOUT)
+    rec_dir = tempfile.mkdtemp(prefix="fpc_bench_record_") if record else None
+    rec = None
+    if record:
+        rec = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.record", os.path.join(rec_dir, "bag"),
+                                "--topics", "/odom", "/tf", "--tum", os.path.join(rec_dir, "odom.tum")],
+                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("fpc_bench_feeder", context=ctx)
@@ -114,7 +143,8 @@ def _run_node(calib, frames, rate_hz: float, seconds: float, frontend: str, thre
         ex.add_node(node)
         end = time.monotonic() + 60
         while time.monotonic() < end and not (all(p.get_subscription_count() for p in pubs)
-                                              and node.count_publishers("/odom")):
+                                              and node.count_publishers("/odom")
+                                              and (rec is None or node.count_subscribers("/odom") >= 2)):
             if proc.poll() is not None:
                 log.seek(0)
                 raise InputError(f"fpc_vo exited with {proc.returncode}:\n{log.read()[-2000:]}")
@@ -148,13 +178,22 @@ def _run_node(calib, frames, rate_hz: float, seconds: float, frontend: str, thre
     finally:
         node.destroy_node()
         ctx.try_shutdown()
-        proc.send_signal(2)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        for p in (proc, rec):
+            if p is None:
+                continue
+            p.send_signal(2)
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
         log.close()
         os.unlink(log.name)
+    recorded = -1
+    if rec_dir is not None:
+        tum = Path(rec_dir) / "odom.tum"
+        recorded = sum(1 for ln in tum.read_text().splitlines() if ln and not ln.startswith("#")) if tum.is_file() else 0
+        import shutil
+        shutil.rmtree(rec_dir, ignore_errors=True)
     w0 = sent[0] + int(warmup_s * 1e9)
     w1 = sent[-1]
     sent_w = [s for s in sent if s >= w0]
@@ -167,13 +206,17 @@ def _run_node(calib, frames, rate_hz: float, seconds: float, frontend: str, thre
         "output_hz": len(got) / span_s if span_s > 0 else float("nan"),
         "processed_share": len(got) / max(len(sent_w), 1),
         "latency_ms_mean": float(np.mean(lat)), "latency_ms_p50": float(np.median(lat)),
-        "latency_ms_p95": float(np.percentile(lat, 95)), "latency_ms_max": float(np.max(lat)),
+        "latency_ms_p95": float(np.percentile(lat, 95)), "latency_ms_p99": float(np.percentile(lat, 99)),
+        "latency_ms_max": float(np.max(lat)),
+        "delivered_share": int(d.get("received_left", -1)) / max(len(sent), 1),
+        "recorded_poses": recorded,
         "node_processing_ms_mean": float(d.get("processing_ms_mean", "nan")),
         "node_step_ms_mean": float(d.get("step_ms_mean", "nan")),
         "node_dropped": int(d.get("dropped", -1)), "node_paired": int(d.get("paired", -1)),
         "node_status": d.get("status", "?"), "node_threads": threads_node, "pairs_sent": len(sent),
         "node_received_left": int(d.get("received_left", -1)),
         "node_dds_lost_left": int(d.get("dds_lost_left", -1)),
+        "node_processed": int(d.get("processed", -1)),
         "processed_frames": [(s, sent_frame[s]) for s, _r in recv if s in sent_frame],
     }
 
@@ -183,12 +226,17 @@ def _parser() -> argparse.ArgumentParser:
         prog="fpc_bench_node", description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="example:\n  fpc_bench_node --preset euroc kitti --seconds 20 --frontend fpc_net --json out/bench_node.json")
-    p.add_argument("--preset", nargs="+", choices=sorted(PRESETS), default=["euroc", "kitti"])
+    p.add_argument("--preset", nargs="+", choices=sorted(PRESETS) + sorted(REAL), default=["euroc", "kitti"],
+                   help="generated sequences (euroc, kitti) or real ones from --data (kitti06: KITTI 06 at 10 Hz, "
+                        "euroc_v101: the EuRoC V1_01 snippet at 20 Hz)")
+    p.add_argument("--data", type=Path, default=DEFAULT_DATA, help=f"real data folder (default {DEFAULT_DATA})")
+    p.add_argument("--record", action="store_true", help="run fpc_record on /odom and /tf during the feed")
     p.add_argument("--frontend", default="fpc_net", choices=("fpc_net", "classical", "sift", "orb"))
     p.add_argument("--threads", type=int, default=2, help="onnxruntime / OpenCV threads of the node (default 2)")
     p.add_argument("--seconds", type=float, default=15.0, help="measured feed duration per preset (default 15)")
     p.add_argument("--warmup", type=float, default=3.0, help="seconds fed before measuring (default 3)")
-    p.add_argument("--frames", type=int, default=20, help="frames rendered per preset, fed ping-pong (default 20)")
+    p.add_argument("--frames", type=int, default=None,
+                   help="frames per preset, fed ping-pong (default: 20 rendered; every pair of a real sequence)")
     p.add_argument("--seed", type=int, default=3)
     p.add_argument("--domain-id", type=int, default=58, help="ROS_DOMAIN_ID of the benchmark (default 58)")
     p.add_argument("--node-param", action="append", default=[], metavar="NAME:=VALUE",
@@ -200,7 +248,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     a = _parser().parse_args(argv)
     try:
-        if a.seconds <= 0 or a.frames < 3 or a.threads < 1:
+        if a.seconds <= 0 or (a.frames is not None and a.frames < 3) or a.threads < 1:
             raise InputError("--seconds must be > 0, --frames >= 3 and --threads >= 1")
         for p in a.node_param:
             if ":=" not in p:
@@ -211,19 +259,37 @@ def main(argv=None) -> int:
                 raise InputError(f"{default_model_path()}: model file not found (use --frontend classical)")
         rows = []
         for name in a.preset:
-            kind, w, h, rate = PRESETS[name]
-            calib, frames = _render(kind, w, h, a.frames, a.seed)
+            if name in REAL:
+                rate = REAL[name][2]
+                calib, frames, w, h = _load_real(name, a.data)
+                frames = frames[:a.frames] if a.frames else frames
+            else:
+                kind, w, h, rate = PRESETS[name]
+                calib, frames = _render(kind, w, h, a.frames or 20, a.seed)
             base_ms, base_p95 = _baseline_ms(calib, frames, a.frontend, a.threads, int(1e9 / rate))
-            r = _run_node(calib, frames, rate, a.seconds, a.frontend, a.threads, a.domain_id, a.warmup, a.node_param)
+            r = _run_node(calib, frames, rate, a.seconds, a.frontend, a.threads, a.domain_id, a.warmup, a.node_param,
+                          a.record)
             r["core_same_frames_ms"] = _replay_ms(calib, frames, r.pop("processed_frames"), a.frontend, a.threads)
             r.update(preset=name, size=f"{w}x{h}", camera_hz=rate, core_ms_mean=base_ms, core_ms_p95=base_p95,
                      core_max_hz=1e3 / base_ms, rate_ratio_node_vs_core=r["output_hz"] / min(rate, 1e3 / base_ms))
             rows.append(r)
         info = {"cpu_count": os.cpu_count(), "threads": a.threads, "frontend": a.frontend, "node_params": a.node_param,
-                "seconds": a.seconds, "warmup_s": a.warmup}
+                "seconds": a.seconds, "warmup_s": a.warmup, "record": a.record,
+                "fastrtps_profile": os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")}
         print(f"fpc_bench_node: frontend {a.frontend}, node threads (onnxruntime/OpenCV) {a.threads}, "
               f"{os.cpu_count()} CPU cores on this machine, {a.seconds:.0f} s measured per preset, "
-              f"load average {os.getloadavg()[0]:.1f}" + (f", node params {' '.join(a.node_param)}" if a.node_param else ""))
+              f"load average {os.getloadavg()[0]:.1f}" + (f", node params {' '.join(a.node_param)}" if a.node_param else "")
+              + (", fpc_record on /odom and /tf" if a.record else "")
+              + f", Fast DDS profile {os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE') or 'none (builtin transports)'}")
+        print("| preset | camera Hz | core ms | delivered | processed | dropped in node | lost in DDS | latency ms "
+              "p50 / p95 / p99 | p50 / core | recorded |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['preset']} | {r['camera_hz']:.0f} | {r['core_ms_mean']:.1f} | {100 * r['delivered_share']:.1f}% "
+                  f"| {100 * r['processed_share']:.1f}% | {r['node_dropped']} | {r['node_dds_lost_left']} "
+                  f"| {r['latency_ms_p50']:.0f} / {r['latency_ms_p95']:.0f} / {r['latency_ms_p99']:.0f} "
+                  f"| {r['latency_ms_p50'] / r['core_ms_mean']:.2f} "
+                  f"| {r['recorded_poses'] if r['recorded_poses'] >= 0 else '-'} |")
         print("| preset | size | camera Hz | core ms (p95) | core max Hz | input Hz | output Hz | processed | "
               "latency ms mean / p50 / p95 / max | node proc ms (step) | core ms on the node's frames | received/sent (lost) | "
               "dropped/paired | node threads | output/achievable |")

@@ -1,5 +1,7 @@
-"""fpc_bench_node: argument errors, and a tiny end-to-end run (domain slot 53) that prints its table."""
+"""fpc_bench_node: argument errors, and tiny end-to-end runs (domain slot 53) that print their tables."""
 import json
+
+import pytest
 
 from node_helpers import domain_id
 
@@ -27,3 +29,19 @@ def test_tiny_run_prints_rates_latency_and_threads(tmp_path, capsys, monkeypatch
     r = json.loads(out.read_text())["results"][0]
     assert r["pairs_sent"] >= 20 and r["output_hz"] > 0 and r["latency_ms_p50"] > 0
     assert r["node_threads"] > 1 and r["core_ms_mean"] > 0
+
+
+def test_real_sequence_with_the_recorder_reports_delivery(tmp_path, capsys, monkeypatch):
+    if not (bench_node.DEFAULT_DATA / "euroc" / "V1_01_easy").is_dir():
+        pytest.skip("real data (../shared/data) absent")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    out = tmp_path / "b.json"
+    rc = bench_node.main(["--preset", "euroc_v101", "--frontend", "classical", "--frames", "4", "--seconds", "1.5",
+                          "--warmup", "0.5", "--record", "--domain-id", str(domain_id(53)), "--json", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0 and "fpc_record on /odom and /tf" in text and "| euroc_v101 | 20 |" in text
+    r = json.loads(out.read_text())["results"][0]
+    assert r["size"] == "752x480" and r["pairs_sent"] >= 20
+    assert 0 < r["delivered_share"] <= 1 and 0 < r["processed_share"] <= 1
+    assert r["recorded_poses"] > 0 and r["latency_ms_p99"] >= r["latency_ms_p50"] > 0
+    assert r["node_processed"] >= r["recorded_poses"] - 1
