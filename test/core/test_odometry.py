@@ -181,3 +181,28 @@ def test_failed_keyframe_lk_measurement_is_dropped_or_kept_raw(box_run, mode):
     else:
         assert np.isfinite(bad).all()
         assert np.isclose(bad, feats.xy[kj]).all(axis=1).mean() > 0.5
+
+
+def test_constant_velocity_prediction_scales_with_the_frame_interval(box_run):
+    """Frames at 1, 1, 2 intervals (frame 3 skipped), then a lost frame 3 intervals on: the pose is
+    extrapolated by 3/2 of the last measured motion (dt / dt_prev), not by 2/3 (the ratio inverted)."""
+    cal, Ts, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    ks = [0, 1, 2, 4]
+    res = [vo.step(k * DT, *frames[k]) for k in ks]
+    assert all(r.status == TrackingStatus.TRACKING for r in res[1:]), [r.reason for r in res]
+    # the skipped frame is tracked as well as the others: motion over two intervals is right
+    gt24 = se3_inverse(Ts[2]) @ Ts[4]
+    e24 = se3_inverse(gt24) @ (se3_inverse(res[2].T_world_cam) @ res[3].T_world_cam)
+    assert np.linalg.norm(e24[:3, 3]) < 0.01, e24[:3, 3]
+    black = np.zeros((H, W), np.uint8)
+    lost = vo.step(7 * DT, black, black)
+    assert lost.status == TrackingStatus.LOST
+    d = se3_inverse(res[2].T_world_cam) @ res[3].T_world_cam        # measured over 2 intervals
+    step = se3_inverse(res[3].T_world_cam) @ lost.T_world_cam         # extrapolated over 3
+    np.testing.assert_allclose(step[:3, 3], 1.5 * d[:3, 3], rtol=1e-6, atol=1e-9)
+    assert np.degrees(rotation_angle(step[:3, :3])) == pytest.approx(1.5 * np.degrees(rotation_angle(d[:3, :3])),
+                                                                      rel=1e-6)
+    # and that lands near where the camera really is 3 frames on (constant speed along z)
+    assert np.linalg.norm(lost.T_world_cam[:3, 3] - (se3_inverse(Ts[0]) @ Ts[7])[:3, 3]) < 0.1
+

@@ -69,3 +69,62 @@ def test_too_few_or_degenerate_matches_fail_with_reason():
     same = np.zeros((50, 3)) + [0, 0, 5.0]
     e = estimate_pose(same, np.zeros((50, 2)) + 320, K)
     assert not e.ok
+
+
+def test_points_behind_the_camera_are_never_inliers():
+    """Cheirality: a point mirrored through the camera centre projects onto the same pixel as the
+    real one; its residual must be infinite, and no pose may be reported that counts it."""
+    from fpc_ros.core.pose import reprojection_residuals
+    P, xy, T, _ = _scene(n=300, noise=0.2, outliers=0.0, seed=7)
+    for step in (50, 10, 4):
+        behind = np.zeros(len(P), bool)
+        behind[::step] = True
+        # mirror those points through the camera centre, in the camera frame: same pixel, negative depth
+        pc = P @ T[:3, :3].T + T[:3, 3]
+        pc[behind] *= -1
+        Pm = (pc - T[:3, 3]) @ T[:3, :3]
+        np.testing.assert_allclose(project(Pm[behind], T, K)[0], project(P[behind], T, K)[0], atol=1e-9)
+        r = reprojection_residuals(Pm, xy, T, K)
+        assert np.all(np.isinf(r[behind])) and np.all(np.isfinite(r[~behind]))
+        # OpenCV's sign-blind RANSAC lands on a pose tens of metres off with these (measured: 284 of
+        # 300 "inliers" at step 50); re-scored with cheirality that pose must be refused, not reported
+        e = estimate_pose(Pm, xy, K)
+        if e.ok:
+            dT = np.linalg.inv(T) @ e.T_cam_world
+            assert np.linalg.norm(dT[:3, 3]) < 0.01 and not e.inliers[behind].any(), step
+        else:
+            assert "inliers" in e.reason
+
+
+def test_pose_and_covariance_with_fx_not_fy():
+    Kxy = np.array([[450.0, 0, 320], [0, 610.0, 250], [0, 0, 1]])
+    rng = np.random.default_rng(3)
+    P = rng.uniform([-6, -3, 3], [6, 3, 40], (300, 3))
+    T = make_T(cv2.Rodrigues(np.array([0.02, -0.05, 0.01]))[0], [0.1, -0.05, -0.8])
+    xy, _ = project(P, T, Kxy)
+    # project() itself: x through fx, y through fy
+    pc = P @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(xy, np.stack([450 * pc[:, 0] / pc[:, 2] + 320, 610 * pc[:, 1] / pc[:, 2] + 250], 1),
+                               rtol=1e-12)
+    e = estimate_pose(P, xy + rng.normal(0, 0.2, xy.shape), Kxy)
+    assert e.ok and e.inliers.mean() > 0.98
+    dT = np.linalg.inv(T) @ e.T_cam_world
+    assert np.linalg.norm(dT[:3, 3]) < 0.01 and np.degrees(rotation_angle(dT[:3, :3])) < 0.05
+    # the covariance's Jacobian uses fx for x and fy for y: compare with a numeric Jacobian's
+    c = pose_covariance(P, xy + rng.normal(0, 0.3, xy.shape), T, Kxy)
+    from fpc_ros.core.pose import reprojection_residuals
+    J = np.zeros((2 * len(P), 6))
+    h = 1e-6
+    T_wc = np.linalg.inv(T)
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        Tp = make_T(cv2.Rodrigues(d[3:])[0], d[:3])
+        rp = reprojection_residuals(P, xy, np.linalg.inv(T_wc @ Tp), Kxy).reshape(-1)
+        rm = reprojection_residuals(P, xy, np.linalg.inv(T_wc @ np.linalg.inv(Tp)), Kxy).reshape(-1)
+        J[:, k] = (rp - rm) / (2 * h)
+    r = reprojection_residuals(P, xy + rng.normal(0, 0.3, xy.shape), T, Kxy).reshape(-1)
+    ref = np.linalg.inv(J.T @ J)
+    # same shape of uncertainty (the sigma^2 factors differ by the noise draw): normalise by trace
+    np.testing.assert_allclose(c / np.trace(c), ref / np.trace(ref), atol=2e-3)
+    assert r.shape == (600,)

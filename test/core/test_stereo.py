@@ -82,3 +82,60 @@ def test_textureless_and_empty_give_no_matches(pair):
     assert len(match_epipolar(left, left, np.zeros((0, 2), np.float32), cal.K_rect, B)) == 0
     # keypoints at the border cannot hold a patch
     assert len(match_epipolar(left, left, np.array([[0.0, 0.0]], np.float32), cal.K_rect, B)) == 0
+
+
+def _lr_scene(r=3, noise=10.0, seed=3):
+    """Right image: one textured patch P at x = 100. Left image: P at x = 130 (disparity 30) and a
+    noisy copy P' at x = 115 (disparity 15). P' finds P uniquely in the right image, but P's
+    best match back in the left image is the exact copy at 130, not P'."""
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(0, 255, (2 * r + 1, 2 * r + 1))
+    Pn = np.clip(P + rng.normal(0, noise, P.shape), 0, 255)
+    left = np.full((60, 240), 100, np.uint8)
+    right = left.copy()
+    y = 30
+    right[y - r:y + r + 1, 100 - r:100 + r + 1] = P.astype(np.uint8)
+    left[y - r:y + r + 1, 130 - r:130 + r + 1] = P.astype(np.uint8)
+    left[y - r:y + r + 1, 115 - r:115 + r + 1] = Pn.astype(np.uint8)
+    return left, right, np.array([[115.0, y], [130.0, y]])
+
+
+def test_left_right_consistency_rejects_a_match_that_does_not_come_back():
+    left, right, xy = _lr_scene()
+    K = np.array([[FX, 0, 120], [0, FX, 30], [0, 0, 1.0]])
+    m = match_epipolar(left, right, xy, K, B)
+    assert m.index.tolist() == [1] and m.disparity_px[0] == pytest.approx(30.0, abs=0.05)
+    # the scene does exercise the check: without it (any back-match accepted) P' is matched at 15 px
+    loose = match_epipolar(left, right, xy, K, B, StereoConfig(lr_check_px=1000.0))
+    assert loose.index.tolist() == [0, 1]
+    assert loose.disparity_px[0] == pytest.approx(15.0, abs=0.3)
+
+
+def test_triangulate_with_fx_not_fy():
+    fx, fy, cx, cy = 340.0, 410.0, 231.0, 147.0
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    rng = np.random.default_rng(1)
+    P = rng.uniform([-3, -2, 2], [3, 2, 30], (50, 3))
+    xy = np.stack([fx * P[:, 0] / P[:, 2] + cx, fy * P[:, 1] / P[:, 2] + cy], axis=1)
+    np.testing.assert_allclose(triangulate(xy, fx * B / P[:, 2], K, B), P, rtol=1e-12)
+
+
+def test_disparities_with_fx_not_fy():
+    """A rectified pair rendered with fy = 1.25 fx: disparities (and so depth) still follow fx."""
+    fx, fy = FX, 1.25 * FX
+    cal = StereoCalibration.rectified(W, H, fx, fy, W / 2, H / 2, B)
+    assert cal.K_rect[0, 0] == fx and cal.K_rect[1, 1] == fy
+    tex = scene.textures(1)
+    T = scene.trajectory(1)[0]
+    left, depth = scene.render(T, cal.K_rect, (W, H), tex, want_depth=True)
+    right = scene.render(T @ make_T(np.eye(3), [B, 0, 0]), cal.K_rect, (W, H), tex)
+    fl = HeatmapFrontend(ClassicalHeatmap("shi"))(left)
+    m = match_epipolar(left, right, fl.xy, cal.K_rect, B)
+    assert len(m) > 0.4 * len(fl)
+    z = depth[np.rint(fl.xy[m.index, 1]).astype(int), np.rint(fl.xy[m.index, 0]).astype(int)]
+    assert np.median(np.abs(m.disparity_px - fx * B / z)) < 0.15
+    # 3D points: z = fx B / d, and they project back onto their keypoints through (fx, fy)
+    P = m.points_cam
+    np.testing.assert_allclose(P[:, 2], fx * B / m.disparity_px, rtol=1e-12)
+    back = np.stack([fx * P[:, 0] / P[:, 2] + W / 2, fy * P[:, 1] / P[:, 2] + H / 2], axis=1)
+    np.testing.assert_allclose(back, fl.xy[m.index], atol=1e-3)
