@@ -10,6 +10,13 @@ at 376x240 the rotation drift was 0.014..0.026 deg/m, above the bound), one ray 
 the drone's rotation bound is checked again as a mean over seeds 3-5 (one seed is one draw). Marked
 ``slow``: ``pytest -m "not slow"`` leaves them out. FPC-Net runs skip (with the reason) while the
 shipped model file is absent; the classical heatmap runs the same back end meanwhile.
+
+FPC-Net's drone rotation drift misses the bound (issue 5). That miss is written down, not hidden:
+the figures measured with the shipped model are the constants below, the mean over seeds is a
+strict xfail while the known mean is above the bound (an unnoticed improvement fails as XPASS), and
+both FPC-Net drone checks enforce a regression ceiling derived from the known figure. With a new
+model: measure (``python -m fpc_ros.eval.sequence_drift --kind drone --seeds 3,4,5``) and update
+FPC_NET_DRONE_ROT_MEAN_DEG_M and FPC_NET_DRONE_ROT_SEED3_DEG_M; nothing else.
 """
 import numpy as np
 import pytest
@@ -23,6 +30,23 @@ from fpc_ros.eval.sequence_drift import drift, render  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
+#: the target (issue 5): rotation drift of the generated sequences, deg/m
+ROT_BOUND_DEG_M = 0.01
+#: measured with the shipped FPC-Net model: drone rotation drift, mean over renderer seeds 3-5, clean
+#: and noisy (docs/vo.md, "Third session": 0.0088 / 0.0088 / 0.0442 / 0.0121 / 0.0191 / 0.0294)
+FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0204
+#: ... and seed 3 alone, the worse of clean / noisy over the runs seen (0.0088 here, 0.0107 in a fresh clone)
+FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0107
+#: regression ceilings: a model this much worse than the known figure fails outright
+FPC_NET_DRONE_ROT_MEAN_CEILING_DEG_M = 1.5 * FPC_NET_DRONE_ROT_MEAN_DEG_M
+FPC_NET_DRONE_ROT_SEED3_CEILING_DEG_M = 2.0 * FPC_NET_DRONE_ROT_SEED3_DEG_M
+#: whether the known figure meets the bound; while it does not, the seed-mean check is a strict xfail
+FPC_NET_MEETS_DRONE_ROT_BOUND = FPC_NET_DRONE_ROT_MEAN_DEG_M < ROT_BOUND_DEG_M
+
+
+class BoundMissed(AssertionError):
+    """The acceptance bound is missed (the known, written-down miss; anything else is a plain failure)."""
+
 _CACHE: dict = {}
 
 
@@ -34,8 +58,15 @@ def sequence(kind: str, case: str, seed: int = 3):
     return _CACHE[key]
 
 
-FRONTENDS = [pytest.param("fpc_net", marks=pytest.mark.skipif(
-    not default_model_path().is_file(), reason=f"FPC-Net model {default_model_path()} not shipped yet")),
+NO_MODEL = pytest.mark.skipif(not default_model_path().is_file(),
+                              reason=f"FPC-Net model {default_model_path()} not shipped yet")
+FRONTENDS = [pytest.param("fpc_net", marks=NO_MODEL), "classical"]
+#: the seed-mean check: FPC-Net's known miss is a strict xfail raising BoundMissed only
+SEED_MEAN_FRONTENDS = [
+    pytest.param("fpc_net", marks=[NO_MODEL] + ([] if FPC_NET_MEETS_DRONE_ROT_BOUND else [pytest.mark.xfail(
+        strict=True, raises=BoundMissed,
+        reason=f"known miss (issue 5): FPC-Net drone rotation drift {FPC_NET_DRONE_ROT_MEAN_DEG_M} deg/m "
+               f"mean over seeds 3-5 > {ROT_BOUND_DEG_M}")])),
     "classical"]
 
 
@@ -54,26 +85,27 @@ def test_generated_sequence_drift(kind, case, frontend):
     print(f"{kind}/{case}/{frontend}: path {path:.1f} m, translation drift {100 * t_frac:.3f} %, "
           f"rotation drift {r_deg_m:.4f} deg/m, keyframes {sum(r.is_keyframe for r in res)}")
     assert t_frac < 0.01, f"translation drift {100 * t_frac:.3f} % of {path:.1f} m"
-    if kind == "drone" and frontend == "fpc_net" and r_deg_m >= 0.01:
-        # Known miss (issue 5 stays open): the shipped model places its points poorly (MODEL_CARD.md).
-        # This seed's drone runs land on either side of the bound from one export to the next
-        # (0.0063 / 0.0291, then 0.0088 / 0.0088 deg/m with the folded file of the same weights);
-        # test_drone_rotation_drift_over_seeds below is the robust check. Tracking on every frame and
-        # the translation bound above are still enforced here.
-        pytest.xfail(f"rotation drift {r_deg_m:.4f} deg/m over {path:.1f} m (bound 0.01) with the shipped model")
-    assert r_deg_m < 0.01, f"rotation drift {r_deg_m:.4f} deg/m over {path:.1f} m"
+    if kind == "drone" and frontend == "fpc_net":
+        # Known miss (issue 5): this seed's FPC-Net drone runs land on either side of the bound from
+        # one export (or machine) to the next, so the bound itself is judged on the seed mean below
+        # (a strict xfail); here the regression ceiling is enforced.
+        assert r_deg_m < FPC_NET_DRONE_ROT_SEED3_CEILING_DEG_M, \
+            (f"rotation drift {r_deg_m:.4f} deg/m over {path:.1f} m: above the regression ceiling "
+             f"{FPC_NET_DRONE_ROT_SEED3_CEILING_DEG_M:.4f} (known {FPC_NET_DRONE_ROT_SEED3_DEG_M})")
+    else:
+        assert r_deg_m < ROT_BOUND_DEG_M, f"rotation drift {r_deg_m:.4f} deg/m over {path:.1f} m"
 
 
 SEEDS = (3, 4, 5)
 
 
-@pytest.mark.parametrize("frontend", FRONTENDS)
+@pytest.mark.parametrize("frontend", SEED_MEAN_FRONTENDS)
 def test_drone_rotation_drift_over_seeds(frontend):
     """The drone's rotation bound as a mean over three renderer seeds, clean and noisy (six runs).
 
     One seed's endpoint drift is one draw (docs/vo.md, "Third session"): for FPC-Net it scatters
     between 0.006 and 0.045 deg/m. The classical front end on the same back end must meet the bound
-    on the mean; FPC-Net's mean is reported as an xfail while it does not (issue 5 stays open)."""
+    on the mean; FPC-Net's known miss is a strict xfail (BoundMissed only) under a regression ceiling."""
     rot = []
     for seed in SEEDS:
         for case in ("clean", "noisy"):
@@ -85,6 +117,9 @@ def test_drone_rotation_drift_over_seeds(frontend):
     mean = float(np.mean(rot))
     print(f"drone/{frontend}: rotation drift over seeds {SEEDS} clean+noisy: "
           + " ".join(f"{v:.4f}" for v in rot) + f"; mean {mean:.4f} deg/m")
-    if frontend == "fpc_net" and mean >= 0.01:
-        pytest.xfail(f"mean rotation drift {mean:.4f} deg/m over 6 runs (bound 0.01) with the shipped model")
-    assert mean < 0.01, f"mean rotation drift {mean:.4f} deg/m over {len(rot)} runs"
+    if frontend == "fpc_net":
+        assert mean < FPC_NET_DRONE_ROT_MEAN_CEILING_DEG_M, \
+            (f"mean rotation drift {mean:.4f} deg/m: above the regression ceiling "
+             f"{FPC_NET_DRONE_ROT_MEAN_CEILING_DEG_M:.4f} (known {FPC_NET_DRONE_ROT_MEAN_DEG_M})")
+    if mean >= ROT_BOUND_DEG_M:
+        raise BoundMissed(f"mean rotation drift {mean:.4f} deg/m over {len(rot)} runs (bound {ROT_BOUND_DEG_M})")
