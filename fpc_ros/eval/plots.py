@@ -91,9 +91,12 @@ def plot_error_vs_matches(path, series: dict[str, tuple[np.ndarray, np.ndarray, 
         r, t = np.maximum(np.asarray(r, float), 1e-6), np.maximum(np.asarray(t, float), 1e-6)  # log axes
         a1.scatter(n[ok], r[ok], s=10, alpha=0.6, color=color, label=f"{label} ({ok.sum()})")
         a2.scatter(n[ok], t[ok], s=10, alpha=0.6, color=color, label=label)
-    from matplotlib.ticker import NullFormatter
+    from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
     for a, yl in ((a1, "rotation error (deg)"), (a2, "translation error (m)")):
         a.set_xscale("log")
+        # inlier counts often span less than a decade: label 1-2-5 ticks, not only powers of ten
+        a.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        a.xaxis.set_major_formatter(ScalarFormatter())
         a.xaxis.set_minor_formatter(NullFormatter())
         a.set_yscale("log")
         a.set_xlabel("inlier matches")

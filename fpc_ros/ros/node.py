@@ -45,6 +45,8 @@ from fpc_ros.ros.pairing import LatestSlot, StereoPairer
 from fpc_ros.ros.stats import RateMeter, WindowStats
 
 NODE_NAME = "fpc_vo"
+#: stamp-to-publish latencies beyond this are stamps of another clock, not latency (diagnostics skip them)
+MAX_STAMP_LATENCY_MS = 60_000.0
 def default_frontend_factory(config):
     """The front end the config names (loads the ONNX model once, at start-up)."""
     from fpc_ros.core.frontends import make_frontend
@@ -394,7 +396,11 @@ class FpcVoNode(Node):
         self._publish(res, stamp_ns, lmsg, left, T_world_cam, rmsg)
         self.rates["processed"].tick()
         self.t_process_ms.add((time.perf_counter() - t0) * 1e3)
-        self.t_stamp_latency_ms.add((time.time_ns() - stamp_ns) * 1e-6)
+        # against the node's clock (sim time with use_sim_time); a stamp from another epoch (a dataset's
+        # replayed stamps without /clock) says nothing about latency and is left out
+        lat_ms = (self.get_clock().now().nanoseconds - stamp_ns) * 1e-6
+        if -1e3 < lat_ms < MAX_STAMP_LATENCY_MS:
+            self.t_stamp_latency_ms.add(lat_ms)
         self.t_recv_latency_ms.add((time.monotonic() - t_recv) * 1e3)
 
     # --- outputs ---------------------------------------------------------------------------

@@ -103,6 +103,7 @@ CORE_RANGES: dict[str, tuple] = {
     "tracking.keyframe_fraction": (0.01, 1.0),
     "tracking.keyframe_min_inliers": (6, 100000),
     "pose.ransac_iterations": (1, 100000),
+    "pose.refine_inlier_px": (0.05, 100.0),
     "pose.ransac_reproj_px": (0.01, 100.0),
     "pose.ransac_confidence": (0.5, 0.999999),
     "pose.min_inliers": (6, 100000),
@@ -125,6 +126,8 @@ CORE_DESCRIPTIONS: dict[str, str] = {
     "pose.ransac_reproj_px": "P3P-RANSAC inlier threshold on the reprojection error, pixels",
     "pose.ransac_confidence": "P3P-RANSAC confidence that stops the iterations early",
     "tracking.klt_window_px": "'klt' refinement: Lucas-Kanade window size, pixels",
+    "tracking.lk_measure_window_px": "refine_measurements 'keyframe_lk': window of the LK refinement of each "
+                                     "landmark's keyframe patch, pixels",
     "tracking.klt_levels": "'klt' refinement: pyramid levels above the full image",
     "tracking.converged_px": "association + P3P rounds stop when the landmarks' predicted pixels move less "
                              "than this (median), pixels",

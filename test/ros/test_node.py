@@ -118,6 +118,9 @@ def test_diagnostics_report_rates_latency_and_counts(run, seq):
               "latency_receive_to_publish_ms_max", "core_total_ms", "n_inliers"):
         assert k in v, k
     assert float(v["processing_ms_mean"]) > 0 and int(v["n_inliers"]) > 50
+    # the sequence's stamps are not this machine's clock: no stamp latency (it used to read ~1.8e12 ms)
+    lat = float(v["latency_stamp_to_publish_ms_mean"])
+    assert np.isnan(lat) or 0 <= lat < 60_000, lat
 
 
 def test_reset_restarts_tracking_at_the_current_pose(seq):
@@ -347,6 +350,12 @@ def test_parameters_are_declared_with_descriptions_and_ranges():
                 if isinstance(v, (int, float)) and not isinstance(v, bool) and name != "node.base_T_camera":
                     assert d.floating_point_range or d.integer_range, f"{name} has no range"
             assert node.describe_parameter("frontend").read_only
+            # its own description (it used to show refine_measurements'), a real range (it used to be probed 1e-9..1e9)
+            lk = node.describe_parameter("tracking.lk_measure_window_px")
+            assert "window" in lk.description and lk.description != node.describe_parameter(
+                "tracking.refine_measurements").description
+            fr = node.describe_parameter("pose.refine_inlier_px").floating_point_range[0]
+            assert (fr.from_value, fr.to_value) == (0.05, 100.0)
             assert node.describe_parameter("stereo.mode").additional_constraints == "one of: epipolar, keypoints"
             # run time: refused with a reason, or accepted (then the pipeline re-initialises)
             r = node.set_parameters([Parameter("tracking.radius_px", value=0.0)])[0]
