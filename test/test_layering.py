@@ -15,7 +15,7 @@ ALLOWED = {
     "datasets": {"core", "datasets", "errors"},
     "eval": {"core", "datasets", "eval", "errors"},
     "ros": {"core", "datasets", "eval", "ros", "errors"},
-    "train": {"core", "datasets", "train", "errors"},
+    "train": {"core", "datasets", "eval", "train", "errors"},  # eval: real-pair validation (HPatches, Oxford)
     "models": {"errors"},
 }
 ROS_MODULES = {"rclpy", "sensor_msgs", "geometry_msgs", "nav_msgs", "std_msgs", "std_srvs",

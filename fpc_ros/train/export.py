@@ -32,7 +32,8 @@ CHECK_SIZES = ((96, 128), (480, 640))
 def export_onnx(model: torch.nn.Module, out: str | Path, check_sizes=CHECK_SIZES, atol: float = 1e-4,
                 reference: torch.nn.Module | None = None) -> float:
     """Write ``model`` as ONNX to ``out`` (atomically); returns the largest |onnx - reference| over
-    check_sizes, where the reference is ``model`` itself unless given (e.g. the unfolded FPCNet)."""
+    check_sizes, where the reference is ``model`` itself unless given (e.g. the unfolded FPCNet).
+    The export fails when that exceeds atol times max(1, the reference's largest |logit|)."""
     import onnxruntime as ort
 
     out = Path(out)
@@ -51,7 +52,7 @@ def export_onnx(model: torch.nn.Module, out: str | Path, check_sizes=CHECK_SIZES
         so.intra_op_num_threads = 2
         sess = ort.InferenceSession(str(tmp), sess_options=so, providers=["CPUExecutionProvider"])
         rng = np.random.default_rng(0)
-        err = 0.0
+        err, scale = 0.0, 1.0
         for h, w in check_sizes:
             x = rng.random((1, 1, h, w), dtype=np.float32)
             with torch.no_grad():
@@ -60,8 +61,10 @@ def export_onnx(model: torch.nn.Module, out: str | Path, check_sizes=CHECK_SIZES
             if got.shape != ref.shape:
                 raise ModelError(f"{out}: ONNX output shape {got.shape} != torch {ref.shape} at {h}x{w}")
             err = max(err, float(np.abs(got - ref).max()))
-        if err > atol:
-            raise ModelError(f"{out}: ONNX and torch differ by {err:.2e} (> {atol:.0e})")
+            scale = max(scale, float(np.abs(ref).max()))
+        # float32 rounding grows with the logits' magnitude (a trained head reaches |logit| ~ 20-50)
+        if err > atol * scale:
+            raise ModelError(f"{out}: ONNX and torch differ by {err:.2e} (> {atol:.0e} x max |logit| {scale:.1f})")
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)

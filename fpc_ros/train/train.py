@@ -26,8 +26,13 @@ from tqdm import tqdm
 from fpc_ros.core.config import INPUT_SCALE_RANGE
 from fpc_ros.core.fileio import write_bytes_atomic, write_text_atomic
 from fpc_ros.core.heatmap import PAD_MULTIPLE, network_input, resample_logits, scale_for_network, sigmoid
+from fpc_ros.core.keypoints import detect_keypoints
 from fpc_ros.datasets.photos import split_photos
 from fpc_ros.errors import DatasetError, FpcError, InputError
+from fpc_ros.eval.detectors import BENCH_KEYPOINTS
+from fpc_ros.eval.hpatches import read_benchmark
+from fpc_ros.eval.repeatability import mean_repeatability as pooled_repeatability
+from fpc_ros.eval.repeatability import repeatability as pair_repeatability
 from fpc_ros.train.data import CropConfig, TeacherCrops, WarpedPairs
 from fpc_ros.train.losses import LossConfig, phase2_loss, teacher_loss
 from fpc_ros.train.network import PLUS, UPSAMPLE_MODES, VARIANTS, FPCNet, NetConfig, upsample_logits
@@ -77,6 +82,20 @@ def validate(model: FPCNet, pairs, input_scale: float = 1.0) -> float:
     rep = mean_repeatability(heatmap_detector(heatmap_fn(model, input_scale)), pairs)
     model.train(was)
     return rep
+
+
+def validate_real(model: FPCNet, pairs, input_scale: float = 1.0, eps_px: float = 3.0) -> float:
+    """Repeatability at eps_px on real homography pairs (HPatches / Oxford, fpc_bench_detectors' protocol and
+    keypoint selection: 300 points, symmetric, shared view), logged beside the synthetic validation."""
+    was = model.training
+    model.eval()
+    fn, maps = heatmap_fn(model, input_scale), {}
+    kp = lambda img: detect_keypoints(maps.setdefault(id(img), fn(img)), BENCH_KEYPOINTS).xy
+    reps = [pair_repeatability(kp(p.image1), kp(p.image2), p.H_1to2, p.image1.shape, p.image2.shape, (eps_px,))
+            for p in pairs]
+    model.train(was)
+    v = pooled_repeatability(reps, (eps_px,))[eps_px]
+    return float("nan") if v is None else float(v)
 
 
 def baselines(pairs, out: Path, key: str, teacher: TeacherConfig) -> dict[str, float]:
@@ -223,6 +242,10 @@ def main(argv: list[str] | None = None) -> int:
                          "network on the crops enlarged this much (frozen copy), instead of the label cache's")
     ap.add_argument("--iters-per-epoch", type=int, default=None, help="cap on iterations per epoch")
     ap.add_argument("--val-pairs", type=int, default=48)
+    ap.add_argument("--val-real", action="append", default=[],
+                    help="also log repeatability (eps 3, fpc_bench_detectors' protocol) on the viewpoint (v_) pairs "
+                         "of this HPatches / Oxford folder every epoch (repeatable; logged only: the best "
+                         "checkpoint is still chosen on the held-out photos)")
     ap.add_argument("--val-size", default="480x640", help="validation image HxW (default 480x640)")
     ap.add_argument("--max-photos", type=int, default=None, help="use only the first N training photos")
     ap.add_argument("--threads", type=int, default=2)
@@ -279,6 +302,7 @@ def _train(args) -> int:
     if not val:
         raise DatasetError(f"{args.data}: the validation split is empty (need more photos)")
     pairs = make_val_pairs(val, args.val_pairs, seed=1234, size=(vw, vh))
+    real_pairs = [p for root in args.val_real for p in read_benchmark(root, size=(vw, vh)) if p.split == "v"]
     labels_cfg = str(np.load(args.labels)["config"])
     teacher = TeacherConfig(**ast.literal_eval(labels_cfg))  # written as repr(asdict(cfg))
     base = baselines(pairs, out, f"{len(pairs)}:{vw}x{vh}:{labels_cfg}", teacher)
@@ -375,12 +399,13 @@ def _train(args) -> int:
                 stop = True
                 break
         rep = validate(model, pairs, args.val_input_scale)
+        real = validate_real(model, real_pairs, args.val_input_scale) if real_pairs else None
         wall = elapsed0 + time.time() - t0
         is_best = rep > best
         best = max(best, rep)
         iters_done += n
         state = {"epoch": epoch, "phase": args.phase, "val_rep": rep, "best_rep": best, "wall_s": wall,
-                 "iters_total": iters_done,
+                 "iters_total": iters_done, "real_rep": real,
                  "net": asdict(model.cfg), "crop": [ch, cw], "args": vars(args), "baselines": base}
         save_checkpoint(out / "last.ckpt", model, opt, state)
         if args.state:
@@ -388,7 +413,7 @@ def _train(args) -> int:
         if is_best:
             save_checkpoint(out / "best.ckpt", model, opt, state)
         terms_txt = " ".join(f"{k} {v / max(n, 1):.4f}" for k, v in sums.items())
-        log(f"epoch {epoch} iters {n} total {iters_done} lr {opt.param_groups[0]['lr']:.2e} {terms_txt} val_rep {rep:.4f} best {best:.4f}"
+        log(f"epoch {epoch} iters {n} total {iters_done} lr {opt.param_groups[0]['lr']:.2e} {terms_txt} val_rep {rep:.4f}{f' real_rep {real:.4f}' if real is not None else ''} best {best:.4f}"
             f"{' *' if is_best else ''} wall {wall / 60:.1f} min")
         if stop:
             log(f"stopped: --max-minutes {args.max_minutes} reached")

@@ -204,3 +204,16 @@ def test_train_plus_variant_and_resume_continues_the_count(photo_dir, labels, tm
     assert ck["epoch"] == 1 and ck["iters_total"] == 4
     assert train.model_from_checkpoint(ck).output_stride == 1
     assert train.main(args + ["--out", str(tmp_path / "b"), "--device", "nodevice"]) == 2
+    # real-pair validation (HPatches layout) is logged beside the synthetic one
+    seq = tmp_path / "hp" / "v_tiny"
+    seq.mkdir(parents=True)
+    img = synthetic_images(1, 128, 160, seed=9)[0]
+    cv2.imwrite(str(seq / "1.ppm"), cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+    for n in range(2, 7):
+        H = np.array([[1.0, 0.01 * n, 2.0 + n], [-0.01, 1.0, 2.0], [0.0, 0.0, 1.0]])
+        cv2.imwrite(str(seq / f"{n}.ppm"), cv2.cvtColor(cv2.warpPerspective(img, H, (160, 128)), cv2.COLOR_GRAY2BGR))
+        np.savetxt(seq / f"H_1_{n}", H)
+    assert train.main(args + ["--out", str(tmp_path / "c"), "--epochs", "1", "--val-real", str(tmp_path / "hp")]) == 0
+    log = (tmp_path / "c" / "train.log").read_text()
+    assert "real_rep 0." in log or "real_rep 1.0000" in log
+    assert 0.0 <= train.load_checkpoint(tmp_path / "c" / "last.ckpt")["real_rep"] <= 1.0
