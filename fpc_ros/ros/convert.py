@@ -231,13 +231,15 @@ def twist_between(T_prev: np.ndarray, T_curr: np.ndarray, dt_s: float) -> tuple[
 
 
 def odometry_covariances(T_odom_base: np.ndarray, stamp_ns: int, cov_cam: np.ndarray, lost: bool,
-                         T_base_cam: np.ndarray, lost_covariance: float, prev=None):
+                         T_base_cam: np.ndarray, lost_covariance: float, prev=None, motion_cov_cam=None):
     """(pose covariance (6, 6) in odom axes, twist ((3,), (3,)) or None, twist covariance (6, 6)).
 
-    ``prev`` = (T_odom_base, stamp_ns) of the previous published frame. While lost, or without an
-    estimate (non-finite covariance: first frame, re-initialisation), both covariances are
-    ``lost_covariance`` on the diagonal, as peers (rtabmap) do. The twist covariance is the frame's
-    pose covariance in the base frame / dt^2 (the core gives no frame-to-frame covariance).
+    ``cov_cam``: the pose covariance in the camera frame (the node passes the accumulated one of
+    core.covariance.DriftCovariance); ``prev`` = (T_odom_base, stamp_ns) of the previous published
+    frame; ``motion_cov_cam``: covariance (6, 6) of the motion since that frame, in the camera frame.
+    While lost, or without an estimate (non-finite covariance), both covariances are
+    ``lost_covariance`` on the diagonal, as peers (rtabmap) do. The twist covariance is the motion's
+    covariance in the base frame / dt^2 (without one: the pose covariance / dt^2).
     """
     big = float(lost_covariance) * np.eye(6)
     if lost or not np.all(np.isfinite(cov_cam)):
@@ -246,7 +248,8 @@ def odometry_covariances(T_odom_base: np.ndarray, stamp_ns: int, cov_cam: np.nda
     if prev is None or stamp_ns <= prev[1]:
         return pose_cov, None, big
     dt = (stamp_ns - prev[1]) * 1e-9
-    return pose_cov, twist_between(prev[0], T_odom_base, dt), covariance_to_base(cov_cam, T_base_cam) / (dt * dt)
+    m = cov_cam if motion_cov_cam is None or not np.all(np.isfinite(motion_cov_cam)) else motion_cov_cam
+    return pose_cov, twist_between(prev[0], T_odom_base, dt), covariance_to_base(m, T_base_cam) / (dt * dt)
 
 
 def odometry_msg(stamp, odom_frame: str, child_frame: str, T_odom_base: np.ndarray,

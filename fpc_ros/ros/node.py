@@ -34,6 +34,7 @@ from nav_msgs.msg import Odometry
 from std_srvs.srv import Trigger
 
 from fpc_ros.core import config as cfgmod
+from fpc_ros.core.covariance import DriftCovariance
 from fpc_ros.errors import FpcError, InputError
 from fpc_ros.ros import convert as cv
 from fpc_ros.ros import diagnostics as dg
@@ -92,6 +93,7 @@ class FpcVoNode(Node):
         self._T_offset = np.eye(4)              # pose of the current pipeline's world in the first one
         self._T_world_cam = np.eye(4)           # last published camera pose
         self._prev_T_odom_base, self._prev_stamp_ns = None, None
+        self._drift = DriftCovariance()         # pose covariance accumulated along the run (core/covariance.py)
         self._path = deque(maxlen=max(1, int(s["node.path_max_length"])))
         self._path_t = -1e9
         self._infos = {"left": None, "right": None}
@@ -387,13 +389,16 @@ class FpcVoNode(Node):
                 return
             T_world_cam = self._T_offset @ np.asarray(res.T_world_cam, dtype=np.float64)
             self._T_world_cam = T_world_cam
+            # the published pose continues across resets, so its uncertainty does too
+            cov, motion_cov = self._drift.update(T_world_cam, res.covariance, bool(res.is_keyframe),
+                                                 getattr(res.status, "name", "") != "LOST")
         self.last_result = res
         self.counters["processed"] += 1
         status = getattr(res.status, "name", str(res.status))
         if status == "LOST":
             self.counters["lost"] += 1
         self.status_text, self.reason = status, res.reason
-        self._publish(res, stamp_ns, lmsg, left, T_world_cam, rmsg)
+        self._publish(res, stamp_ns, lmsg, left, T_world_cam, rmsg, cov, motion_cov)
         self.rates["processed"].tick()
         self.t_process_ms.add((time.perf_counter() - t0) * 1e3)
         # against the node's clock (sim time with use_sim_time); a stamp from another epoch (a dataset's
@@ -405,7 +410,7 @@ class FpcVoNode(Node):
 
     # --- outputs ---------------------------------------------------------------------------
     def _publish(self, res, stamp_ns: int, lmsg: Image, left: np.ndarray, T_world_cam: np.ndarray,
-                 rmsg: Image | None = None) -> None:
+                 rmsg: Image | None = None, cov: np.ndarray | None = None, motion_cov: np.ndarray | None = None) -> None:
         s = self._p
         stamp = lmsg.header.stamp
         odom_f, base_f = s["node.odom_frame_id"], s["node.base_frame_id"]
@@ -415,8 +420,10 @@ class FpcVoNode(Node):
         T_ob = cv.odom_from_camera(T_world_cam, self._T_base_cam)
         lost = getattr(res.status, "name", "") == "LOST"
         prev = None if self._prev_T_odom_base is None else (self._prev_T_odom_base, self._prev_stamp_ns)
-        pose_cov, twist, twist_cov = cv.odometry_covariances(T_ob, stamp_ns, res.covariance, lost, self._T_base_cam,
-                                                             float(s["node.lost_covariance"]), prev)
+        pose_cov, twist, twist_cov = cv.odometry_covariances(
+            # the origin (first frame) has no estimate of its own: reported as unknown, as before
+            T_ob, stamp_ns, res.covariance if cov is None or not cov.any() else cov, lost, self._T_base_cam,
+            float(s["node.lost_covariance"]), prev, motion_cov)
         self._prev_T_odom_base, self._prev_stamp_ns = T_ob, stamp_ns
         self.pub_odom.publish(cv.odometry_msg(stamp, odom_f, base_f, T_ob, pose_cov, twist, twist_cov))
         ps = cv.pose_stamped_msg(stamp, odom_f, T_ob)

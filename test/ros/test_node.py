@@ -83,6 +83,10 @@ def test_covariance_and_twist(run, seq):
     gt = seq.T_world_cam
     true_speed = np.linalg.norm(gt[-1][:3, 3] - gt[-2][:3, 3]) / ((seq.stamps_ns[-1] - seq.stamps_ns[-2]) * 1e-9)
     assert speed == pytest.approx(true_speed, rel=0.3)
+    # accumulated along the run (core/covariance.py): the position uncertainty grows with the distance
+    var = [np.trace(np.array(o.pose.covariance).reshape(6, 6)[:3, :3]) for o in run.got["odom"][1:]]
+    print("position variance along the run:", [f"{v:.2e}" for v in var[::5]])
+    assert var[-1] > 2 * var[0] and np.all(np.isfinite(np.array(m.twist.covariance)))
     # the first frame has no estimator covariance: reported as very large
     assert np.array(run.got["odom"][0].pose.covariance).reshape(6, 6)[0, 0] == pytest.approx(9999.0)
 
