@@ -22,6 +22,13 @@ DISTORTION_MODELS = {
 }
 
 
+#: sane range of (rectified or undistorted focal length) / (raw focal length): outside it the
+#: distortion coefficients do not describe the lens (k1 = 50 gives ~135x)
+FOCAL_RATIO_RANGE = (0.25, 4.0)
+#: smallest baseline (m) accepted between two raw cameras
+MIN_BASELINE_M = 1e-6
+
+
 def _arr(name: str, value, shape) -> np.ndarray:
     a = np.asarray(value, dtype=np.float64)
     if a.size != int(np.prod(shape)):
@@ -160,13 +167,28 @@ class StereoCalibration:
         Dr = np.asarray(D_right, dtype=np.float64).reshape(-1)
         Rm, t = np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3].reshape(3, 1))
         size = (int(width), int(height))
-        if distortion_model == "equidistant":
-            R1, R2, P1, P2, _Q = cv2.fisheye.stereoRectify(
-                Kl, Dl.reshape(4, 1), Kr, Dr.reshape(4, 1), size, Rm, t, flags=cv2.CALIB_ZERO_DISPARITY,
-                balance=0.0, fov_scale=1.0)
-        else:
-            R1, R2, P1, P2, _Q, _r1, _r2 = cv2.stereoRectify(
-                Kl, Dl, Kr, Dr, size, Rm, t, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+        if np.abs(Rm @ Rm.T - np.eye(3)).max() > 1e-6:
+            raise CalibrationError(f"T_right_left: rotation part is not a rotation matrix: {Rm.ravel().tolist()}")
+        if float(np.linalg.norm(t)) < MIN_BASELINE_M:
+            raise CalibrationError(f"T_right_left: the two cameras are at the same position (baseline "
+                                   f"{float(np.linalg.norm(t)):.3g} m); a stereo pair needs a baseline > 0")
+        for name, K in (("left.K", Kl), ("right.K", Kr)):
+            if K[0, 0] <= 0 or K[1, 1] <= 0:
+                raise CalibrationError(f"{name}: fx, fy must be > 0, got {K.ravel().tolist()}")
+        try:
+            if distortion_model == "equidistant":
+                R1, R2, P1, P2, _Q = cv2.fisheye.stereoRectify(
+                    Kl, Dl.reshape(4, 1), Kr, Dr.reshape(4, 1), size, Rm, t, flags=cv2.CALIB_ZERO_DISPARITY,
+                    balance=0.0, fov_scale=1.0)
+            else:
+                R1, R2, P1, P2, _Q, _r1, _r2 = cv2.stereoRectify(
+                    Kl, Dl, Kr, Dr, size, Rm, t, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)
+        except cv2.error as e:
+            raise CalibrationError(f"T_right_left / D: OpenCV cannot rectify this pair: "
+                                   f"{str(e).strip().splitlines()[-1]}") from None
+        if not (np.all(np.isfinite(P1)) and np.all(np.isfinite(P2))):
+            raise CalibrationError("T_right_left / D: rectification gives NaN or inf (degenerate geometry)")
+        _check_rectified_focal(size, Kl, Dl, Kr, Dr, P1, distortion_model)
         if abs(P2[0, 3]) < abs(P2[1, 3]):
             raise CalibrationError("T_right_left: the cameras are stacked vertically; only horizontal stereo is supported")
         left = CameraCalibration(width, height, Kl, Dl, distortion_model, R1, P1, "left")
@@ -186,6 +208,37 @@ class StereoCalibration:
                     cam.K, cam.D, cam.R, cam.P[:, :3], (cam.width, cam.height), cv2.CV_32FC1)
             maps += [mx, my]
         return tuple(maps)
+
+
+def _undistorted_focal(size, K, D, model: str) -> float:
+    """fx of the undistorted image that keeps only valid pixels (alpha 0), one camera alone."""
+    if model == "equidistant":
+        return float(cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(
+            K, D.reshape(4, 1), size, np.eye(3), balance=0.0)[0, 0])
+    return float(cv2.getOptimalNewCameraMatrix(K, D, size, 0.0)[0][0, 0])
+
+
+def _check_rectified_focal(size, Kl, Dl, Kr, Dr, P1, model: str) -> None:
+    """CalibrationError when the rectified focal length (so the field of view) is out of a sane range
+    for the raw one: the distortion coefficients of the camera named do not describe its lens."""
+    lo, hi = FOCAL_RATIO_RANGE
+    fx_rect = float(P1[0, 0])
+    ratio = fx_rect / float(Kl[0, 0])
+    if lo <= ratio <= hi:
+        return
+    worst, wr, wd = "left", 1.0, Dl
+    for name, K, D in (("left", Kl, Dl), ("right", Kr, Dr)):
+        try:
+            r = _undistorted_focal(size, K, D, model) / float(K[0, 0])
+        except cv2.error:
+            r = float("inf")
+        if not np.isfinite(r) or abs(np.log(max(r, 1e-12))) > abs(np.log(max(wr, 1e-12))):
+            worst, wr, wd = name, r, D
+    fov = float(np.degrees(2 * np.arctan(size[0] / (2 * fx_rect)))) if fx_rect > 0 else float("nan")
+    raise CalibrationError(
+        f"{worst}.D: rectified focal length fx' = {fx_rect:.0f} px is {ratio:.3g}x the raw fx {float(Kl[0, 0]):.0f} px "
+        f"(sane {lo:g}x..{hi:g}x; horizontal field of view {fov:.1f} deg): the distortion coefficients "
+        f"{np.round(wd, 6).tolist()} do not describe this lens")
 
 
 class Rectifier:

@@ -180,6 +180,28 @@ def parse_int(text: str, path: Path, line: int, what: str) -> int:
         raise DatasetError(f"{path} line {line}: '{text.strip()}' is not an integer (expected {what})") from None
 
 
+def read_text(path: Path, what: str = "text") -> str:
+    """A text file as str; bytes that are not UTF-8 (a damaged or binary file) become a DatasetError
+    naming the line, column and byte instead of a UnicodeDecodeError."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise DatasetError(f"{path}: cannot read: {e.strerror or e}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        col = e.start - (data.rfind(b"\n", 0, e.start) + 1) + 1
+        raise DatasetError(f"{path} line {line}: byte 0x{data[e.start]:02x} at column {col} is not UTF-8 text "
+                           f"(expected {what}); the file is damaged or not a text file") from None
+    if "\x00" in text:
+        line = text.count("\n", 0, text.index("\x00")) + 1
+        raise DatasetError(f"{path} line {line}: holds a NUL byte (expected {what}); the file is damaged "
+                           f"or not a text file")
+    return text
+
+
 # --- images ---------------------------------------------------------------------------------
 def read_gray(path: Path) -> np.ndarray:
     """Read an 8-bit image as (H, W) uint8 grey (3-channel images are converted)."""

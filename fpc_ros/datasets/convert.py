@@ -16,7 +16,7 @@ from fpc_ros.datasets.bag import STORAGES, write_bag
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.euroc import read_euroc
 from fpc_ros.datasets.kitti import read_kitti, sequence_name
-from fpc_ros.errors import DatasetError, FpcError
+from fpc_ros.errors import DatasetError, FpcError, number_arg
 
 #: how many skip reports the summary prints before it only counts
 SHOW_SKIPPED = 5
@@ -60,8 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("src", type=Path, help="KITTI root (holds sequences/), EuRoC root (holds mav0/), or a rendered folder")
     p.add_argument("out", type=Path, help="bag folder to create (must not exist unless --overwrite)")
     p.add_argument("--storage", choices=sorted(STORAGES), default="mcap", help="rosbag2 storage (default mcap)")
-    p.add_argument("--start", type=int, default=0, help="first frame index (default 0)")
-    p.add_argument("--count", type=int, default=None, help="number of frames (default: all)")
+    p.add_argument("--start", type=number_arg(int, 0), default=0, help="first frame index (default 0)")
+    p.add_argument("--count", type=number_arg(int, 1), default=None, help="number of frames (default: all)")
     p.add_argument("--sequence", default=None, help="KITTI sequence (default: the only one in SRC/sequences/, else 06)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -74,8 +74,12 @@ def main(argv=None) -> int:
     try:
         if (args.out.exists() or args.out.is_symlink()) and not args.overwrite:
             raise DatasetError(f"{args.out}: output path exists (expected a new path; pass --overwrite to replace it)")
+        from fpc_ros.core.fileio import check_output_dir
+        check_output_dir(args.out.parent, str(args.out))  # before reading anything
         seq = load_source(args.kind, args.src, args.sequence)
         a, b = seq.index_range(args.start, args.count)
+        from fpc_ros.datasets.bag import stamp_notes
+        seq.skipped.extend(stamp_notes(seq.stamps_ns[a:b], f"{seq.name} stamps")[0])
         write_bag(seq, args.out, storage=args.storage, start=a, count=b - a, overwrite=args.overwrite,
                   progress=not args.no_progress)
     except FpcError as e:

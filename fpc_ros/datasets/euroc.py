@@ -26,7 +26,7 @@ import yaml
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.geometry import R_from_quat, Trajectory, interpolate_poses, make_T, quat_from_R, se3_inverse
 from fpc_ros.datasets.base import (StereoSequence, as_frame_triples, atomic_dir, check_increasing, log,
-                                   parse_float, parse_int, read_gray, write_png)
+                                   parse_float, parse_int, read_gray, read_text, write_png)
 from fpc_ros.errors import CalibrationError, DatasetError, InputError
 
 #: default stamp tolerances (ns): stereo pairing and ground-truth lookup (shared data: 256 ns jitter)
@@ -72,7 +72,7 @@ def load_opencv_yaml(path: Path) -> tuple[dict, list[str]]:
     """(mapping, lines) of an OpenCV-style YAML file; the %YAML:1.0 directive is blanked (line numbers kept)."""
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
-    lines = path.read_text().splitlines()
+    lines = read_text(path, "an OpenCV YAML file").splitlines()
     text = "\n".join("#" + t if t.lstrip().startswith("%YAML") else t for t in lines)
     try:
         doc = yaml.load(text, Loader=_TolerantLoader)
@@ -128,6 +128,9 @@ def read_euroc_camera(path: str | Path) -> EurocCamera:
     if w <= 0 or h <= 0 or w != int(w) or h != int(h):
         raise DatasetError(f"{path}{_key_line(lines, 'resolution')}: resolution [{w}, {h}] must be positive integers")
     fu, fv, cu, cv = _numbers(doc, lines, "intrinsics", 4, path, "[fu, fv, cu, cv] in pixels")
+    if fu <= 0 or fv <= 0:
+        raise DatasetError(f"{path}{_key_line(lines, 'intrinsics')}: intrinsics fu = {fu:g}, fv = {fv:g}: "
+                           "focal lengths must be > 0 px")
     model = str(doc.get("camera_model", "pinhole"))
     if model != "pinhole":
         raise DatasetError(f"{path}{_key_line(lines, 'camera_model')}: camera_model '{model}', expected 'pinhole'")
@@ -164,7 +167,7 @@ def _csv_rows(path: Path) -> list[tuple[int, list[str]]]:
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
     out = []
-    for n, t in enumerate(path.read_text().splitlines(), 1):
+    for n, t in enumerate(read_text(path, "comma-separated values").splitlines(), 1):
         t = t.strip()
         if t and not t.startswith("#"):
             out.append((n, [f.strip() for f in t.split(",")]))
@@ -249,8 +252,20 @@ def read_euroc(root: str | Path, pair_tol_ns: int = PAIR_TOL_NS, gt_tol_ns: int 
         rows.append(read_image_csv(d / "data.csv"))
         names.append(set(p.name for p in (d / "data").iterdir()))
     cam1_yaml = mav / "cam1" / "sensor.yaml"
-    calib = euroc_calibration(cams[0], cams[1],
-                              f"{cam1_yaml}{_key_line(cam1_yaml.read_text().splitlines(), 'resolution')}")
+    yamls = {"cam0": mav / "cam0" / "sensor.yaml", "cam1": cam1_yaml}
+    at = lambda c, key: f"{yamls[c]}{_key_line(read_text(yamls[c]).splitlines(), key)}"
+    baseline = float(np.linalg.norm((se3_inverse(cams[1].T_body_cam) @ cams[0].T_body_cam)[:3, 3]))
+    if baseline < 1e-6:
+        raise DatasetError(f"{at('cam1', 'T_BS')}: T_BS puts cam1 at cam0's position (baseline {baseline:.3g} m, "
+                           f"cam0 in {yamls['cam0']}); a stereo pair needs two positions")
+    try:
+        calib = euroc_calibration(cams[0], cams[1], at("cam1", "resolution"))
+    except DatasetError as e:  # name the camera whose distortion coefficients are absurd
+        m = re.search(r"stereo pair: (left|right)\.D: (.*)", str(e))
+        if m is None:
+            raise
+        cam = "cam0" if m.group(1) == "left" else "cam1"
+        raise DatasetError(f"{at(cam, 'distortion_coefficients')}: distortion_coefficients: {m.group(2)}") from None
 
     skipped: list[str] = []
     counts = {"cam0 missing": 0, "cam1 missing": 0, "unpaired": 0}

@@ -17,7 +17,8 @@ import numpy as np
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
 from fpc_ros.core.geometry import Trajectory
 from fpc_ros.datasets.base import (StereoSequence, as_frame_triples, atomic_dir, check_increasing,
-                                   log, ns_to_seconds, parse_floats, read_gray, seconds_to_ns, write_png)
+                                   log, ns_to_seconds, parse_floats, read_gray, read_text, seconds_to_ns,
+                                   write_png)
 from fpc_ros.errors import CalibrationError, DatasetError
 
 #: the order of the unlabeled calib.txt form (lines of 12 numbers, as the KITTI devkit's own files)
@@ -36,7 +37,7 @@ def _lines(path: Path) -> list[tuple[int, str]]:
     """(1-based line number, stripped text) of the non-empty lines; the final newline is optional."""
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
-    return [(n, t.strip()) for n, t in enumerate(path.read_text().splitlines(), 1) if t.strip()]
+    return [(n, t.strip()) for n, t in enumerate(read_text(path).splitlines(), 1) if t.strip()]
 
 
 def read_kitti_calib(path: str | Path) -> dict[str, np.ndarray]:

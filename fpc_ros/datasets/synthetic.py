@@ -41,7 +41,7 @@ from fpc_ros.core.geometry import Trajectory, make_T, se3_inverse
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.scenes import make_car_world, make_drone_world
 from fpc_ros.datasets.raycast import RayGrid, render_view
-from fpc_ros.errors import DatasetError, FpcError, InputError
+from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg
 
 KINDS = ("car", "drone")
 LAYOUTS = ("kitti", "euroc")
@@ -343,16 +343,16 @@ def main(argv=None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("kind", choices=KINDS)
     ap.add_argument("out", type=Path, help="output folder (must not exist unless --overwrite)")
-    ap.add_argument("--frames", type=int, default=100)
-    ap.add_argument("--width", type=int)
-    ap.add_argument("--height", type=int)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--noise", type=float, default=0.0, help="Gaussian noise sigma, grey levels")
-    ap.add_argument("--brightness", type=float, default=0.0,
+    ap.add_argument("--frames", type=number_arg(int, 1), default=100)
+    ap.add_argument("--width", type=number_arg(int, 16, 8192))
+    ap.add_argument("--height", type=number_arg(int, 16, 8192))
+    ap.add_argument("--seed", type=number_arg(int, 0), default=0)
+    ap.add_argument("--noise", type=number_arg(float, 0, 255), default=0.0, help="Gaussian noise sigma, grey levels")
+    ap.add_argument("--brightness", type=number_arg(float, 0, 1), default=0.0,
                     help="per-frame brightness jitter J: gain 1 +- J, offset +- 40 J grey levels")
     ap.add_argument("--brightness-per-camera", action="store_true", help="jitter the two cameras independently")
     ap.add_argument("--no-distort", action="store_true", help="drone: render pinhole raw images (D = 0)")
-    ap.add_argument("--supersample", type=int, default=2,
+    ap.add_argument("--supersample", type=number_arg(int, 1, 8), default=2,
                     help="s x s sub-rays in pixels on surface boundaries (default 2; 1: no antialiasing)")
     ap.add_argument("--layout", choices=LAYOUTS, help="default: kitti for car, euroc for drone")
     ap.add_argument("--sequence", default="00", help="KITTI sequence number (default 00)")

@@ -19,7 +19,7 @@ import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.heatmap import OnnxHeatmapModel, default_model_path, network_input, scale_for_network
-from fpc_ros.errors import FpcError, InputError
+from fpc_ros.errors import FpcError, InputError, number_arg
 
 
 def _median_ms(fn, repeats: int, warmup: int) -> float:
@@ -67,11 +67,11 @@ def main(argv: list[str] | None = None) -> int:
         prog="fpc_bench_model", description="Median inference latency of FPC-Net at 480x640 on the CPU.",
         epilog="example: fpc_bench_model --threads 2 --repeats 50 [--model a.onnx --model b_int8.onnx]")
     ap.add_argument("--model", action="append", help="ONNX file (repeatable; default: the shipped model)")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--width", type=int, default=640)
-    ap.add_argument("--repeats", type=int, default=50)
-    ap.add_argument("--input-scale", action="append", type=float,
+    ap.add_argument("--threads", type=number_arg(int, 1, 256), default=2)
+    ap.add_argument("--height", type=number_arg(int, 8, 8192), default=480)
+    ap.add_argument("--width", type=number_arg(int, 8, 8192), default=640)
+    ap.add_argument("--repeats", type=number_arg(int, 1), default=50)
+    ap.add_argument("--input-scale", action="append", type=number_arg(float, 0.1, 4.0),
                     help="also time the model on the image enlarged this much (repeatable; default 1 only)")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)

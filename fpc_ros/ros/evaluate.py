@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 
-from fpc_ros.errors import FpcError, InputError
+from fpc_ros.errors import FpcError, InputError, number_arg
 from fpc_ros.eval import vo_eval
 
 EXAMPLE = """example:
@@ -201,8 +201,15 @@ def evaluate(mode: str, bag, out_dir, frontends=("fpc_net",), config_path="confi
     """Run the requested modes for each front end (and the pair protocol when ``pairs``); write the report."""
     if mode not in ("offline", "live", "both"):
         raise InputError(f"mode must be offline, live or both, got {mode!r}")
+    from fpc_ros.core.fileio import check_output_dir
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out {out_dir}: is an existing file; give a folder (results.md, JSON, plots go there)")
+    check_output_dir(out_dir, f"--out {out_dir}")  # before any work: a run is never lost to an unwritable path
     bag = Path(bag)
     seq = _sequence(bag)
+    for note in seq.skipped:  # repeats, time jumps, unpaired images: said, never silently cut
+        print(f"warning: {note}", file=sys.stderr)
     runs, comparisons, pair_fes = [], [], {}
     for fe in frontends:
         if fe not in FRONTENDS:
@@ -229,8 +236,9 @@ def evaluate(mode: str, bag, out_dir, frontends=("fpc_net",), config_path="confi
         from fpc_ros.eval.pairs import evaluate_pairs
         base, _ = vo_eval.load_odometry_config(config_path)
         pair_res = evaluate_pairs(seq, pair_fes, base, progress=progress)
+    notes = "".join(f"- input: {n}\n" for n in seq.skipped)
     return vo_eval.write_report(out_dir, seq.name, seq, runs, comparisons, plots=plots, command=command,
-                                pairs=pair_res)
+                                pairs=pair_res, **({"extra_md": "\n" + notes} if notes else {}))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -241,7 +249,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for trajectories, results.md/json and plots")
     p.add_argument("--config", default="config/fpc_vo.yaml", help="the node's YAML (defaults when absent)")
     p.add_argument("--frontend", nargs="+", default=["fpc_net"], choices=FRONTENDS)
-    p.add_argument("--rate", type=float, default=1.0, help="live: replay speed factor (default 1)")
+    p.add_argument("--rate", type=number_arg(float, 0, lo_open=True), default=1.0,
+                   help="live: replay speed factor (default 1)")
     p.add_argument("--no-lockstep", action="store_true", help="live: play on the bag's clock (frames may drop)")
     p.add_argument("--pairs", action="store_true",
                    help="also run the paper's pair protocol (KLT-chosen pairs, P3P-RANSAC error vs inlier matches)")
