@@ -69,6 +69,23 @@ def image_msg(stamp_ns: int, frame_id: str, img: np.ndarray):
                                        is_bigendian=0, step=w, data=np.ascontiguousarray(img).reshape(-1))
 
 
+#: write_bag(compressed=...): image_transport's 'compressed' formats and their OpenCV extensions
+COMPRESSED_FORMATS = {"jpeg": ".jpg", "png": ".png"}
+
+
+def compressed_image_msg(stamp_ns: int, frame_id: str, img: np.ndarray, fmt: str = "jpeg", jpeg_quality: int = 95):
+    """(H, W) uint8 -> sensor_msgs/CompressedImage (jpeg or png, OpenCV), format as image_transport writes it."""
+    import cv2
+    if fmt not in COMPRESSED_FORMATS:
+        raise DatasetError(f"compressed format '{fmt}': expected one of {sorted(COMPRESSED_FORMATS)}")
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if fmt == "jpeg" else []
+    ok, buf = cv2.imencode(COMPRESSED_FORMATS[fmt], np.ascontiguousarray(img), params)
+    if not ok:
+        raise DatasetError(f"{frame_id} at {stamp_ns} ns: OpenCV could not encode the image as {fmt}")
+    return _T["sensor_msgs/msg/CompressedImage"](header=_header(stamp_ns, frame_id),
+                                                 format=f"mono8; {fmt} compressed mono8", data=buf.reshape(-1))
+
+
 def camera_info_msg(stamp_ns: int, frame_id: str, cam: CameraCalibration):
     """CameraCalibration -> sensor_msgs/CameraInfo (binning 0, zero ROI: the full image)."""
     roi = _T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
@@ -90,8 +107,10 @@ def pose_msg(stamp_ns: int, T_world_cam: np.ndarray):
 
 
 def write_bag(seq: StereoSequence, out: str | Path, storage: str = "mcap", start: int = 0, count: int | None = None,
-              overwrite: bool = False, progress: bool = False) -> Path:
-    """Write frames start .. start+count-1 of ``seq`` as a rosbag2 folder ``out`` (atomically). Returns ``out``."""
+              overwrite: bool = False, progress: bool = False, compressed: str | None = None,
+              jpeg_quality: int = 95) -> Path:
+    """Write frames start .. start+count-1 of ``seq`` as a rosbag2 folder ``out`` (atomically). Returns ``out``.
+    ``compressed`` 'jpeg' or 'png': images as sensor_msgs/CompressedImage on <image topic>/compressed."""
     out = Path(out)
     if out.suffix == ".bag":
         raise DatasetError(f"{out}: a rosbag2 bag is a folder, and rosbags' AnyReader reads '*.bag' paths as "
@@ -112,15 +131,21 @@ def write_bag(seq: StereoSequence, out: str | Path, storage: str = "mcap", start
         # the bag folder keeps its final name inside tmp so its storage file is named after it
         with Writer(tmp / out.name, version=BAG_VERSION, storage_plugin=STORAGES[storage]) as w:
             add = lambda topic, typ: w.add_connection(topic, typ, typestore=TYPESTORE, offered_qos_profiles=[QOS])
-            c_l, c_r = add(TOPIC_LEFT, "sensor_msgs/msg/Image"), add(TOPIC_RIGHT, "sensor_msgs/msg/Image")
+            if compressed is not None and compressed not in COMPRESSED_FORMATS:
+                raise DatasetError(f"compressed format '{compressed}': expected one of {sorted(COMPRESSED_FORMATS)}")
+            img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
+            suffix = "/compressed" if compressed else ""
+            c_l, c_r = add(TOPIC_LEFT + suffix, img_type), add(TOPIC_RIGHT + suffix, img_type)
+            to_msg = ((lambda s, f, im: compressed_image_msg(s, f, im, compressed, jpeg_quality)) if compressed
+                      else image_msg)
             c_li = add(TOPIC_LEFT_INFO, "sensor_msgs/msg/CameraInfo")
             c_ri = add(TOPIC_RIGHT_INFO, "sensor_msgs/msg/CameraInfo")
             c_gt = add(TOPIC_GT, "geometry_msgs/msg/PoseStamped") if gt is not None else None
             ser = TYPESTORE.serialize_cdr
             for s, left, right in tqdm(seq.frames(a, b - a), total=b - a, disable=not progress, unit="frame",
                                        desc=f"bag {out.name}"):
-                w.write(c_l, s, ser(image_msg(s, FRAME_LEFT, left), "sensor_msgs/msg/Image"))
-                w.write(c_r, s, ser(image_msg(s, FRAME_RIGHT, right), "sensor_msgs/msg/Image"))
+                w.write(c_l, s, ser(to_msg(s, FRAME_LEFT, left), img_type))
+                w.write(c_r, s, ser(to_msg(s, FRAME_RIGHT, right), img_type))
                 w.write(c_li, s, ser(camera_info_msg(s, FRAME_LEFT, seq.calib.left), "sensor_msgs/msg/CameraInfo"))
                 w.write(c_ri, s, ser(camera_info_msg(s, FRAME_RIGHT, seq.calib.right), "sensor_msgs/msg/CameraInfo"))
                 if s in gt_at:

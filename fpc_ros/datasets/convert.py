@@ -64,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=number_arg(int, 1), default=None, help="number of frames (default: all)")
     p.add_argument("--sequence", default=None, help="KITTI sequence (default: the only one in SRC/sequences/, else 06)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
+    p.add_argument("--compressed", nargs="?", const="jpeg", choices=("jpeg", "png"), default=None,
+                   help="images as sensor_msgs/CompressedImage on <topic>/compressed (default format jpeg); "
+                        "fpc_vo reads them with -p node.image_transport:=compressed")
+    p.add_argument("--jpeg-quality", type=number_arg(int, 1, 100), default=95, help="--compressed jpeg quality (default 95)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -81,7 +85,7 @@ def main(argv=None) -> int:
         from fpc_ros.datasets.bag import stamp_notes
         seq.skipped.extend(stamp_notes(seq.stamps_ns[a:b], f"{seq.name} stamps")[0])
         write_bag(seq, args.out, storage=args.storage, start=a, count=b - a, overwrite=args.overwrite,
-                  progress=not args.no_progress)
+                  progress=not args.no_progress, compressed=args.compressed, jpeg_quality=args.jpeg_quality)
     except FpcError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -89,7 +93,8 @@ def main(argv=None) -> int:
     n_gt = 0 if seq.ground_truth is None else len(seq.ground_truth_range(a, b - a))
     span = (seq.stamps_ns[b - 1] - seq.stamps_ns[a]) * 1e-9 if b > a else 0.0
     print(f"{args.out}: {b - a} stereo frames ({a}..{b - 1} of {len(seq)}) from {seq.name}, "
-          f"{n_gt} ground-truth poses, {span:.3f} s of data, {args.storage}, written in {wall:.2f} s")
+          f"{n_gt} ground-truth poses, {span:.3f} s of data, {args.storage}"
+          + (f", {args.compressed} CompressedImage" if args.compressed else "") + f", written in {wall:.2f} s")
     if seq.skipped:
         print(f"skipped while reading: {len(seq.skipped)} report(s)")
         for s in seq.skipped[:SHOW_SKIPPED]:

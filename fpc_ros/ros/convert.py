@@ -96,6 +96,24 @@ def image_to_gray(msg: Image, topic: str = "image", mono16_shift: int = 8) -> np
     return cv2.cvtColor(np.ascontiguousarray(rows).reshape(h, w, ch), code)
 
 
+def compressed_to_gray(msg, topic: str, mono16_shift: int = 8) -> np.ndarray:
+    """sensor_msgs/CompressedImage (jpeg, png: whatever cv2.imdecode reads) -> gray (H, W) uint8.
+    16-bit png is shifted right by ``mono16_shift`` like mono16; colour is converted to gray."""
+    buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    if buf.size == 0:
+        raise InputError(f"{topic}: compressed image (format '{msg.format}') has no data")
+    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise InputError(f"{topic}: compressed image (format '{msg.format}', {buf.size} bytes) cannot be decoded")
+    if img.dtype == np.uint16:
+        img = (img >> int(mono16_shift)).clip(0, 255).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise InputError(f"{topic}: compressed image decodes to {img.dtype}; expected 8 or 16 bit")
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
+    return np.ascontiguousarray(img)
+
+
 def array_to_image(arr: np.ndarray, encoding: str, stamp=0, frame_id: str = "",
                    step: int | None = None, is_bigendian: bool = False) -> Image:
     """numpy (H, W) or (H, W, C) -> sensor_msgs/Image; ``step`` > natural pads every row."""

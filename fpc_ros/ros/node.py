@@ -28,7 +28,7 @@ from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterVal
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from std_srvs.srv import Trigger
@@ -178,7 +178,9 @@ class FpcVoNode(Node):
         ns = s["node.input_namespace"].strip("/")
         pre = f"{ns}/" if ns else ""
         img = "image_rect" if s["node.rectified_input"] else "image_raw"
-        self.topics = {"left_image": f"{pre}left/{img}", "right_image": f"{pre}right/{img}",
+        sub = "/compressed" if s["node.image_transport"] == "compressed" else ""
+        img_type = CompressedImage if sub else Image
+        self.topics = {"left_image": f"{pre}left/{img}{sub}", "right_image": f"{pre}right/{img}{sub}",
                        "left_info": f"{pre}left/camera_info", "right_info": f"{pre}right/camera_info"}
         if s["node.image_qos"] == "reliable":
             qin = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(s["node.qos_depth"]),
@@ -190,7 +192,7 @@ class FpcVoNode(Node):
         for side in ("left", "right"):
             # samples the middleware lost (reader queue full, best effort) are counted too, where the rmw reports them
             ev = SubscriptionEventCallbacks(message_lost=lambda st, sd=side: self._on_lost(sd, st))
-            self.create_subscription(Image, self.topics[f"{side}_image"], lambda m, sd=side: self._on_image(sd, m), qin,
+            self.create_subscription(img_type, self.topics[f"{side}_image"], lambda m, sd=side: self._on_image(sd, m), qin,
                                      event_callbacks=ev)
         self.create_subscription(CameraInfo, self.topics["left_info"], lambda m: self._on_info("left", m), qin)
         self.create_subscription(CameraInfo, self.topics["right_info"], lambda m: self._on_info("right", m), qin)
@@ -329,6 +331,15 @@ class FpcVoNode(Node):
         out = []
         for side, msg in (("left", lmsg), ("right", rmsg)):
             topic = self.topics[f"{side}_image"]
+            if isinstance(msg, CompressedImage):
+                try:
+                    out.append(cv.compressed_to_gray(msg, topic, int(self._p["node.mono16_shift"])))
+                except InputError as e:
+                    self.counters["bad_image"] += 1
+                    self.last_problem = str(e)
+                    self._warn("img", f"skipping frame: {e}")
+                    return None
+                continue
             if msg.encoding not in cv.ENCODINGS:
                 self.counters["bad_encoding"] += 1
                 self.last_problem = f"{topic}: encoding '{msg.encoding}' is not supported ({', '.join(cv.ENCODINGS)})"

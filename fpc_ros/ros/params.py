@@ -30,6 +30,9 @@ NODE_PARAMS: dict[str, tuple[Any, str, tuple | None, bool]] = {
     "node.rectified_input": (
         False, "inputs are already rectified: subscribe to image_rect instead of image_raw and use only "
         "the P matrices of camera_info", None, True),
+    "node.image_transport": (
+        "raw", "'raw': sensor_msgs/Image on <ns>/{left,right}/image_raw; 'compressed': sensor_msgs/CompressedImage "
+        "(jpeg, png) on <ns>/{left,right}/image_raw/compressed, decoded with OpenCV", None, True),
     "node.image_qos": (
         "sensor_data", "QoS of the image and camera_info subscriptions: 'sensor_data' (best effort, "
         "receives from any publisher) or 'reliable'", None, True),
@@ -323,6 +326,8 @@ def check_node_value(name: str, value: Any) -> None:
     """Checks beyond the descriptor range; InputError with the reason."""
     if name == "node.image_qos" and value not in ("sensor_data", "reliable"):
         raise InputError(f"parameter 'node.image_qos': '{value}' is not 'sensor_data' or 'reliable'")
+    if name == "node.image_transport" and value not in ("raw", "compressed"):
+        raise InputError(f"parameter 'node.image_transport': '{value}' is not 'raw' or 'compressed'")
     if name == "node.queue" and value not in ("newest", "all"):
         raise InputError(f"parameter 'node.queue': '{value}' is not 'newest' or 'all'")
     if name == "node.base_T_camera":

@@ -488,3 +488,46 @@ def test_a_failing_step_is_reported_and_the_node_goes_on(seq):
             assert diag_values(h.node.diagnostics())["step_errors"] == "1"
         finally:
             h.close()
+
+
+def test_compressed_input_tracks_like_raw(seq):
+    """node.image_transport: compressed subscribes to <ns>/{left,right}/image_raw/compressed and decodes
+    jpeg / png with OpenCV: png (lossless) gives the raw run's poses exactly, jpeg within its noise."""
+    import cv2
+    from sensor_msgs.msg import CompressedImage
+
+    from node_helpers import camera_infos
+
+    def run(transport, fmt=None, n=12):
+        with ros_context(57) as ctx:
+            node = FpcVoNode(context=ctx, parameter_overrides=[Parameter("frontend", value="classical"),
+                                                               Parameter("node.image_transport", value=transport)])
+            try:
+                poses = []
+                for k in range(n):
+                    s = int(seq.stamps_ns[k])
+                    node._infos["left"], node._infos["right"] = camera_infos(seq.calib, s)
+                    msgs = []
+                    for img, frame in zip(seq.frames[k], ("camera_left_optical", "camera_right_optical")):
+                        if fmt is None:
+                            msgs.append(cv.array_to_image(img, "mono8", s, frame))
+                        else:
+                            ok, buf = cv2.imencode(fmt, img, [cv2.IMWRITE_JPEG_QUALITY, 95] if fmt == ".jpg" else [])
+                            msgs.append(CompressedImage(header=cv.make_header(s, frame), format=fmt[1:],
+                                                        data=buf.tobytes()))
+                    node.process_pair(s, msgs[0], msgs[1], 0.0)
+                    poses.append(node._T_world_cam.copy())
+                return node.topics, np.array(poses), dict(node.counters)
+            finally:
+                node.close()
+                node.destroy_node()
+
+    _t, raw, _c = run("raw")
+    topics, png, counters = run("compressed", ".png")
+    assert topics["left_image"] == "stereo/left/image_raw/compressed"
+    assert counters["processed"] == 12 and counters["bad_image"] == 0
+    np.testing.assert_allclose(png, raw, atol=1e-9)
+    _t, jpg, _c = run("compressed", ".jpg")
+    err = np.linalg.norm(jpg[:, :3, 3] - raw[:, :3, 3], axis=1)
+    path = np.linalg.norm(np.diff(raw[:, :3, 3], axis=0), axis=1).sum()
+    assert err.max() < 0.05 * path, (err.max(), path)

@@ -190,3 +190,24 @@ def test_odometry_covariances_lost_first_frame_and_twist():
     assert tc[0, 0] == pytest.approx(1e-4 / 0.01)
     pc, tw, tc = cv.odometry_covariances(T1, 0, cov, False, T_bc, 9999.0, (np.eye(4), 0))  # stamp did not advance
     assert tw is None and tc[0, 0] == 9999.0
+
+
+def test_compressed_images_decode_to_gray(gray):
+    import cv2
+    from sensor_msgs.msg import CompressedImage
+    ok, png = cv2.imencode(".png", gray)
+    m = CompressedImage(format="mono8; png compressed mono8", data=png.tobytes())
+    np.testing.assert_array_equal(cv.compressed_to_gray(m, "/cam/left/image_raw/compressed"), gray)  # lossless
+    ok, jpg = cv2.imencode(".jpg", gray, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    m = CompressedImage(format="jpeg", data=jpg.tobytes())
+    out = cv.compressed_to_gray(m, "t")
+    assert out.shape == gray.shape and out.dtype == np.uint8 and np.abs(out.astype(int) - gray).mean() < 3
+    bgr = cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    ok, c = cv2.imencode(".png", bgr)
+    np.testing.assert_array_equal(cv.compressed_to_gray(CompressedImage(format="png", data=c.tobytes()), "t"), gray)
+    ok, p16 = cv2.imencode(".png", gray.astype(np.uint16) << 4)
+    np.testing.assert_array_equal(cv.compressed_to_gray(CompressedImage(format="png", data=p16.tobytes()), "t", 4), gray)
+    with pytest.raises(InputError, match=r"/cam/l/compressed: compressed image \(format 'jpeg', 5 bytes\) cannot be decoded"):
+        cv.compressed_to_gray(CompressedImage(format="jpeg", data=b"\x00\x01\x02\x03\x04"), "/cam/l/compressed")
+    with pytest.raises(InputError, match="has no data"):
+        cv.compressed_to_gray(CompressedImage(format="jpeg"), "t")
