@@ -1,5 +1,7 @@
 """The two generated worlds and the paths through them.
 
+highway: the car world's road made wide and fast (20-30 m/s, turns at 20-30 deg/s) with its
+       structure 20-150 m away (make_highway_world).
 car:   a road with smooth turns (curvature smoothed piecewise constant, heading kept within
        +-80 deg of the start so the road never folds back on itself) and gentle slopes (grade
        < 5 %), flat cross-sections (road, sidewalks, verges), two rows of buildings per side
@@ -85,18 +87,20 @@ class Road:
         return xyz, h, p, left
 
 
-def make_road(rng: np.random.Generator, length_m: float, s0: float = -80.0, ds: float = 0.5) -> Road:
-    """A smooth road: straights, turns of radius 30..70 m, slopes from two long sinusoids."""
+def make_road(rng: np.random.Generator, length_m: float, s0: float = -80.0, ds: float = 0.5,
+              straight_m=(40.0, 130.0), radius_m=(30.0, 70.0), angle_deg=(25.0, 85.0)) -> Road:
+    """A smooth road: straights of straight_m, turns of radius_m through angle_deg, slopes from two
+    long sinusoids (the defaults are the car world's)."""
     s = np.arange(s0, length_m + ds, ds)
     hills = [(rng.uniform(180, 420), rng.uniform(0.01, 0.022), rng.uniform(0, 2 * np.pi)) for _ in range(2)]
     kappa = np.zeros_like(s)
     pos, heading = 40.0, 0.0  # the first 120 m (from s0) are straight
     while pos < s[-1]:
-        pos += rng.uniform(40, 130)
-        angle = np.radians(rng.uniform(25, 85)) * rng.choice([-1, 1])
+        pos += rng.uniform(*straight_m)
+        angle = np.radians(rng.uniform(*angle_deg)) * rng.choice([-1, 1])
         if abs(heading + angle) > np.radians(80):
             angle = -angle
-        radius = rng.uniform(30, 70)
+        radius = rng.uniform(*radius_m)
         seg = abs(angle) * radius
         kappa[(s >= pos) & (s < pos + seg)] = np.sign(angle) / radius
         heading += angle
@@ -234,6 +238,72 @@ def make_car_world(seed: int, length_m: float, tex_size: int = 512) -> tuple[Sce
                                     [0.01, r_path.uniform(2.0, 3.0), r_path.uniform(0, 6.3)],
                                     [np.radians(0.3), r_path.uniform(1.5, 2.5), r_path.uniform(0, 6.3)],
                                     [np.radians(0.2), r_path.uniform(1.0, 2.0), r_path.uniform(0, 6.3)]]))
+    return scene, path
+
+
+# ----------------------------------------------------------------------------------- highway
+#: highway: speed (m/s) and yaw rate in the turns (deg/s); turn radius = speed / yaw rate
+HIGHWAY_SPEED_MPS = (20.0, 30.0)
+HIGHWAY_YAW_DEG_S = (20.0, 30.0)
+
+
+def make_highway_world(seed: int, length_m: float, tex_size: int = 512) -> tuple[Scene, CarPath]:
+    """Fast driving with far-field structure: a wide road at 20-30 m/s, turns at 20-30 deg/s, and
+    buildings, hills and boxes standing 20-150 m from the road (little close structure but the road).
+
+    The ground is one textured plane strip per side (the road, then verges out to 160 m); the
+    structure is boxes of 6-60 m with their near face 20-150 m from the centre line."""
+    r_road, r_tex, r_far, r_path, r_near = _children(seed, 5)
+    v0 = r_path.uniform(*HIGHWAY_SPEED_MPS)
+    # the path keeps v0 within +-1.5 m/s: radius = v / yaw rate gives the turn rates asked for
+    yaw = np.radians(HIGHWAY_YAW_DEG_S)
+    road = make_road(r_road, length_m + 300.0, s0=-200.0, ds=0.5, straight_m=(80.0, 220.0),
+                     radius_m=(v0 / yaw[1], v0 / yaw[0]), angle_deg=(30.0, 80.0))
+    bank, sky = _bank(CAR_TEXTURES, r_tex, tex_size, sky=True)
+    b = SceneBuilder()
+    lat = np.array([-160.0, -40.0, -14.0, -9.0, 9.0, 14.0, 40.0, 160.0])
+    strip_tex = [2, 2, 1, 0, 1, 2, 2]
+    texel = [0.12, 0.04, 0.02, 0.02, 0.02, 0.04, 0.12]
+    ss = np.arange(road.s[0], road.s[-1], 6.0)
+    xyz, _, _, left = road.at(ss)
+    strip_group = [b.new_group() for _ in strip_tex]
+    for i in range(len(ss) - 1):
+        for j in range(len(strip_tex)):
+            pa, pb = xyz[i] + lat[j] * left[i], xyz[i] + lat[j + 1] * left[i]
+            pc, pd = xyz[i + 1] + lat[j] * left[i + 1], xyz[i + 1] + lat[j + 1] * left[i + 1]
+            uv = [q[:2] / texel[j] for q in (pa, pb, pc, pd)]
+            b.triangle(pa, pc, pb, strip_tex[j], uv[0], uv[2], uv[1], group=strip_group[j])
+            b.triangle(pb, pc, pd, strip_tex[j], uv[1], uv[2], uv[3], group=strip_group[j])
+    # far structure: boxes whose near face stands 20-150 m from the centre line, both sides
+    s = road.s[0]
+    while s < road.s[-1]:
+        s += r_far.uniform(3.0, 12.0)
+        side = r_far.choice([-1.0, 1.0])
+        d = r_far.uniform(20.0, 150.0)
+        p, h, _, lf = road.at(s)
+        sz = np.array([r_far.uniform(6, 60), r_far.uniform(6, 40), r_far.uniform(4, 35) * (1 + d / 150.0)])
+        c = p[0] + side * (d + sz[1] / 2) * lf[0]
+        c[2] -= 1.0
+        b.box(c, sz, h[0] + r_far.uniform(-0.5, 0.5), int(r_far.integers(3, len(CAR_TEXTURES))),
+              r_far.uniform(0.04, 0.09), r_far, gain=r_far.uniform(0.75, 1.2))
+    # a few posts beside the road (signs, lamps): the only close structure
+    s = road.s[0]
+    while s < road.s[-1]:
+        s += r_near.uniform(25.0, 70.0)
+        side = r_near.choice([-1.0, 1.0])
+        p, h, _, lf = road.at(s)
+        c = p[0] + side * r_near.uniform(10.0, 13.0) * lf[0]
+        b.box(c, np.array([0.3, 0.3, r_near.uniform(5.0, 9.0)]), h[0], int(r_near.integers(1, len(CAR_TEXTURES))),
+              0.01, r_near, gain=r_near.uniform(0.7, 1.2))
+    scene = b.build(bank, sky_tex=sky, sky_gain=1.0, max_range_m=260.0)
+    path = CarPath(road=road, v0=v0,
+                   dv=np.array([[r_path.uniform(0.6, 1.0), r_path.uniform(0.08, 0.15), r_path.uniform(0, 6.3)],
+                                [r_path.uniform(0.1, 0.4), r_path.uniform(0.3, 0.6), r_path.uniform(0, 6.3)]]),
+                   wobble=np.array([[0.3, r_path.uniform(0.1, 0.2), r_path.uniform(0, 6.3)],
+                                    [0.01, r_path.uniform(2.0, 3.0), r_path.uniform(0, 6.3)],
+                                    [np.radians(0.3), r_path.uniform(1.5, 2.5), r_path.uniform(0, 6.3)],
+                                    [np.radians(0.2), r_path.uniform(1.0, 2.0), r_path.uniform(0, 6.3)]]),
+                   lateral_m=-5.0)
     return scene, path
 
 

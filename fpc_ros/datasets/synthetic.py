@@ -5,6 +5,8 @@ Two presets (see scenes.py for the worlds):
 car    KITTI-like: 1241x376, fx = fy = 718.856 px, baseline 0.54 m, 10 Hz, rectified pinhole
        pair, forward motion at 8..12 m/s along a road with turns and slopes. Written in the
        KITTI odometry layout by default.
+highway  the car's rig and rate on a wide road at 20-30 m/s with turns at 20-30 deg/s and its
+       structure 20-150 m away (far-field stereo: median disparity a few pixels).
 drone  EuRoC-like: 752x480, cam0/cam1 intrinsics, radial-tangential distortion and T_BS of
        EuRoC MH_01 (baseline 0.11 m, cameras not parallel), 20 Hz, a smooth 6-DoF flight at
        0.5..1.5 m/s in a hall. The raw images are rendered *with* the distortion (every raw
@@ -39,11 +41,13 @@ import numpy as np
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.geometry import Trajectory, make_T, se3_inverse
 from fpc_ros.datasets.base import StereoSequence
-from fpc_ros.datasets.scenes import make_car_world, make_drone_world
+from fpc_ros.datasets.scenes import HIGHWAY_SPEED_MPS, make_car_world, make_drone_world, make_highway_world
 from fpc_ros.datasets.raycast import RayGrid, render_view
 from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg
 
-KINDS = ("car", "drone")
+KINDS = ("car", "drone", "highway")
+#: fastest speed of each kind's path, m/s (sizes the road)
+MAX_SPEED_MPS = {"car": 13.0, "drone": 13.0, "highway": HIGHWAY_SPEED_MPS[1] + 2.0}
 LAYOUTS = ("kitti", "euroc")
 
 # EuRoC MH_01 cam0 / cam1 sensor.yaml
@@ -78,6 +82,9 @@ class Preset:
 PRESETS = {
     "car": Preset(1241, 376, (718.856, 718.856, 607.1928, 185.2157), (718.856, 718.856, 607.1928, 185.2157),
                   (0.0,) * 4, (0.0,) * 4, np.eye(4), make_T(np.eye(3), (0.54, 0.0, 0.0)), 10.0, 0),
+    # the car's KITTI rig on the highway world (scenes.make_highway_world)
+    "highway": Preset(1241, 376, (718.856, 718.856, 607.1928, 185.2157), (718.856, 718.856, 607.1928, 185.2157),
+                      (0.0,) * 4, (0.0,) * 4, np.eye(4), make_T(np.eye(3), (0.54, 0.0, 0.0)), 10.0, 0),
     "drone": Preset(752, 480, EUROC_K0, EUROC_K1, EUROC_D0, EUROC_D1, EUROC_T_BS0, EUROC_T_BS1, 20.0,
                     1_403_636_579_763_555_584),
 }
@@ -118,8 +125,9 @@ class SyntheticConfig:
         if self.noise_sigma < 0 or self.brightness_jitter < 0 or self.brightness_jitter >= 1:
             raise InputError(f"SyntheticConfig.noise_sigma must be >= 0 and brightness_jitter in [0, 1), got "
                              f"{self.noise_sigma}, {self.brightness_jitter}")
-        if self.distort and self.kind == "car":
-            raise InputError("SyntheticConfig.distort: the car preset is a rectified pinhole pair; use kind='drone'")
+        if self.distort and self.kind != "drone":
+            raise InputError(f"SyntheticConfig.distort: the {self.kind} preset is a rectified pinhole pair; "
+                             "use kind='drone'")
         if int(self.supersample) not in (1, 2, 3, 4):
             raise InputError(f"SyntheticConfig.supersample: must be 1..4, got {self.supersample}")
         ts = int(self.texture_size)
@@ -174,6 +182,8 @@ def _K(k, sx: float, sy: float) -> np.ndarray:
 def _world(kind: str, seed: int, length_m: float, tex_size: int):
     if kind == "car":
         return make_car_world(seed, length_m, tex_size)
+    if kind == "highway":
+        return make_highway_world(seed, length_m, tex_size)
     return make_drone_world(seed, tex_size)
 
 
@@ -191,7 +201,7 @@ class SyntheticRenderer:
         self.T_body_cam0, self.T_body_cam1 = p.T_body_cam0.copy(), p.T_body_cam1.copy()
         self.T_left_right = se3_inverse(self.T_body_cam0) @ self.T_body_cam1  # pose of cam1 in cam0
         self.T_right_left = se3_inverse(self.T_left_right)
-        if cfg.kind == "car":
+        if cfg.kind != "drone":
             K = self.K0
             self.calib = StereoCalibration.rectified(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2],
                                                      float(self.T_left_right[0, 3]))
@@ -202,7 +212,8 @@ class SyntheticRenderer:
             self.grid_left = RayGrid(self.K0, self.D0, w, h, cfg.supersample)
             self.grid_right = RayGrid(self.K1, self.D1, w, h, cfg.supersample)
         duration = cfg.n_frames / p.rate_hz
-        length = 500.0 * np.ceil((duration * 13.0 + 1.0) / 500.0)  # road long enough at up to 13 m/s
+        v_max = MAX_SPEED_MPS[cfg.kind]
+        length = 500.0 * np.ceil((duration * v_max + 1.0) / 500.0)  # road long enough at the top speed
         self.scene, self.path = _world(cfg.kind, int(cfg.seed), float(length), int(cfg.texture_size))
         self.stamps_ns = p.start_ns + np.arange(cfg.n_frames, dtype=np.int64) * cfg.period_ns
         self.T_world_cam0 = self.poses_at(self.stamps_ns)
@@ -308,7 +319,7 @@ def write_sequence(seq_or_cfg: SyntheticSequence | SyntheticConfig, out_dir: str
 
     seq = render_sequence(seq_or_cfg) if isinstance(seq_or_cfg, SyntheticConfig) else seq_or_cfg
     cfg, r = seq.config, seq.renderer
-    layout = layout or ("kitti" if cfg.kind == "car" else "euroc")
+    layout = layout or ("euroc" if cfg.kind == "drone" else "kitti")
     if layout not in LAYOUTS:
         raise InputError(f"layout: '{layout}' is not one of {LAYOUTS}")
     out = Path(out_dir)

@@ -25,7 +25,8 @@ from fpc_ros.errors import FpcError, InputError
 
 N_FRAMES = 200
 #: image sizes of the acceptance sequences: the car at half KITTI resolution, the drone at EuRoC's
-SIZES = {"car": (620, 188), "drone": (752, 480)}
+#: the highway (far-field stereo at 20-30 m/s, issue 15) at the car's half resolution
+SIZES = {"car": (620, 188), "drone": (752, 480), "highway": (620, 188)}
 #: clean, and noise + brightness changes within 2 %, independent per camera
 CASES = {
     "clean": dict(),
@@ -54,12 +55,24 @@ def drift(est: np.ndarray, gt: np.ndarray) -> tuple[float, float, float]:
     return (float(np.linalg.norm(err[:3, 3])) / path, float(np.degrees(rotation_angle(err[:3, :3]))) / path, path)
 
 
+def scale_error(est: np.ndarray, gt: np.ndarray) -> float:
+    """Scale error at the last frame: |estimated start-to-end distance / true one - 1| (fraction).
+
+    est, gt (N, 4, 4) T_world_cam; a VO whose landmarks are triangulated too far (or too close)
+    makes every step too long (or short) by the same factor, which this shows apart from heading."""
+    d_est = np.linalg.norm(est[-1][:3, 3] - est[0][:3, 3])
+    d_gt = np.linalg.norm(gt[-1][:3, 3] - gt[0][:3, 3])
+    return float(abs(d_est / d_gt - 1.0))
+
+
 def run(calib, stamps, gt, frames, cfg: OdometryConfig) -> dict:
     """One StereoOdometry run -> drift figures, keyframes and frames not TRACKING."""
     vo = StereoOdometry(calib, cfg)
     res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
-    t_frac, r_deg_m, path = drift(np.array([r.T_world_cam for r in res]), gt)
+    est = np.array([r.T_world_cam for r in res])
+    t_frac, r_deg_m, path = drift(est, gt)
     return {"trans_pct": 100 * t_frac, "rot_deg_per_m": r_deg_m, "path_m": path,
+            "scale_pct": 100 * scale_error(est, gt),
             "keyframes": sum(r.is_keyframe for r in res),
             "not_tracking": sum(r.status != TrackingStatus.TRACKING for r in res[1:]),
             "inliers_mean": float(np.mean([r.n_inliers for r in res[1:]]))}
@@ -82,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m fpc_ros.eval.sequence_drift",
         description="Endpoint drift of the VO on generated sequences over several renderer seeds.",
         epilog="example: python -m fpc_ros.eval.sequence_drift --kind drone --seeds 3,4,5 --set input_scale=1.5")
-    ap.add_argument("--kind", default="drone", help="car (KITTI-like) or drone (EuRoC-like; default)")
+    ap.add_argument("--kind", default="drone",
+                    help="car (KITTI-like), drone (EuRoC-like; default) or highway (far field, 20-30 m/s)")
     ap.add_argument("--cases", default="clean,noisy", help="comma list of clean, noisy (default both)")
     ap.add_argument("--seeds", default="3,4,5", help="renderer seeds (default 3,4,5; the test uses 3)")
     ap.add_argument("--frames", type=int, default=N_FRAMES, help=f"frames per sequence (default {N_FRAMES})")
@@ -117,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                 r = run(*render(args.kind, case, seed, args.frames), cfg)
                 rows.append({"kind": args.kind, "case": case, "seed": seed, **r})
                 tqdm.write(f"{args.kind} {case} seed {seed}: translation {r['trans_pct']:.3f} %, rotation "
-                           f"{r['rot_deg_per_m']:.4f} deg/m, keyframes {r['keyframes']}, "
+                           f"{r['rot_deg_per_m']:.4f} deg/m, scale {r['scale_pct']:.3f} %, keyframes {r['keyframes']}, "
                            f"not tracking {r['not_tracking']}")
     except FpcError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -125,7 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     rot = [r["rot_deg_per_m"] for r in rows]
     print(f"{cfg.frontend} {' '.join(args.set) or '(defaults)'}: rotation drift mean {np.mean(rot):.4f} deg/m, "
           f"max {max(rot):.4f}, {sum(v < 0.01 for v in rot)}/{len(rot)} below 0.01; translation mean "
-          f"{np.mean([r['trans_pct'] for r in rows]):.3f} %")
+          f"{np.mean([r['trans_pct'] for r in rows]):.3f} %, max {max(r['trans_pct'] for r in rows):.3f} %; "
+          f"scale error "
+          f"mean {np.mean([r['scale_pct'] for r in rows]):.3f} %, max {max(r['scale_pct'] for r in rows):.3f} %")
     if args.json:
         write_text_atomic(args.json, json.dumps({"config_overrides": args.set, "rows": rows}, indent=1))
     return 0

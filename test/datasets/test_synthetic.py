@@ -367,3 +367,23 @@ def test_cli(tmp_path, capsys):
                  "--no-progress"]) == 0
     back = read_euroc(out)
     assert len(back) == 2 and not np.any(back.calib.left.D)
+
+
+def test_highway_preset():
+    """Issue 15's highway: KITTI rig, 20-30 m/s, turns at 20-30 deg/s, structure far away.
+
+    Seed 3 (the acceptance test's first); seeds 0, 4, 5 measured: peak yaw 23.1, 23.4, 27.6 deg/s."""
+    seq = render_sequence(SyntheticConfig(kind="highway", n_frames=200, width=160, height=48, seed=3,
+                                          texture_size=128))
+    assert seq.calib.is_rectified and seq.calib.baseline_m == pytest.approx(0.54)
+    T = seq.ground_truth.T_world_cam
+    v = np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) * 10
+    assert 20.0 < v.min() and v.max() < 31.0
+    w = np.degrees([rotation_angle(T[i, :3, :3].T @ T[i + 1, :3, :3]) for i in range(len(T) - 1)]) * 10
+    assert 20.0 < w.max() < 30.0  # the turns' peak yaw rate
+    assert (w > 15).sum() >= 20  # ... held for 2 s and more of the 20 s
+    f = seq.render(100)
+    sky = f.depth_left[:24]  # above the horizon: the far structure (and the sky)
+    z = sky[np.isfinite(sky)]
+    assert len(z) > 0.3 * sky.size
+    assert np.percentile(z, 5) > 20.0 and np.median(z) > 40.0
