@@ -13,7 +13,8 @@ evo_metrics = pytest.importorskip("evo.core.metrics")
 from evo.core import sync  # noqa: E402
 from evo.tools import file_interface  # noqa: E402
 
-REL = 1e-6
+#: agreement with evo claimed in the README; measured worst case 3.4e-13 (KITTI 00, ATE Sim3 median)
+REL = 1e-12
 
 
 def _rotvec(v):
@@ -225,3 +226,46 @@ def test_kitti_roundtrip_and_atomic_write(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         m.write_tum(tmp_path / "new.tum", est)
     assert sorted(x.name for x in tmp_path.iterdir()) == ["est.txt"]
+
+
+def test_umeyama_never_returns_a_reflection():
+    """Points mirrored in a plane: the best orthogonal map is a reflection (det -1); Umeyama's guard
+    must return the best proper rotation instead (checked against scipy's Kabsch solver)."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(40, 3)) * [3.0, 2.0, 0.5]
+    y = x * [1.0, 1.0, -1.0] + [0.5, -1.0, 2.0]               # a reflection of x, moved
+    ref, _ = Rotation.align_vectors(y - y.mean(0), x - x.mean(0))
+    for with_scale in (False, True):
+        R, t, s = m.align_umeyama(x, y, with_scale=with_scale)
+        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(R, ref.as_matrix(), atol=1e-9)
+        np.testing.assert_allclose(t, y.mean(0) - s * R @ x.mean(0), atol=1e-9)
+    # through ate(): a mirrored trajectory keeps its error (the reflection would align it to zero)
+    T = np.repeat(np.eye(4)[None], len(x), axis=0)
+    T[:, :3, 3] = x
+    Tm = T.copy()
+    Tm[:, :3, 3] = y
+    a = m.ate(Trajectory(np.arange(len(x)), T), Trajectory(np.arange(len(x)), Tm), "se3")
+    R = ref.as_matrix()
+    res = np.linalg.norm(x @ R.T + (y.mean(0) - R @ x.mean(0)) - y, axis=1)
+    assert a["rmse_m"] == pytest.approx(np.sqrt(np.mean(res ** 2)), rel=1e-9) and a["rmse_m"] > 0.3
+
+
+def test_drift_figures_are_in_degrees():
+    """A known rotation error: 1 degree per 100 m on the devkit, degrees in RPE, deg/m in the
+    sequence drift (a radian reported as a degree is 57x off)."""
+    from fpc_ros.eval.sequence_drift import drift
+    n = 401  # 0.5 m steps: 200 m along z, yawing 0.01 deg per metre more than the truth
+    gt = Trajectory(np.arange(n), np.array([make_T(np.eye(3), [0, 0, 0.5 * i]) for i in range(n)]))
+    est = Trajectory(np.arange(n), np.array([make_T(_rotvec([0, np.radians(0.005 * i), 0]), [0, 0, 0.5 * i])
+                                             for i in range(n)]))
+    k = m.kitti_devkit(est, gt, lengths_m=(100.0,), step_frames=10)
+    # a 100 m segment ends 0.5 m past 100 m: 201 steps of 0.005 deg over a 100 m length
+    assert k["rot_deg_per_100m"] == pytest.approx(100 * 201 * 0.005 / 100, rel=1e-6)
+    r = m.rpe(est, gt, 1)
+    assert r["rot_rmse_deg"] == pytest.approx(0.005, rel=1e-6)
+    t_frac, r_deg_m, path = drift(est.T_world_cam, gt.T_world_cam)
+    assert path == pytest.approx(200.0)
+    assert r_deg_m == pytest.approx(400 * 0.005 / 200.0, rel=1e-9)
+    assert m.rotation_angle_rad(_rotvec([0, np.radians(30), 0])) == pytest.approx(np.pi / 6)

@@ -171,3 +171,35 @@ def test_bad_inputs_are_named():
         repeatability(np.zeros((4, 3)), np.zeros((4, 2)), np.eye(3), (H, W), (H, W))
     with pytest.raises(InputError, match="H_1to2: expected a finite"):
         repeatability(np.zeros((4, 2)), np.zeros((4, 2)), np.eye(2), (H, W), (H, W))
+
+
+def test_only_shared_view_points_can_repeat_a_point():
+    """A shared-view point whose only neighbour lies just outside the shared view is not repeated:
+    image 2 = image 1 moved 100 px right, so image-1 points right of x = 539.5 are not shared."""
+    T = np.array([[1.0, 0, 100.0], [0, 1.0, 0], [0, 0, 1.0]])
+    # image 1: one point just outside (x 540 -> 640 in image 2, past its last pixel centre 639.5 + 0)
+    out1 = np.array([[540.0, 200.0]])
+    # image 2: one point just inside whose H^-1 (x 539.4) is 0.6 px from out1 (within every eps)
+    in2 = np.array([[639.4, 200.0]])
+    r = repeatability(out1, in2, T, (H, W), (H, W))
+    assert r.n_shared == (0, 1)
+    assert r.repeated[1.0] == r.repeated[8.0] == (0, 0)
+    # the same the other way round: an image-2 point just outside (H^-1 x < -0.5) cannot repeat
+    out2 = np.array([[99.4, 50.0]])
+    in1 = np.array([[0.0, 50.0]])       # warps to x 100, 0.6 px from out2
+    r = repeatability(in1, out2, T, (H, W), (H, W))
+    assert r.n_shared == (1, 0)
+    assert r.repeated[8.0] == (0, 0)
+    # just inside on both sides, they repeat each other
+    r = repeatability(np.array([[539.4, 200.0]]), np.array([[639.0, 200.0]]), T, (H, W), (H, W))
+    assert r.n_shared == (1, 1) and r.repeated[1.0] == (1, 1)
+
+
+@pytest.mark.parametrize("eps", [1.0, 3.0, 5.0])
+def test_a_point_exactly_eps_away_is_repeated(eps):
+    rng = np.random.default_rng(6)
+    xy1 = np.round(_uniform(rng, 50, 600, 440)) + 20
+    off = np.array([3.0, 4.0]) * eps / 5.0 if eps == 5.0 else np.array([eps, 0.0])
+    r = repeatability(xy1, xy1 + off, np.eye(3), (H, W), (H, W), eps_px=(eps, np.nextafter(eps, 0)))
+    assert r.score(eps) == 1.0
+    assert r.score(float(np.nextafter(eps, 0))) == 0.0

@@ -1,0 +1,151 @@
+"""Accuracy on real data with bounds an incorrect estimate fails.
+
+KITTI 06 (36 frames, 41.8 m): ATE (SE3-aligned and origin-aligned) and RPE per frame for FPC-Net,
+the classical heatmap, ORB and SIFT, each with its preset (config/kitti.yaml). The same bounds are
+checked against a stationary, a time-reversed and a backwards-driving estimate (made from the
+ground truth itself, so the best any VO could do, played wrong): every one of them must fail.
+
+EuRoC V1_01_easy snippet (22 frames): the MAV moves 3.2 mm in all, so an absolute bound says
+nothing (a stationary estimate scores 0.9 mm). The check is against the zero-motion estimate:
+the per-frame rotation error must be well under zero motion's, and the translation error no worse
+than zero motion's by more than a little. Measured (this machine, preset config/euroc.yaml):
+RPE rotation FPC-Net 0.0101 deg, classical 0.0096 deg, zero motion 0.0404 deg; RPE translation
+0.20 mm for all, zero motion 0.20 mm (the VO cannot beat standing still on translation here: the
+motion is under the noise).
+
+Bounds are constants below; the figures they were set against are in KNOWN_KITTI (measured with
+the shipped FPC-Net model; re-measure with a new one: docs/testing.md).
+"""
+import numpy as np
+import pytest
+
+from fpc_ros.core.geometry import Trajectory, se3_inverse
+from fpc_ros.core.heatmap import default_model_path
+from fpc_ros.errors import InputError
+from fpc_ros.eval import metrics as M
+from fpc_ros.eval.vo_eval import MAX_DT_NS, load_odometry_config, run_offline
+
+REPO_CONFIG = {"kitti": "config/kitti.yaml", "euroc": "config/euroc.yaml"}
+
+#: KITTI 06, 36 frames: ATE SE3 RMSE m, ATE origin-aligned RMSE m, RPE 1 frame trans m / rot deg, as measured
+KNOWN_KITTI = {
+    "fpc_net": dict(ate_se3_m=0.1368, ate_origin_m=0.3502, rpe_trans_m=0.0409, rpe_rot_deg=0.0788),
+    "classical": dict(ate_se3_m=0.1090, ate_origin_m=0.2879, rpe_trans_m=0.0164, rpe_rot_deg=0.0697),
+    "orb": dict(ate_se3_m=0.1228, ate_origin_m=0.4597, rpe_trans_m=0.0585, rpe_rot_deg=0.0717),
+    "sift": dict(ate_se3_m=0.1549, ate_origin_m=0.3674, rpe_trans_m=0.0304, rpe_rot_deg=0.0698),
+}
+#: the bounds every KITTI run must meet (zero motion scores: SE3 undefined, 24.3 m, 1.19 m, 0.065 deg)
+KITTI_BOUNDS = dict(ate_se3_m=0.25, ate_origin_m=0.75, rpe_trans_m=0.10, rpe_rot_deg=0.15)
+#: EuRoC: VO RPE rotation / zero-motion RPE rotation must stay under this; translation ratio under the other
+EUROC_ROT_RATIO = 0.5
+EUROC_TRANS_RATIO = 1.25
+
+NO_MODEL = pytest.mark.skipif(not default_model_path().is_file(), reason="FPC-Net model not shipped")
+KITTI_FRONTENDS = [pytest.param("fpc_net", marks=NO_MODEL), "classical", "orb", "sift"]
+EUROC_FRONTENDS = [pytest.param("fpc_net", marks=NO_MODEL), "classical"]
+
+
+def _from_origin(t: Trajectory) -> Trajectory:
+    return Trajectory(t.stamps_ns, se3_inverse(t.T_world_cam[0]) @ t.T_world_cam)
+
+
+def accuracy(est: Trajectory, gt: Trajectory) -> dict:
+    """ATE SE3 (None when the alignment is undefined, e.g. a stationary estimate), ATE from the first
+    pose (no alignment), RPE over one frame; all on the stamps both have."""
+    e, g = M.associate(est, gt, MAX_DT_NS)
+    try:
+        ate_se3 = M.ate(e, g, "se3")["rmse_m"]
+    except InputError:
+        ate_se3 = None
+    p = M.rpe(e, g, 1, "frames")
+    return dict(ate_se3_m=ate_se3, ate_origin_m=M.ate(_from_origin(e), _from_origin(g), "none")["rmse_m"],
+                rpe_trans_m=p["trans_rmse_m"], rpe_rot_deg=p["rot_rmse_deg"], n=len(e))
+
+
+def kitti_violations(acc: dict) -> list[str]:
+    """The KITTI_BOUNDS an accuracy dict misses (an undefined figure misses its bound)."""
+    return [f"{k} {acc[k]} >= {b}" for k, b in KITTI_BOUNDS.items() if acc[k] is None or not acc[k] < b]
+
+
+def zero_motion(gt: Trajectory) -> Trajectory:
+    return Trajectory(gt.stamps_ns, np.repeat(gt.T_world_cam[:1], len(gt), axis=0))
+
+
+def time_reversed(gt: Trajectory) -> Trajectory:
+    return Trajectory(gt.stamps_ns, gt.T_world_cam[::-1].copy())
+
+
+def backwards(gt: Trajectory) -> Trajectory:
+    """The same path driven in reverse from the first pose: every relative motion inverted."""
+    g = _from_origin(gt).T_world_cam
+    steps = [se3_inverse(g[k]) @ g[k + 1] for k in range(len(g) - 1)]
+    out = [np.eye(4)]
+    for s in steps:
+        out.append(out[-1] @ se3_inverse(s))
+    return Trajectory(gt.stamps_ns, gt.T_world_cam[0] @ np.array(out))
+
+
+@pytest.fixture(scope="module")
+def kitti(shared_data):
+    from fpc_ros.datasets.kitti import read_kitti
+    return read_kitti(shared_data / "kitti", "06")
+
+
+@pytest.fixture(scope="module")
+def euroc(shared_data):
+    from fpc_ros.datasets.euroc import read_euroc
+    return read_euroc(shared_data / "euroc" / "V1_01_easy")
+
+
+def _run(seq, dataset: str, frontend: str):
+    cfg, _ = load_odometry_config(REPO_CONFIG[dataset], frontend)
+    run = run_offline(seq, cfg, progress=False)
+    assert run.n_frames == len(seq) and run.counters["lost"] == 0, (run.counters, run.notes)
+    return run.est
+
+
+@pytest.mark.parametrize("frontend", KITTI_FRONTENDS)
+def test_kitti06_accuracy(kitti, frontend):
+    acc = accuracy(_run(kitti, "kitti", frontend), kitti.ground_truth)
+    print(f"KITTI 06 {frontend}: " + ", ".join(f"{k} {v:.4f}" for k, v in acc.items() if k != "n"))
+    assert acc["n"] == 36
+    assert not kitti_violations(acc), (kitti_violations(acc), "known", KNOWN_KITTI[frontend])
+
+
+@pytest.mark.parametrize("wrong", [zero_motion, time_reversed, backwards])
+def test_kitti06_bounds_reject_a_stationary_or_reversed_estimate(kitti, wrong):
+    gt = kitti.ground_truth
+    assert not kitti_violations(accuracy(gt, gt))          # the truth itself passes ...
+    bad = kitti_violations(accuracy(wrong(gt), gt))         # ... played wrong, it must not
+    assert bad, wrong.__name__
+    # and on translation: each wrong estimate misses the per-frame translation or the origin ATE bound
+    assert any(b.startswith(("rpe_trans_m", "ate_origin_m")) for b in bad), bad
+
+
+def test_known_kitti_figures_are_within_the_bounds():
+    """The written-down figures and the bounds agree (a bound updated without its figure fails here)."""
+    for fe, known in KNOWN_KITTI.items():
+        assert not kitti_violations(known), fe
+
+
+def euroc_verdict(est: Trajectory, gt: Trajectory) -> tuple[bool, dict, dict]:
+    """(passes, accuracy of est, accuracy of the zero-motion estimate) of the EuRoC comparison."""
+    a, z = accuracy(est, gt), accuracy(zero_motion(gt), gt)
+    ok = (a["rpe_rot_deg"] < EUROC_ROT_RATIO * z["rpe_rot_deg"]
+          and a["rpe_trans_m"] < EUROC_TRANS_RATIO * z["rpe_trans_m"])
+    return ok, a, z
+
+
+@pytest.mark.parametrize("frontend", EUROC_FRONTENDS)
+def test_euroc_beats_the_zero_motion_estimate(euroc, frontend):
+    ok, a, z = euroc_verdict(_run(euroc, "euroc", frontend), euroc.ground_truth)
+    print(f"EuRoC {frontend}: RPE rot {a['rpe_rot_deg']:.4f} deg (zero motion {z['rpe_rot_deg']:.4f}), "
+          f"trans {1e3 * a['rpe_trans_m']:.3f} mm (zero motion {1e3 * z['rpe_trans_m']:.3f})")
+    assert a["n"] == 22 and ok, (a, z)
+
+
+@pytest.mark.parametrize("wrong", [zero_motion, time_reversed, backwards])
+def test_euroc_check_rejects_a_stationary_or_reversed_estimate(euroc, wrong):
+    gt = euroc.ground_truth
+    assert euroc_verdict(gt, gt)[0]
+    assert not euroc_verdict(wrong(gt), gt)[0], wrong.__name__
