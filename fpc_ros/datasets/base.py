@@ -230,8 +230,10 @@ def write_png(path: Path, img: np.ndarray) -> None:
     img = np.asarray(img)
     if img.dtype != np.uint8 or img.ndim != 2:
         raise DatasetError(f"{path}: can only write (H, W) uint8 grey images, got {img.dtype} {img.shape}")
-    if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION]):
-        raise DatasetError(f"{path}: cv2.imwrite failed")
+    ok, buf = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
+    if not ok:
+        raise DatasetError(f"{path}: PNG encoding failed")
+    Path(path).write_bytes(buf.tobytes())  # an OSError (full disk) reaches the caller, cv2.imwrite would only say False
 
 
 # --- atomic outputs -------------------------------------------------------------------------
@@ -242,13 +244,18 @@ def atomic_dir(out: str | Path, overwrite: bool = False) -> Iterator[Path]:
     An existing ``out`` is a DatasetError unless overwrite=True (then it is replaced only once
     the new output is complete). On any failure the temporary folder is removed.
     """
+    from fpc_ros.core.fileio import check_output_dir, current_umask
     out = Path(out)
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise DatasetError(f"{out}: output path exists (expected a new path; pass overwrite=True or --overwrite)")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_output_dir(out.parent, str(out))
     tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+    os.chmod(tmp, 0o777 & ~current_umask())  # the folder becomes OUT: the umask's mode, not mkdtemp's 0700
     try:
-        yield tmp
+        try:
+            yield tmp
+        except OSError as e:  # a full or failing disk while writing: nothing half-written stays
+            raise DatasetError(f"{out}: cannot write: {e.strerror or e} (nothing was left at {out})") from None
         if out.exists() or out.is_symlink():
             if out.is_dir() and not out.is_symlink():
                 shutil.rmtree(out)

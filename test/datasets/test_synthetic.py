@@ -360,8 +360,9 @@ def test_cli(tmp_path, capsys):
     assert main(["car", str(out), "--frames", "3"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "output path exists" in err
-    assert main(["drone", str(tmp_path / "d"), "--frames", "0"]) == 2
-    assert "n_frames: must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as ei:  # refused at parse time, before any rendering
+        main(["drone", str(tmp_path / "d"), "--frames", "0"])
+    assert ei.value.code == 2 and "argument --frames: must be >= 1, got '0'" in capsys.readouterr().err
     out = tmp_path / "drone"
     assert main(["drone", str(out), "--frames", "2", "--width", "64", "--height", "40", "--no-distort",
                  "--no-progress"]) == 0

@@ -301,3 +301,39 @@ def test_decode_errors_name_line_and_byte(tmp_path):
     p.write_bytes(b"ok\n\x00\n")
     with pytest.raises(DatasetError, match=r"f.txt line 2: holds a NUL byte"):
         read_text(p)
+
+
+def test_fpc_render_on_a_full_disk_leaves_nothing_half_written(tmp_path):
+    mnt = tmp_path / "tmpfs"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a tmpfs here (not root)")
+    try:
+        r = subprocess.run([sys.executable, "-m", "fpc_ros.datasets.synthetic", "car", str(mnt / "seq"), "--frames", "4",
+                            "--noise", "30", "--width", "320", "--height", "128", "--no-progress"],
+                           capture_output=True, text=True, timeout=300)
+        err = r.stderr.strip()
+        assert r.returncode == 2 and "Traceback" not in err, err
+        assert re.fullmatch(r"error: .*/seq: cannot write: No space left on device \(nothing was left at .*/seq\)",
+                            err.splitlines()[-1]), err
+        assert list(mnt.iterdir()) == []
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def test_written_datasets_and_bags_honour_the_umask(car_seq_small, tmp_path):
+    import os
+    from fpc_ros.datasets.bag import write_bag
+    from fpc_ros.datasets.kitti import write_kitti
+    old = os.umask(0o027)
+    try:
+        frames = list(car_seq_small.frames(0, 2))
+        root = write_kitti(tmp_path / "k", "00", car_seq_small.calib, frames)
+        bag = write_bag(car_seq_small, tmp_path / "b", count=2)
+    finally:
+        os.umask(old)
+    for d in (root, root / "sequences" / "00" / "image_0", bag):
+        assert d.stat().st_mode & 0o777 == 0o750, d
+    for f in (root / "sequences" / "00" / "times.txt", root / "sequences" / "00" / "image_0" / "000000.png",
+              bag / "metadata.yaml", next(bag.glob("*.mcap"))):
+        assert f.stat().st_mode & 0o777 == 0o640, f
