@@ -152,3 +152,67 @@ def test_input_scale_errors(tiny_model):
     for bad in (0.1, 5.0, "2"):
         with pytest.raises(ModelError, match=r"input_scale: must be a number in \[0.25, 4.0\]"):
             OnnxHeatmapModel(tiny_model[0], input_scale=bad)
+
+
+@pytest.fixture(scope="module")
+def ranged_model(tmp_path_factory):
+    """The tiny FPC-Net with its head's BatchNorm rescaled so the logits span about -10..10 (the
+    random net's whole map is otherwise 0.0105-0.0107 after the sigmoid: any resampling error hides)."""
+    torch = pytest.importorskip("torch")
+    from fpc_ros.train.export import export_onnx
+    from fpc_ros.train.network import FPCNet
+
+    torch.manual_seed(0)
+    net = FPCNet()
+    net.train()
+    with torch.no_grad():
+        for _ in range(2):
+            net(torch.rand(2, 1, 64, 96))
+    net.eval()
+    bn = net.head[1]
+    with torch.no_grad():
+        y = net(torch.from_numpy(_image(64, 96) / np.float32(255))[None, None])
+        k = 3.0 / float(y.std())
+        bn.bias.copy_(-k * (float(y.mean()) - bn.bias))
+        bn.weight.mul_(k)
+    path = tmp_path_factory.mktemp("ranged") / "ranged.onnx"
+    export_onnx(net, path, check_sizes=((64, 96),))
+    return path, net
+
+
+def _torch_heatmap(net, img_float, out_hw, factor):
+    """sigmoid(bicubic upsampling x factor of the net's stride-4 logits), cropped: the reference."""
+    torch = pytest.importorskip("torch")
+    import torch.nn.functional as F
+    with torch.no_grad():
+        lg = net(torch.from_numpy(img_float)[None, None])
+        up = F.interpolate(lg, scale_factor=factor, mode="bicubic", align_corners=False)
+        return torch.sigmoid(up)[0, 0, :out_hw[0], :out_hw[1]].numpy()
+
+
+def test_heatmap_with_a_real_dynamic_range_equals_torch(ranged_model):
+    import cv2
+    path, net = ranged_model
+    img = _image(64, 96, seed=3)
+    hm = OnnxHeatmapModel(path)(img)
+    ref = _torch_heatmap(net, img / np.float32(255), img.shape, 4)
+    assert ref.max() - ref.min() > 0.9                    # a real range this time
+    tol = 2e-3
+    np.testing.assert_allclose(hm, ref, atol=tol)
+    # the tolerance does resolve a half-pixel shift of the resampling
+    shifted = cv2.warpAffine(ref, np.float32([[1, 0, 0.5], [0, 1, 0]]), (96, 64), flags=cv2.INTER_CUBIC,
+                             borderMode=cv2.BORDER_REPLICATE)
+    assert np.abs(shifted - ref)[4:-4, 4:-4].max() > 10 * tol
+
+
+def test_input_scale_two_against_an_independent_reference(ranged_model):
+    """input_scale 2: the network on the image enlarged by cv2 (bilinear), its logits upsampled x2 by
+    torch's bicubic: a stride-4 cell centre 4i + 1.5 of the enlarged image is input pixel 2i + 0.5."""
+    import cv2
+    path, net = ranged_model
+    img = _image(64, 96, seed=4)
+    hm = OnnxHeatmapModel(path, input_scale=2.0)(img)
+    big = cv2.resize(img, (192, 128), interpolation=cv2.INTER_LINEAR)
+    ref = _torch_heatmap(net, big / np.float32(255), img.shape, 2)
+    assert ref.max() - ref.min() > 0.9
+    np.testing.assert_allclose(hm, ref, atol=2e-3)

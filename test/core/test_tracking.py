@@ -72,3 +72,36 @@ def test_grid_nearest_equals_brute_force():
     ref = np.where(d.min(1) <= 6.0, d.argmin(1), -1)
     assert np.array_equal(idx, ref) and np.all(idx[:5] == -1)
     assert np.allclose(dist[idx >= 0], d.min(1)[idx >= 0])
+
+
+def test_second_round_associates_what_the_first_left_over():
+    """A's nearest keypoint X is taken by B (mutual); in the second round A gets Y, its next one."""
+    pred = np.array([[0.0, 0.0], [1.5, 0.0]])       # A, B
+    kp = np.array([[1.0, 0.0], [-1.5, 0.0]])        # X, Y
+    li, kj = associate_proximity(pred, kp, 3.0)
+    assert sorted(zip(li.tolist(), kj.tolist())) == [(0, 1), (1, 0)]
+    li, kj = associate_proximity(pred, kp, 3.0, rounds=1)
+    assert list(zip(li.tolist(), kj.tolist())) == [(1, 0)]
+    # the second round still respects the radius
+    li, kj = associate_proximity(pred, kp, 1.4)
+    assert list(zip(li.tolist(), kj.tolist())) == [(1, 0)]
+
+
+def test_project_with_fx_not_fy():
+    K = np.array([[500.0, 0, 320], [0, 650, 240], [0, 0, 1]])
+    xy, z = project(np.array([[1.0, -1.0, 10.0]]), make_T(np.eye(3), [0, 0, 0]), K)
+    assert np.allclose(xy, [[370, 175]]) and np.allclose(z, [10])
+
+
+def test_pairs_within_is_inclusive_at_the_radius_and_complete():
+    from fpc_ros.core.tracking import pairs_within
+    rng = np.random.default_rng(7)
+    q = np.round(rng.uniform(0, 100, (200, 2)))
+    p = np.round(rng.uniform(0, 100, (300, 2)))
+    p[0] = q[0] + [3.0, 4.0]                          # exactly 5 px away
+    i, j, d = pairs_within(q, p, 5.0)
+    D = np.sqrt(((q[:, None] - p[None]) ** 2).sum(-1))
+    ref = set(zip(*np.nonzero(D <= 5.0)))
+    assert set(zip(i.tolist(), j.tolist())) == {(int(a), int(b)) for a, b in ref}
+    assert (0, 0) in set(zip(i.tolist(), j.tolist()))
+    np.testing.assert_allclose(d, D[i, j])
