@@ -45,7 +45,8 @@ setup(
         ],
         # torch pinned: an unpinned torch pulls a multi-GB CUDA build.
         "train": ["torch==2.13.0", "onnx>=1.16,<2", "onnxscript>=0.1"],
-        "dev": ["pytest>=7", "evo>=1.28,<2"],
+        # ruff: the lint gate in launch_scripts/test.sh; mutmut: python -m fpc_ros.eval.mutation (not CI)
+        "dev": ["pytest>=7", "evo>=1.28,<2", "ruff>=0.6,<1", "mutmut>=3.3,<4"],
     },
     zip_safe=False,
     entry_points={

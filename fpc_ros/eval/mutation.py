@@ -1,0 +1,218 @@
+"""Mutation benchmark: how many one-token bugs in the core and metric modules do their own tests catch?
+
+Each module is mutated by mutmut (the ``dev`` extra) in a private copy of the tree (never in the
+checkout: other work goes on there), against its own test file only, and the killed / survived
+counts and the names of the survivors are printed. Not part of CI (minutes per module on two
+cores): run it before a release, under ``nice``. docs/testing.md quotes its tables.
+
+    nice -n 10 python -m fpc_ros.eval.mutation --modules stereo,pose --jobs 2 --json out/mutation.json
+    mutmut show NAME   (in the printed work folder) shows one mutant's diff
+
+By default the mutants that only rewrite a string literal's text (``string.wrap``, ``string.lower``,
+``string.upper``: error and log messages, for the most part) are not generated; ``--strings`` keeps
+them. Mutants judged equivalent (no input can tell them apart) are listed by name in EQUIVALENT
+with the reason, and left out of the counts.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fpc_ros.core.fileio import write_text_atomic
+from fpc_ros.errors import InputError
+
+REPO = Path(__file__).resolve().parents[2]
+
+#: module key -> (file to mutate, its own test files)
+MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "stereo": ("fpc_ros/core/stereo.py", ("test/core/test_stereo.py",)),
+    "pose": ("fpc_ros/core/pose.py", ("test/core/test_pose.py",)),
+    "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py",)),
+    "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py",)),
+    "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py",)),
+    "metrics": ("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py",)),
+    "repeatability": ("fpc_ros/eval/repeatability.py", ("test/eval/test_repeatability.py",)),
+}
+
+#: mutant name -> why no input can tell it from the original (excluded from the counts)
+EQUIVALENT: dict[str, str] = {}
+
+#: message-text mutants, not generated unless --strings
+STRING_TYPES = ("string.wrap", "string.lower", "string.upper")
+
+#: mutmut statuses that count as a caught mutant
+CAUGHT = {"killed", "timeout", "segfault", "suspicious"}
+#: ... and as an uncaught one ('no tests': no selected test even calls the mutated function)
+MISSED = {"survived", "no tests"}
+
+
+@dataclass
+class ModuleResult:
+    """Counts of one module's run; survivors and unchecked ones by mutant name."""
+
+    key: str
+    path: str
+    statuses: dict[str, str] = field(default_factory=dict)
+    wall_s: float = 0.0
+    workdir: str = ""
+
+    def counted(self) -> dict[str, str]:
+        return {k: v for k, v in self.statuses.items() if k not in EQUIVALENT}
+
+    @property
+    def killed(self) -> int:
+        return sum(v in CAUGHT for v in self.counted().values())
+
+    @property
+    def survivors(self) -> list[str]:
+        return sorted(k for k, v in self.counted().items() if v in MISSED)
+
+    @property
+    def unchecked(self) -> int:
+        return sum(v not in CAUGHT and v not in MISSED for v in self.counted().values())
+
+    @property
+    def checked(self) -> int:
+        return self.killed + len(self.survivors)
+
+    def as_dict(self) -> dict:
+        return {"module": self.key, "path": self.path, "killed": self.killed, "survived": len(self.survivors),
+                "unchecked": self.unchecked, "equivalent": sum(k in EQUIVALENT for k in self.statuses),
+                "killed_pct": round(100.0 * self.killed / self.checked, 1) if self.checked else None,
+                "wall_s": round(self.wall_s, 1), "survivors": self.survivors, "workdir": self.workdir}
+
+
+def parse_results(text: str) -> dict[str, str]:
+    """``mutmut results --all true`` output -> {mutant name: status} (lines 'name: status')."""
+    out = {}
+    for line in text.splitlines():
+        name, sep, status = line.strip().rpartition(": ")
+        if sep and name.startswith("fpc_ros.") and "__mutmut_" in name:
+            out[name] = status.strip()
+    return out
+
+
+def group_by_function(names: list[str]) -> dict[str, list[str]]:
+    """Mutant names -> {function: [names]} ('fpc_ros.core.stereo.x_triangulate__mutmut_3' -> 'triangulate')."""
+    out: dict[str, list[str]] = {}
+    for n in names:
+        fn = n.rsplit("__mutmut_", 1)[0].rsplit(".", 1)[-1]
+        fn = fn[2:] if fn.startswith("x_") else fn.replace("xǁ", "").replace("ǁ", ".")
+        out.setdefault(fn, []).append(n)
+    for v in out.values():
+        v.sort(key=lambda n: int(n.rsplit("__mutmut_", 1)[1]))
+    return out
+
+
+def _config(path: str, tests: tuple[str, ...], strings: bool) -> str:
+    lines = ["[tool:pytest]", "testpaths = test", "markers =", "    slow: long runs", "", "[mutmut]",
+             "source_paths = fpc_ros", f"only_mutate = {path}",
+             "pytest_add_cli_args_test_selection =" + "".join(f"\n    {t}" for t in tests),
+             "pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -m\n    not slow"]
+    if not strings:
+        lines.append("disable_mutation_types =" + "".join(f"\n    {t}" for t in STRING_TYPES))
+    return "\n".join(lines) + "\n"
+
+
+def prepare(key: str, root: Path, strings: bool) -> Path:
+    """A private copy of fpc_ros/ and test/ under root/key with a mutmut config for one module."""
+    path, tests = MODULES[key]
+    work = root / key
+    if work.exists():
+        shutil.rmtree(work)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "mutants")
+    shutil.copytree(REPO / "fpc_ros", work / "fpc_ros", ignore=ignore)
+    shutil.copytree(REPO / "test", work / "test", ignore=ignore)
+    (work / "setup.cfg").write_text(_config(path, tests, strings))
+    return work
+
+
+def run_module(key: str, root: Path, jobs: int, budget_s: float, strings: bool) -> ModuleResult:
+    """Mutate one module in its copy, at most budget_s seconds; unfinished mutants stay 'not checked'."""
+    work = prepare(key, root, strings)
+    env = dict(os.environ)
+    env.setdefault("FPC_SHARED_DATA", str(REPO.parent / "shared" / "data"))
+    t0 = time.monotonic()
+    with open(work / "mutmut_run.log", "w") as log:
+        p = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work, env=env,
+                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            p.wait(timeout=budget_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, 15)
+            p.wait(timeout=30)
+    wall = time.monotonic() - t0
+    r = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=work, env=env,
+                       capture_output=True, text=True, timeout=300)
+    return ModuleResult(key, MODULES[key][0], parse_results(r.stdout), wall, str(work))
+
+
+def table(results: list[ModuleResult]) -> str:
+    rows = ["| module | mutants | killed | survived | not run | killed % | wall s |", "|---|---|---|---|---|---|---|"]
+    tk = ts = 0
+    for r in results:
+        d = r.as_dict()
+        tk, ts = tk + r.killed, ts + len(r.survivors)
+        rows.append(f"| {r.path} | {len(r.counted())} | {r.killed} | {len(r.survivors)} | {r.unchecked} | "
+                    f"{d['killed_pct'] if d['killed_pct'] is not None else '-'} | {r.wall_s:.0f} |")
+    if tk + ts:
+        rows.append(f"| all | | {tk} | {ts} | | {100.0 * tk / (tk + ts):.1f} | |")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m fpc_ros.eval.mutation", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  nice -n 10 python -m fpc_ros.eval.mutation --modules stereo,pose --jobs 2")
+    ap.add_argument("--modules", default=",".join(MODULES), help=f"comma list of {', '.join(MODULES)} (default all)")
+    ap.add_argument("--jobs", type=int, default=2, help="mutants tested at once (default 2)")
+    ap.add_argument("--budget-s", type=float, default=1800.0, help="wall-time limit per module (default 1800)")
+    ap.add_argument("--strings", action="store_true", help="also mutate the text of string literals")
+    ap.add_argument("--workdir", help="where the copies go (default: a new temporary folder, kept)")
+    ap.add_argument("--json", help="write the results as JSON here")
+    a = ap.parse_args(argv)
+    try:
+        keys = [k.strip() for k in a.modules.split(",") if k.strip()]
+        bad = [k for k in keys if k not in MODULES]
+        if bad or not keys:
+            raise InputError(f"--modules: {bad or a.modules!r} not among {', '.join(MODULES)}")
+        if a.jobs < 1 or a.budget_s <= 0:
+            raise InputError(f"--jobs must be >= 1 and --budget-s > 0, got {a.jobs} and {a.budget_s}")
+        if shutil.which("mutmut") is None and not (Path(sys.executable).parent / "mutmut").exists():
+            raise InputError("mutmut is not installed: pip install -e .[dev]")
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    root = Path(a.workdir) if a.workdir else Path(tempfile.mkdtemp(prefix="fpc_mutation_"))
+    root.mkdir(parents=True, exist_ok=True)
+    results = []
+    for k in keys:
+        print(f"[mutation] {k}: {MODULES[k][0]} against {' '.join(MODULES[k][1])} (work folder {root / k})",
+              flush=True)
+        r = run_module(k, root, a.jobs, a.budget_s, a.strings)
+        results.append(r)
+        d = r.as_dict()
+        print(f"[mutation] {k}: killed {r.killed}, survived {len(r.survivors)}, not run {r.unchecked}"
+              f" ({d['killed_pct']} % killed) in {r.wall_s:.0f} s", flush=True)
+        for fn, names in group_by_function(r.survivors).items():
+            untested = sum(r.statuses[n] == "no tests" for n in names)
+            print(f"  survived in {fn}: {len(names)}" + (f" ({untested} in code no selected test calls)"
+                                                         if untested else "") + ": " + " ".join(
+                n.rsplit("__mutmut_", 1)[1] for n in names))
+    print(table(results))
+    if a.json:
+        write_text_atomic(Path(a.json), json.dumps([r.as_dict() for r in results], indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

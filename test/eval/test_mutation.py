@@ -1,0 +1,47 @@
+"""python -m fpc_ros.eval.mutation: result parsing, counting, config, bad arguments (the run itself is a benchmark)."""
+from fpc_ros.eval import mutation as mu
+
+RESULTS = """    fpc_ros.core.pose.x_refine_pose__mutmut_1: killed
+    fpc_ros.core.pose.x_refine_pose__mutmut_2: survived
+    fpc_ros.core.pose.x_estimate_pose__mutmut_10: timeout
+    fpc_ros.core.pose.x_estimate_pose__mutmut_2: no tests
+    fpc_ros.core.pose.xǁPoseEstimateǁ__init____mutmut_1: not checked
+warning: something else
+"""
+
+
+def test_parse_and_count():
+    st = mu.parse_results(RESULTS)
+    assert len(st) == 5 and st["fpc_ros.core.pose.x_estimate_pose__mutmut_2"] == "no tests"
+    r = mu.ModuleResult("pose", "fpc_ros/core/pose.py", st)
+    # timeout counts as caught; 'no tests' as missed; 'not checked' as not run
+    assert (r.killed, len(r.survivors), r.unchecked) == (2, 2, 1)
+    d = r.as_dict()
+    assert d["killed_pct"] == 50.0 and d["survived"] == 2
+    assert mu.group_by_function(r.survivors) == {
+        "refine_pose": ["fpc_ros.core.pose.x_refine_pose__mutmut_2"],
+        "estimate_pose": ["fpc_ros.core.pose.x_estimate_pose__mutmut_2"]}
+
+
+def test_equivalent_mutants_are_left_out(monkeypatch):
+    st = mu.parse_results(RESULTS)
+    monkeypatch.setitem(mu.EQUIVALENT, "fpc_ros.core.pose.x_refine_pose__mutmut_2", "test")
+    r = mu.ModuleResult("pose", "fpc_ros/core/pose.py", st)
+    assert (r.killed, len(r.survivors)) == (2, 1) and r.as_dict()["equivalent"] == 1
+    assert "| fpc_ros/core/pose.py | 4 | 2 | 1 | 1 | 66.7 |" in mu.table([r])
+
+
+def test_config_mutates_one_module_against_its_own_tests():
+    text = mu._config("fpc_ros/core/pose.py", ("test/core/test_pose.py",), strings=False)
+    assert "only_mutate = fpc_ros/core/pose.py" in text and "\n    test/core/test_pose.py" in text
+    assert "string.wrap" in text
+    assert "string.wrap" not in mu._config("fpc_ros/core/pose.py", ("test/core/test_pose.py",), strings=True)
+    for path, tests in mu.MODULES.values():
+        assert (mu.REPO / path).is_file() and all((mu.REPO / t).is_file() for t in tests)
+
+
+def test_bad_arguments_exit_2(capsys):
+    assert mu.main(["--modules", "odometry"]) == 2
+    assert "error: --modules: ['odometry'] not among stereo" in capsys.readouterr().err
+    assert mu.main(["--modules", "pose", "--jobs", "0"]) == 2
+    assert "--jobs must be >= 1" in capsys.readouterr().err
