@@ -12,8 +12,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from fpc_ros.core.stereo import descriptor_match
-
 
 def project(points_world: np.ndarray, T_cam_world: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """points (N, 3) world -> (xy (N, 2) float64 pixels, depth (N,) metres) in the camera of T_cam_world."""

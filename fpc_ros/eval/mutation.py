@@ -33,10 +33,10 @@ REPO = Path(__file__).resolve().parents[2]
 
 #: module key -> (file to mutate, its own test files)
 MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
-    "stereo": ("fpc_ros/core/stereo.py", ("test/core/test_stereo.py",)),
+    "stereo": ("fpc_ros/core/stereo.py", ("test/core/test_stereo.py", "test/core/test_disparity_bias.py")),
     "pose": ("fpc_ros/core/pose.py", ("test/core/test_pose.py",)),
     "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py",)),
-    "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py",)),
+    "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py", "test/core/test_keypoint_selection.py")),
     "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py",)),
     "metrics": ("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py",)),
     "repeatability": ("fpc_ros/eval/repeatability.py", ("test/eval/test_repeatability.py",)),

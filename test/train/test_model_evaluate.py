@@ -1,7 +1,6 @@
 """Model-card evaluator: HPatches pairs at 640x480 keep their homographies exact."""
 import cv2
 import numpy as np
-import pytest
 
 from fpc_ros.train.evaluate import hpatches_pairs, main
 from fpc_ros.train.homography import warp_image
