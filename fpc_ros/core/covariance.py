@@ -35,7 +35,7 @@ class CovarianceConfig:
     """Knobs of DriftCovariance (defaults measured on the generated car and drone sequences, docs/vo.md)."""
 
     #: multiplier on the per-frame covariance before it is accumulated
-    frame_scale: float = 4.0
+    frame_scale: float = 10.0
     #: per frame without an estimate (lost, re-initialising): added position sigma, metres
     lost_sigma_m: float = 0.05
     #: per frame without an estimate: added rotation sigma, radians

@@ -1,0 +1,115 @@
+"""core.covariance: the accumulated pose covariance grows with the distance travelled, the motion
+covariance does not carry the anchor's, lost frames add their own; and (slow) the position NEES
+against the exact ground truth of the generated car and drone sequences lies in the 95 % chi-square
+band on most frames."""
+import numpy as np
+import pytest
+
+from fpc_ros.core.covariance import CovarianceConfig, DriftCovariance, adjoint, position_nees, transport
+from fpc_ros.core.geometry import make_T, se3_inverse
+from fpc_ros.errors import InputError
+
+#: chi-square with 3 degrees of freedom: the 2.5 % and 97.5 % quantiles (95 % two-sided band)
+CHI2_3_LO, CHI2_3_HI = 0.2158, 9.3484
+
+
+def _rz(deg):
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
+
+
+def test_adjoint_composes_like_the_poses():
+    A, B = make_T(_rz(20), [1.0, 2.0, 0.5]), make_T(_rz(-50), [0.3, -1.0, 2.0])
+    np.testing.assert_allclose(adjoint(A @ B), adjoint(A) @ adjoint(B), atol=1e-12)
+    S = np.diag([1, 2, 3, 0.1, 0.2, 0.3])
+    np.testing.assert_allclose(transport(S, np.eye(4)), S)
+
+
+def test_position_uncertainty_grows_with_distance_and_rotation_lever_arm():
+    C = np.diag([1e-6] * 3 + [1e-8] * 3)  # 1 mm, 0.1 mrad per frame
+    dc = DriftCovariance(CovarianceConfig(frame_scale=1.0))
+    S0, m0 = dc.update(np.eye(4), np.full((6, 6), np.nan), True)
+    assert not S0.any() and m0 is None  # the origin is exact
+    traces = []
+    for k in range(1, 101):  # 1 m per frame along z (the optical axis), every frame a keyframe
+        S, motion = dc.update(make_T(np.eye(3), [0, 0, float(k)]), C, True)
+        traces.append(np.trace(S[:3, :3]))
+        # the motion between two frames: their own two covariances, not the accumulated one
+        np.testing.assert_allclose(np.trace(motion[:3, :3]), 2 * np.trace(C[:3, :3]), rtol=0.1 if k > 1 else 1.0)
+    traces = np.array(traces)
+    assert np.all(np.diff(traces) > 0)
+    # rotation uncertainty over the lever arm: lateral variance grows faster than linearly in distance
+    assert traces[99] / traces[49] > 2.5
+    assert np.sqrt(traces[-1]) > 30 * np.sqrt(np.trace(C[:3, :3]))  # far beyond one frame's millimetres
+
+
+def test_frames_within_a_keyframe_share_its_uncertainty():
+    C = np.diag([1e-6] * 3 + [1e-8] * 3)
+    dc = DriftCovariance(CovarianceConfig(frame_scale=1.0))
+    dc.update(np.eye(4), np.full((6, 6), np.nan), True)
+    for k in range(1, 5):
+        S_kf, _ = dc.update(make_T(np.eye(3), [0, 0, float(k)]), C, True)
+    S_a, _ = dc.update(make_T(np.eye(3), [0, 0, 5.0]), C, False)
+    S_b, _ = dc.update(make_T(np.eye(3), [0, 0, 5.1]), C, False)
+    # no keyframe: both are the anchor's uncertainty plus their own, not a sum over frames
+    assert np.trace(S_b) < np.trace(S_kf) + 1.5 * np.trace(C) and abs(np.trace(S_b) - np.trace(S_a)) < np.trace(C)
+
+
+def test_lost_frames_add_their_own_uncertainty():
+    cfg = CovarianceConfig(frame_scale=1.0, lost_sigma_m=0.2, lost_sigma_rad=0.05)
+    dc = DriftCovariance(cfg)
+    dc.update(np.eye(4), np.full((6, 6), np.nan), True)
+    S, m = dc.update(make_T(np.eye(3), [0, 0, 1.0]), np.full((6, 6), np.nan), False, has_estimate=False)
+    assert m is None
+    np.testing.assert_allclose(np.diag(S)[:3], [0.04] * 3)
+    np.testing.assert_allclose(np.diag(S)[3:], [0.0025] * 3)
+    dc.reset()
+    S, _ = dc.update(np.eye(4), np.eye(6), True)
+    assert not S.any()
+
+
+@pytest.mark.parametrize("field", ["frame_scale", "lost_sigma_m", "lost_sigma_rad"])
+def test_config_refuses_non_positive_values(field):
+    with pytest.raises(InputError, match=f"covariance.{field}: must be a finite number > 0, got 0"):
+        CovarianceConfig(**{field: 0})
+
+
+def test_position_nees_of_a_known_error():
+    S = np.diag([0.01, 0.04, 0.09, 1, 1, 1])
+    T = make_T(_rz(90), [1.0, 0, 0])  # camera x -> world y
+    # error 0.2 m along world y = camera x (sigma 0.1): NEES 4
+    assert position_nees(T, S, [1.0, -0.2, 0]) == pytest.approx(4.0)
+
+
+# --- the generated sequences (slow) ---------------------------------------------------------------
+def nees_run(kind: str, frontend: str = "fpc_net"):
+    """Per-frame position NEES (frames 1..N-1) of one 200-frame seed-3 clean run with the defaults."""
+    from fpc_ros.core.config import OdometryConfig
+    from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
+    from test_odometry_sequences import sequence
+
+    calib, stamps, gt, frames = sequence(kind, "clean")
+    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend))
+    dc = DriftCovariance()
+    g = se3_inverse(gt[0]) @ gt
+    out = []
+    for k, (s, (lf, rf)) in enumerate(zip(stamps, frames)):
+        r = vo.step(int(s), lf, rf)
+        S, _m = dc.update(r.T_world_cam, r.covariance, r.is_keyframe, r.status != TrackingStatus.LOST)
+        if k > 0:
+            out.append(position_nees(r.T_world_cam, S, g[k][:3, 3]))
+    return np.array(out)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["car", "drone"])
+def test_position_nees_in_the_chi_square_band_on_most_frames(kind):
+    from fpc_ros.core.heatmap import default_model_path
+    frontend = "fpc_net" if default_model_path().is_file() else "classical"
+    ne = nees_run(kind, frontend)
+    inside = float(np.mean((ne > CHI2_3_LO) & (ne < CHI2_3_HI)))
+    print(f"{kind}/{frontend}: position NEES inside the 95 % band on {100 * inside:.0f} % of {len(ne)} frames, "
+          f"median {np.median(ne):.2f}, mean {ne.mean():.2f} (3 for a consistent estimate)")
+    assert inside >= 0.8, (inside, np.percentile(ne, [5, 50, 95]))
+    # neither over- nor under-confident overall: the median near chi-square(3)'s 2.37
+    assert 0.5 < np.median(ne) < 6.0, np.median(ne)
