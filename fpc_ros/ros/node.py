@@ -262,6 +262,8 @@ class FpcVoNode(Node):
             try:
                 self.process_pair(*item)
             except Exception as e:  # a bug must not kill the worker silently: report and go on
+                if not self.context.ok():  # shutting down (SIGINT): the publishers are gone, not a fault
+                    return
                 self.counters["step_errors"] += 1
                 self.last_problem = f"{type(e).__name__}: {e}"
                 self.status_text, self.reason = "ERROR", self.last_problem
@@ -611,6 +613,9 @@ def main(argv=None) -> int:
         from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
+        if threading.current_thread() is threading.main_thread():
+            import signal  # SIGTERM (docker stop, systemd, launch) ends the spin like Ctrl-C: a clean exit 0
+            signal.signal(signal.SIGTERM, signal.default_int_handler)
         try:
             ex.spin()
         except (KeyboardInterrupt, ExternalShutdownException):

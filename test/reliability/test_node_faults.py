@@ -116,3 +116,47 @@ def test_huge_camera_info_is_refused_before_any_map_is_built(tmp_path):
     assert proc.returncode == 0, text
     assert "Traceback" not in text
 
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_node_stops_cleanly_on_a_signal_mid_run(seq, tmp_path, sig):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(69)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+    log = tmp_path / "fpc_vo.log"
+    proc = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.node", "--ros-args", "--params-file",
+                             str(REPO / "config" / "fpc_vo.yaml"), "-p", "frontend:=classical",
+                             "-p", "node.image_qos:=reliable"], env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
+    try:
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import CameraInfo, Image
+        with ros_context(69) as ctx:
+            n = rclpy.create_node("signal_feeder", context=ctx)
+            pub = {k: n.create_publisher(t, f"stereo/{k}", 10) for k, t in
+                   (("left/image_raw", Image), ("right/image_raw", Image), ("left/camera_info", CameraInfo),
+                    ("right/camera_info", CameraInfo))}
+            odom = []
+            n.create_subscription(Odometry, "odom", odom.append, 10)
+            ex = SingleThreadedExecutor(context=ctx)
+            ex.add_node(n)
+            assert spin_until(ex, lambda: all(p.get_subscription_count() > 0 for p in pub.values()), 60), \
+                log.read_text()
+            for k in range(6):  # keep feeding while the signal arrives
+                s = int(seq.stamps_ns[k])
+                li, ri = camera_infos(seq.calib, s)
+                pub["left/camera_info"].publish(li)
+                pub["right/camera_info"].publish(ri)
+                pub["left/image_raw"].publish(cv.array_to_image(seq.frames[k][0], "mono8", s, "l"))
+                pub["right/image_raw"].publish(cv.array_to_image(seq.frames[k][1], "mono8", s, "r"))
+                spin_until(ex, lambda: False, 0.15)
+                if k == 3:
+                    assert spin_until(ex, lambda: len(odom) > 0, 20), log.read_text()
+                    proc.send_signal(sig)
+            rc = proc.wait(20)
+            n.destroy_node()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = log.read_text()
+    assert rc == 0 and "Traceback" not in text, text
