@@ -37,6 +37,12 @@ def default_model_path() -> Path:
     return Path(str(resources.files("fpc_ros.models").joinpath("fpc_net.onnx")))
 
 
+def paper_model_path() -> Path:
+    """The reference model: the paper's network (linear head at stride 4) as this project trained it
+    (fpc_ros/models/fpc_net_paper.onnx), kept for the 'paper' rows of the benchmark tables."""
+    return Path(str(resources.files("fpc_ros.models").joinpath("fpc_net_paper.onnx")))
+
+
 def check_gray(image: np.ndarray, name: str = "image") -> np.ndarray:
     """Validate a gray image: (H, W) uint8, at least 32x32. Returns it contiguous."""
     if not isinstance(image, np.ndarray):

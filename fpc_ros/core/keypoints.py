@@ -67,6 +67,8 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
     xy = np.stack([xs, ys], axis=1).astype(np.float32)
     if cfg.subpixel:
         xy += _quadratic_offsets(hm, xs, ys)
+        # the offset (<= 0.5 px) must not carry a point on the margin's edge into the margin
+        np.clip(xy, [b, b], [w - 1 - b, h - 1 - b], out=xy)
     return Keypoints(xy, s.astype(np.float32))
 
 

@@ -223,6 +223,7 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
                      "teacher": dataclasses.asdict(teacher),
                      "match": dataclasses.asdict(match_cfg)},
         "model": model_info(methods["fpc_net"]) if "fpc_net" in methods else None,
+        "paper_model": model_info(methods["fpc_net_paper"]) if "fpc_net_paper" in methods else None,
         "blocks": [],
     }
     for name, source, pairs in blocks:

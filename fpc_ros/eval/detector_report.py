@@ -105,8 +105,10 @@ def _block_markdown(block: dict, threads: int, top_k: int) -> list[str]:
 
 NOTES = """Protocol. Images are gray, resized to 640x480 (portrait images to 480x640, aspect not kept) with
 the homographies adjusted (H' = S2 H S1^-1 on pixel centres). Every method keeps its best 300 points,
-none within 8 px of the border; heatmap methods (fpc_net, classical, teacher) use detect_keypoints with
-NMS radius 4 and sub-pixel refinement. A point is repeated when a point of the other image lies within
+none within 8 px of the border; heatmap methods (fpc_net, fpc_net_paper, classical, teacher) use
+detect_keypoints with a 4 px minimum distance (the protocol's `selection`: greedy = goodFeaturesToTrack's
+selection, the one OpenCV gives the harris and shi_tomasi rows; nms = a 9x9 max filter) and sub-pixel
+refinement. fpc_net_paper is the paper's network (linear head at stride 4) as this project trained it. A point is repeated when a point of the other image lies within
 ε of its warp by the true H; only points whose warp lands inside the other image count; the score is
 (repeated in 1 + repeated in 2) / (counted in 1 + counted in 2), averaged over pairs. ORB and BRISK
 keep OpenCV's multi-scale output (one corner may fire on several pyramid levels, which helps their
@@ -148,6 +150,12 @@ def markdown(result: dict, figure: str | None = None, details: bool = True) -> s
         mdl = result["model"]
         lines += ["", f"FPC-Net model: `{Path(mdl['path']).name}` ({mdl['bytes']} bytes, sha256 {mdl['sha256']}, "
                       f"last commit: {mdl.get('git_commit') or 'not committed'})."]
+    if result.get("paper_model"):
+        mdl = result["paper_model"]
+        lines += ["", f"Paper reference model (fpc_net_paper): `{Path(mdl['path']).name}` ({mdl['bytes']} bytes, "
+                      f"sha256 {mdl['sha256']})."]
+    if prot.get("selection"):
+        lines += ["", f"Keypoint selection of the heatmap methods: {prot['selection']}."]
     for block in result["blocks"]:
         lines += [""] + _block_markdown(block, mach["threads"], prot["top_k"])
     if figure:

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from fpc_ros.core.config import KEYPOINT_SELECTIONS, KeypointConfig
-from fpc_ros.core.heatmap import ClassicalHeatmap, OnnxHeatmapModel, check_gray
+from fpc_ros.core.heatmap import ClassicalHeatmap, OnnxHeatmapModel, check_gray, paper_model_path
 from fpc_ros.core.homography import HomographyConfig, adapted_response, random_homography
 from fpc_ros.core.keypoints import detect_keypoints
 from fpc_ros.errors import InputError
@@ -34,7 +34,8 @@ TOP_K = 300
 #: (fpc_bench_detectors --selection nms gives the max-filter NMS the training validation uses)
 BENCH_KEYPOINTS = KeypointConfig(quantile=0.0, min_score=0.0, nms_radius_px=4, top_k=TOP_K, border_px=8,
                                  subpixel=True, selection="greedy")
-HEATMAP_METHODS = ("fpc_net", "classical", "teacher")
+#: fpc_net: the shipped model (or --model); fpc_net_paper: the paper's network (models/fpc_net_paper.onnx)
+HEATMAP_METHODS = ("fpc_net", "fpc_net_paper", "classical", "teacher")
 POINT_METHODS = ("harris", "shi_tomasi", "fast")
 DESCRIPTOR_METHODS = ("sift", "orb", "brisk")
 ALL_METHODS = HEATMAP_METHODS + POINT_METHODS + DESCRIPTOR_METHODS
@@ -217,6 +218,8 @@ def make_method(name: str, model_path: str | None = None, threads: int = 1, top_
                          border_px=BENCH_KEYPOINTS.border_px, subpixel=BENCH_KEYPOINTS.subpixel,
                          selection=selection)
     scale = fpc_input_scale(name)
+    if name == "fpc_net_paper":
+        return HeatmapMethod(name, OnnxHeatmapModel(paper_model_path(), threads=threads), cfg)
     if scale is not None:
         return HeatmapMethod(name, OnnxHeatmapModel(model_path, threads=threads, input_scale=scale), cfg)
     if name == "classical":

@@ -31,11 +31,11 @@ def test_every_method_gives_top_k_points_inside_the_border(name):
         assert det.desc is not None and len(det.desc) == len(det.desc_xy) > 0 and det.desc_bytes > 0
     else:
         assert det.desc is None and det.desc_bytes == 0
-    assert (det.heatmap is not None) == (name in ("classical", "teacher"))
+    assert (det.heatmap is not None) == (name in ("classical", "teacher", "fpc_net_paper"))
 
 
 def test_unknown_method_is_named():
-    with pytest.raises(InputError, match="method: 'superpoint' is not one of fpc_net, classical"):
+    with pytest.raises(InputError, match="method: 'superpoint' is not one of fpc_net, fpc_net_paper, classical"):
         make_method("superpoint")
 
 
