@@ -203,6 +203,11 @@ class PoseConfig:
     max_angular_deg_s: float = 360.0
     #: on LOST, the pose is 'constant_velocity' extrapolated or held ('hold')
     lost_motion: str = "constant_velocity"
+    #: final refinement weighted by each landmark's stereo depth uncertainty (pose.refine_pose_depth_weighted):
+    #: its disparity error disparity_sigma_px slides it along its ray; measurement_sigma_px is the pixel noise
+    depth_weighting: bool = False
+    disparity_sigma_px: float = 0.2
+    measurement_sigma_px: float = 0.5
 
     def __post_init__(self):
         _check(self.ransac_iterations >= 1, "pose.ransac_iterations", f"must be >= 1, got {self.ransac_iterations}")
@@ -213,6 +218,9 @@ class PoseConfig:
         _check(self.min_inliers >= 6, "pose.min_inliers", f"must be >= 6, got {self.min_inliers}")
         _check(self.max_speed_mps > 0, "pose.max_speed_mps", f"must be > 0, got {self.max_speed_mps}")
         _check(self.max_angular_deg_s > 0, "pose.max_angular_deg_s", f"must be > 0, got {self.max_angular_deg_s}")
+        _check(self.disparity_sigma_px > 0, "pose.disparity_sigma_px", f"must be > 0, got {self.disparity_sigma_px}")
+        _check(self.measurement_sigma_px > 0, "pose.measurement_sigma_px",
+               f"must be > 0, got {self.measurement_sigma_px}")
         _check(self.lost_motion in LOST_MOTION, "pose.lost_motion",
                f"must be one of {LOST_MOTION}, got '{self.lost_motion}'")
 

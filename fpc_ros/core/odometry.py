@@ -24,7 +24,8 @@ from fpc_ros.core.config import OdometryConfig, config_to_params, load_config  #
 from fpc_ros.core.frontends import Features, make_frontend
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.heatmap import check_gray
-from fpc_ros.core.pose import estimate_pose, pose_covariance, refine_pose, reprojection_residuals
+from fpc_ros.core.pose import (estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
+                               reprojection_residuals)
 from fpc_ros.core.stereo import StereoMatches, match_descriptors, match_epipolar, match_keypoints
 from fpc_ros.core.tracking import associate_descriptors, associate_proximity, project, refine_klt
 from fpc_ros.errors import CalibrationError, InputError
@@ -134,6 +135,8 @@ class StereoOdometry:
         self._lm_desc = None
         self._lm_kf = np.zeros(0, np.int64)      # keyframe id where each landmark was triangulated
         self._lm_kf_xy = np.zeros((0, 2))        # ... and its pixel there
+        self._lm_ray = np.zeros((0, 3))          # ... the unit ray it was triangulated along (world)
+        self._lm_sigma_z = np.zeros(0)           # ... and its depth standard deviation there, metres
         self._kf_images: dict[int, np.ndarray] = {}
         self._kf_id = 0
         self._kf_ref = None
@@ -235,6 +238,8 @@ class StereoOdometry:
         self._lm_desc = None
         self._lm_kf = np.zeros(0, np.int64)
         self._lm_kf_xy = np.zeros((0, 2))
+        self._lm_ray = np.zeros((0, 3))
+        self._lm_sigma_z = np.zeros(0)
         self._kf_images = {}
 
     def _stereo(self, lrect, rrect, feats: Features, timings) -> StereoMatches:
@@ -270,6 +275,11 @@ class StereoOdometry:
         self._kf_id += 1
         self._lm_kf = np.concatenate([self._lm_kf, np.full(len(idx), self._kf_id, np.int64)])
         self._lm_kf_xy = np.vstack([self._lm_kf_xy, feats.xy[idx].astype(np.float64)])
+        ray = pw - self._T_world_rect[:3, 3]
+        self._lm_ray = np.vstack([self._lm_ray, ray / np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)])
+        # stereo depth error: dZ = Z^2 / (f b) dd
+        sz = pts[:, 2] ** 2 * self.cfg.pose.disparity_sigma_px / (self.K[0, 0] * self.baseline_m)
+        self._lm_sigma_z = np.concatenate([self._lm_sigma_z, sz])
         if self.cfg.tracking.refine_measurements == "keyframe_lk":
             self._kf_images[self._kf_id] = lrect
         if feats.desc is not None:
@@ -419,7 +429,11 @@ class StereoOdometry:
             res = np.linalg.norm(reprojection_residuals(P, meas, T_cw, self.K), axis=1)
             m = res <= pc.refine_inlier_px
             if m.sum() >= max(pc.min_inliers, est.inliers.sum() // 2):
-                T_g = refine_pose(P[m], meas[m], self.K, T_cw)
+                if pc.depth_weighting:
+                    T_g = refine_pose_depth_weighted(P[m], meas[m], self.K, T_cw, self._lm_ray[a][m],
+                                                     self._lm_sigma_z[a][m], pc.measurement_sigma_px)
+                else:
+                    T_g = refine_pose(P[m], meas[m], self.K, T_cw)
                 res = np.linalg.norm(reprojection_residuals(P, meas, T_g, self.K), axis=1)
                 m = res <= pc.refine_inlier_px
                 if m.sum() >= pc.min_inliers:
@@ -455,6 +469,7 @@ class StereoOdometry:
         keep = self._lm_missed <= tc.max_missed_frames
         self._lm_world, self._lm_xy, self._lm_missed = self._lm_world[keep], self._lm_xy[keep], self._lm_missed[keep]
         self._lm_kf, self._lm_kf_xy = self._lm_kf[keep], self._lm_kf_xy[keep]
+        self._lm_ray, self._lm_sigma_z = self._lm_ray[keep], self._lm_sigma_z[keep]
         if self._lm_desc is not None:
             self._lm_desc = self._lm_desc[keep]
         for k in [k for k in self._kf_images if k not in set(self._lm_kf.tolist())]:

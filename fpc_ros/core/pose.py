@@ -55,6 +55,63 @@ def refine_pose(points_world: np.ndarray, xy: np.ndarray, K: np.ndarray, T_cam_w
     return _T(rvec, tvec)
 
 
+def _pose_jacobian(pc: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame points pc (N, 3) -> (projection Jacobian d(u, v)/d(p_cam) (N, 2, 3), reprojection
+    Jacobian (N, 2, 6) for the right perturbation T_world_cam * exp(delta), delta = (rho, omega))."""
+    n = len(pc)
+    X, Y, Z = pc[:, 0], pc[:, 1], pc[:, 2]
+    fx, fy = K[0, 0], K[1, 1]
+    Jp = np.zeros((n, 2, 3))
+    Jp[:, 0, 0] = fx / Z
+    Jp[:, 0, 2] = -fx * X / Z ** 2
+    Jp[:, 1, 1] = fy / Z
+    Jp[:, 1, 2] = -fy * Y / Z ** 2
+    # p_cam' = exp(-delta) p_cam ~ p_cam - rho + p_cam x omega  ->  d/d(rho, omega) = [-I, [p]_x]
+    Jd = np.zeros((n, 3, 6))
+    Jd[:, :, :3] = -np.eye(3)
+    Jd[:, 0, 4], Jd[:, 0, 5] = -Z, Y
+    Jd[:, 1, 3], Jd[:, 1, 5] = Z, -X
+    Jd[:, 2, 3], Jd[:, 2, 4] = -Y, X
+    return Jp, np.einsum("nij,njk->nik", Jp, Jd)
+
+
+def refine_pose_depth_weighted(points_world: np.ndarray, xy: np.ndarray, K: np.ndarray, T_cam_world: np.ndarray,
+                               ray_world: np.ndarray, sigma_depth_m: np.ndarray, sigma_px: float = 1.0,
+                               iterations: int = 10) -> np.ndarray:
+    """Gauss-Newton of T_cam_world with each landmark weighted by its depth uncertainty.
+
+    points_world (N, 3), xy (N, 2) pixels; ray_world (N, 3) unit direction from the camera that
+    triangulated each landmark; sigma_depth_m (N,) its depth standard deviation along that ray
+    (stereo: Z^2 sigma_d / (f b)). A landmark's residual has the covariance sigma_px^2 I + s s^T,
+    s = the pixel motion of a sigma_depth_m slide along its ray: far landmarks still fix the
+    rotation (s is small for rotation-only motion) but weigh little along the directions in which
+    their depth is unsure (stereo ORB-SLAM's close/far split, made continuous). -> refined T (4, 4).
+    """
+    T = np.array(T_cam_world, np.float64)
+    P = np.asarray(points_world, np.float64)
+    for _ in range(iterations):
+        pc = P @ T[:3, :3].T + T[:3, 3]
+        if not np.all(pc[:, 2] > 1e-6):
+            break
+        Jp, J = _pose_jacobian(pc, K)
+        r = reprojection_residuals(P, xy, T, K)
+        s = np.einsum("nij,nj->ni", Jp, ray_world @ T[:3, :3].T) * np.asarray(sigma_depth_m)[:, None]  # (N, 2)
+        C = sigma_px ** 2 * np.eye(2)[None] + s[:, :, None] * s[:, None, :]
+        W = np.linalg.inv(C)
+        H = np.einsum("nai,nab,nbj->ij", J, W, J)
+        g = np.einsum("nai,nab,nb->i", J, W, r)
+        try:
+            delta = -np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:
+            break
+        # T_world_cam <- T_world_cam exp(delta), i.e. T_cam_world <- exp(-delta) T_cam_world
+        E = _T(-delta[3:], -delta[:3])
+        T = E @ T
+        if np.linalg.norm(delta) < 1e-10:
+            break
+    return T
+
+
 def estimate_pose(points_world: np.ndarray, xy: np.ndarray, K: np.ndarray,
                   cfg: PoseConfig = PoseConfig()) -> PoseEstimate:
     """points (N, 3) world, xy (N, 2) rectified pixels -> PoseEstimate (P3P-RANSAC, then LM on inliers)."""
@@ -101,20 +158,7 @@ def pose_covariance(points_world: np.ndarray, xy: np.ndarray, T_cam_world: np.nd
     if n < 4:
         return np.full((6, 6), np.nan)
     pc = points_world @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-    X, Y, Z = pc[:, 0], pc[:, 1], pc[:, 2]
-    fx, fy = K[0, 0], K[1, 1]
-    Jp = np.zeros((n, 2, 3))
-    Jp[:, 0, 0] = fx / Z
-    Jp[:, 0, 2] = -fx * X / Z ** 2
-    Jp[:, 1, 1] = fy / Z
-    Jp[:, 1, 2] = -fy * Y / Z ** 2
-    # p_cam' = exp(-delta) p_cam ~ p_cam - rho + p_cam x omega  ->  d/d(rho, omega) = [-I, [p]_x]
-    Jd = np.zeros((n, 3, 6))
-    Jd[:, :, :3] = -np.eye(3)
-    Jd[:, 0, 4], Jd[:, 0, 5] = -Z, Y
-    Jd[:, 1, 3], Jd[:, 1, 5] = Z, -X
-    Jd[:, 2, 3], Jd[:, 2, 4] = -Y, X
-    J = np.einsum("nij,njk->nik", Jp, Jd).reshape(-1, 6)
+    J = _pose_jacobian(pc, K)[1].reshape(-1, 6)
     r = reprojection_residuals(points_world, xy, T_cam_world, K).reshape(-1)
     sigma2 = float(r @ r) / max(2 * n - 6, 1)
     H = J.T @ J
