@@ -81,7 +81,6 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, xy: np.ndarray, dispar
     ln = np.sqrt((L * L).sum(axis=1))
     ok &= ln > 1.0
     zl = L / np.maximum(ln, 1e-6)[:, None]
-    rf = right.astype(np.float64)
     o = np.arange(-r, r + 1)
     rows = (yi[:, None] + o)[:, :, None]  # (N, P, 1)
     d = np.where(np.isfinite(d0), d0, 0.0)
@@ -91,7 +90,7 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, xy: np.ndarray, dispar
         ok &= (x0.min(axis=(1, 2)) >= 0) & (x0.max(axis=(1, 2)) <= w - 2)
         x0 = np.clip(x0, 0, w - 2)
         a = xs - x0
-        i0, i1 = rf[rows, x0], rf[rows, x0 + 1]
+        i0, i1 = right[rows, x0].astype(np.float64), right[rows, x0 + 1].astype(np.float64)
         # linear interpolation along the row (rows are integer) and its exact derivative: OpenCV's
         # remap quantises positions to 1/32 px, and a central-difference gradient leaves a
         # measured +-0.02 px bias by fraction; this leaves < 0.01 px (test_disparity_bias.py)
