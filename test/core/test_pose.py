@@ -1,5 +1,6 @@
 """P3P-RANSAC + LM on analytic matches with outliers; covariance shape and scaling; degenerate input."""
 import numpy as np
+import pytest
 
 from fpc_ros.core.config import PoseConfig
 from fpc_ros.core.geometry import make_T, rotation_angle
@@ -128,3 +129,19 @@ def test_pose_and_covariance_with_fx_not_fy():
     # same shape of uncertainty (the sigma^2 factors differ by the noise draw): normalise by trace
     np.testing.assert_allclose(c / np.trace(c), ref / np.trace(ref), atol=2e-3)
     assert r.shape == (600,)
+
+
+def test_reported_error_is_the_rms_of_the_inlier_residuals_and_min_inliers_is_enough():
+    from fpc_ros.core.pose import reprojection_residuals
+    P, xy, T, bad = _scene(n=120, noise=0.4, outliers=0.2, seed=11)
+    e = estimate_pose(P, xy, K)
+    res = np.linalg.norm(reprojection_residuals(P, xy, e.T_cam_world, K), axis=1)
+    assert np.array_equal(e.inliers, res <= PoseConfig().ransac_reproj_px)
+    assert e.reproj_error_px == pytest.approx(float(np.sqrt(np.mean(res[e.inliers] ** 2))), rel=1e-12)
+    # exactly min_inliers clean matches (the rest far outliers) still give a pose
+    P, xy, T, _ = _scene(n=40, noise=0.0, outliers=0.0, seed=12)
+    xy[12:] += 200.0
+    e = estimate_pose(P, xy, K, PoseConfig(min_inliers=12))
+    assert e.ok and e.inliers.sum() == 12, e.reason
+    e = estimate_pose(P, xy, K, PoseConfig(min_inliers=13))
+    assert not e.ok and "inliers" in e.reason
