@@ -355,7 +355,6 @@ class StereoOdometry:
 
     def _track(self, lrect, rrect, feats: Features, dt_ns, timings, out, state):
         tc, pc = self.cfg.tracking, self.cfg.pose
-        t = time.perf_counter()
         T_pred = self._predict(dt_ns)
         # Without a motion prior (first frame after (re-)initialisation) the zero-motion guess can
         # be far off at speed, and nearest-neighbour association is biased towards its guess:

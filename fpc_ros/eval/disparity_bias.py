@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fpc_ros.core.config import OdometryConfig, StereoConfig
+from fpc_ros.core.config import OdometryConfig
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.frontends import make_frontend
 from fpc_ros.core.stereo import match_descriptors, match_epipolar, match_keypoints
