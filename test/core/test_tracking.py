@@ -105,3 +105,64 @@ def test_pairs_within_is_inclusive_at_the_radius_and_complete():
     assert set(zip(i.tolist(), j.tolist())) == {(int(a), int(b)) for a, b in ref}
     assert (0, 0) in set(zip(i.tolist(), j.tolist()))
     np.testing.assert_allclose(d, D[i, j])
+
+
+def test_empty_and_single_inputs_give_typed_empty_or_single_results():
+    from fpc_ros.core.tracking import pair_distances, pairs_within
+    kp = np.array([[10.0, 10.0], [50.0, 50.0]])
+    for pred, k in ((np.zeros((0, 2)), kp), (kp, np.zeros((0, 2))), (np.array([[np.nan, 1.0]]), kp)):
+        li, kj = associate_proximity(pred, k, 3.0)
+        assert li.dtype == kj.dtype == np.int64 and li.shape == kj.shape == (0,)
+        li, kj = associate_descriptors(pred, np.zeros((len(pred), 4), np.float32), k,
+                                       np.zeros((len(k), 4), np.float32), cv2.NORM_L2, 3.0, 0.9)
+        assert li.dtype == kj.dtype == np.int64 and li.shape == kj.shape == (0,)
+    # one prediction, one keypoint
+    li, kj = associate_proximity(np.array([[10.5, 10.0]]), kp[:1], 3.0)
+    assert li.tolist() == [0] and kj.tolist() == [0]
+    i, j, d = pairs_within(np.zeros((0, 2)), kp, 3.0)
+    assert i.shape == j.shape == d.shape == (0,)
+    assert pair_distances(np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0, int), np.zeros(0, int), cv2.NORM_L2).shape == (0,)
+
+
+def test_valid_mask_does_not_revive_a_nan_prediction():
+    pred = np.array([[np.nan, 10.0], [50.0, 50.0]])
+    kp = np.array([[10.0, 10.0], [50.5, 50.0]])
+    li, kj = associate_proximity(pred, kp, 3.0, valid=np.array([True, True]))
+    assert li.tolist() == [1] and kj.tolist() == [1]
+
+
+def test_pair_distances_equal_brute_force_for_float_and_binary_descriptors():
+    from fpc_ros.core.tracking import pair_distances
+    rng = np.random.default_rng(8)
+    f1, f2 = rng.normal(size=(30, 128)).astype(np.float32), rng.normal(size=(40, 128)).astype(np.float32)
+    b1, b2 = rng.integers(0, 256, (30, 32), dtype=np.uint8), rng.integers(0, 256, (40, 32), dtype=np.uint8)
+    i, j = rng.integers(0, 30, 50), rng.integers(0, 40, 50)
+    d = pair_distances(f1, f2, i, j, cv2.NORM_L2)
+    np.testing.assert_allclose(d, np.linalg.norm(f1[i].astype(np.float64) - f2[j], axis=1), rtol=1e-5)
+    assert d.dtype == np.float64
+    h = pair_distances(b1, b2, i, j, cv2.NORM_HAMMING)
+    ref = [int(np.unpackbits(np.bitwise_xor(b1[a], b2[b])).sum()) for a, b in zip(i, j)]
+    assert h.tolist() == ref and h.dtype == np.float64
+    # OpenCV agrees on both norms
+    assert np.allclose(h, [cv2.norm(b1[a], b2[b], cv2.NORM_HAMMING) for a, b in zip(i, j)])
+
+
+def test_descriptor_association_ratio_and_mutual_with_float_descriptors():
+    rng = np.random.default_rng(9)
+    d = rng.normal(size=(20, 64)).astype(np.float32)
+    xy = np.stack([np.arange(20) * 30.0 + 10, np.full(20, 50.0)], axis=1)
+    li, kj = associate_descriptors(xy, d, xy + 0.5, d + rng.normal(0, 0.01, d.shape).astype(np.float32),
+                                   cv2.NORM_L2, 5.0, 0.8)
+    assert sorted(li.tolist()) == list(range(20)) and np.array_equal(li, kj)
+    # two keypoints in the disc with near-identical descriptors: the ratio test refuses both
+    kp = np.array([[10.0, 50.0], [12.0, 50.0]])
+    kd = np.stack([d[0], d[0] + 0.001]).astype(np.float32)
+    q = (d[:1] + rng.normal(0, 0.05, d[:1].shape)).astype(np.float32)
+    li, _ = associate_descriptors(xy[:1], q, kp, kd, cv2.NORM_L2, 5.0, 0.8)
+    assert len(li) == 0
+    li, kj = associate_descriptors(xy[:1], q, kp[:1], kd[:1], cv2.NORM_L2, 5.0, 0.8)   # alone, it is taken
+    assert li.tolist() == [0] and kj.tolist() == [0]
+    # one keypoint claimed by two landmarks: only its best landmark keeps it (mutual)
+    lm = np.stack([d[0], d[0] + 0.3]).astype(np.float32)
+    li, kj = associate_descriptors(np.array([[10.0, 50.0], [11.0, 50.0]]), lm, kp[:1], d[:1], cv2.NORM_L2, 5.0, 0.8)
+    assert li.tolist() == [0] and kj.tolist() == [0]
