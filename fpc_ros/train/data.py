@@ -12,8 +12,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from fpc_ros.core.config import KeypointConfig
+from fpc_ros.core.keypoints import detect_keypoints
 from fpc_ros.train.augment import AugmentConfig, photometric
 from fpc_ros.train.homography import HomographyConfig, inside, random_homography, warp_image, warp_points
+
+
+TARGET_SOURCES = ("labels", "crop_harris")
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,17 @@ class CropConfig:
     #: blurred 1.5 px, stride-4 area-sampled and bicubic-upsampled keeps 0.743 repeatability vs
     #: 0.746 sharp at full resolution), while a sharp map it can only approximate.
     soft_blur_px: float = 0.0
+    #: where the target's points come from: 'labels' (the teacher's keypoints on the native photo, carried
+    #: by the crop's affine map) or 'crop_harris' (Harris on the crop itself, as the network sees it:
+    #: corners at the crop's own scale, goodFeaturesToTrack's selection, crop_density points per pixel)
+    target_source: str = "labels"
+    crop_density: float = 1e-3
+    crop_min_dist_px: int = 4
+
+    def __post_init__(self):
+        if self.target_source not in TARGET_SOURCES:
+            raise ValueError(f"CropConfig.target_source: '{self.target_source}' is not one of "
+                             f"{', '.join(TARGET_SOURCES)}")
 
 
 #: phase-2 pair homographies (about those of the validation pairs)
@@ -52,6 +68,18 @@ def points_mask(xy: np.ndarray, height: int, width: int, sigma_px: float) -> np.
     g = cv2.getGaussianKernel(k, sigma_px)
     peak = float(g.max()) ** 2
     return np.minimum(cv2.GaussianBlur(m, (k, k), sigma_px, borderType=cv2.BORDER_CONSTANT) / peak, 1.0)
+
+
+def crop_harris_points(crop: np.ndarray, cfg: CropConfig) -> np.ndarray:
+    """Harris corners of a crop (H, W) uint8 as the network sees it: (N, 2) float32, goodFeaturesToTrack's
+    greedy minimum-distance selection of the strongest cfg.crop_density * H * W."""
+    h, w = crop.shape
+    r = np.maximum(cv2.cornerHarris(crop.astype(np.float32) * (1.0 / 255.0), 3, 3, 0.04), 0)
+    k = max(1, int(round(cfg.crop_density * h * w)))
+    floor = 1e-3 * float(r.max()) if r.size else 0.0
+    kp = detect_keypoints(r, KeypointConfig(quantile=0.0, min_score=max(floor, 1e-12), nms_radius_px=cfg.crop_min_dist_px,
+                                            top_k=k, border_px=4, subpixel=False, selection="greedy"))
+    return kp.xy
 
 
 def random_crop(image: np.ndarray, xy: np.ndarray, rng: np.random.Generator, cfg: CropConfig,
@@ -123,6 +151,8 @@ class TeacherCrops(Dataset):
                 t = cv2.GaussianBlur(t, (0, 0), self.crop.soft_blur_px, borderType=cv2.BORDER_CONSTANT)
             return img, pts, t
         img, pts = random_crop(self.images[i], self.keypoints[i], rng, self.crop)
+        if self.crop.target_source == "crop_harris":
+            pts = crop_harris_points(img, self.crop)
         return img, pts, points_mask(pts, self.crop.height, self.crop.width, self.crop.target_sigma_px)
 
     def __getitem__(self, i: int):

@@ -216,8 +216,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--crop", default="224x320", help="training crop HxW, multiples of 32 (default 224x320)")
-    ap.add_argument("--target", choices=("soft", "points"), default="soft",
-                    help="teacher target: its soft response map (default) or Gaussian blobs at its keypoints")
+    ap.add_argument("--target", choices=("soft", "points", "crop-harris"), default="soft",
+                    help="teacher target: its soft response map (default), Gaussian blobs at its keypoints, or "
+                         "Gaussian blobs at Harris corners found on each crop itself (goodFeaturesToTrack's "
+                         "selection, --crop-density per pixel; corners at the scale the network sees)")
+    ap.add_argument("--crop-density", type=float, default=CropConfig.crop_density,
+                    help=f"--target crop-harris: corners per pixel of the crop (default {CropConfig.crop_density:g})")
     ap.add_argument("--target-sigma", type=float, default=CropConfig.target_sigma_px,
                     help=f"Gaussian sigma of the target blobs, px (default {CropConfig.target_sigma_px})")
     ap.add_argument("--soft-blur", type=float, default=CropConfig.soft_blur_px,
@@ -307,8 +311,11 @@ def _train(args) -> int:
     teacher = TeacherConfig(**ast.literal_eval(labels_cfg))  # written as repr(asdict(cfg))
     base = baselines(pairs, out, f"{len(pairs)}:{vw}x{vh}:{labels_cfg}", teacher)
 
+    if not (math.isfinite(args.crop_density) and 0 < args.crop_density < 0.1):
+        raise InputError(f"--crop-density: must be in (0, 0.1) corners per pixel, got {args.crop_density}")
     crop = CropConfig(height=ch, width=cw, target_sigma_px=args.target_sigma, soft_blur_px=args.soft_blur,
-                      scale_range=scale_range)
+                      scale_range=scale_range, crop_density=args.crop_density,
+                      target_source="crop_harris" if args.target == "crop-harris" else "labels")
     ds_cls = TeacherCrops if args.phase == 1 else WarpedPairs
     ds = ds_cls(images, kps, crop, seed=args.seed, soft_maps=soft)
     # The shuffle is re-seeded from (seed, epoch) every epoch, so a resumed run sees the order it would have.

@@ -109,3 +109,27 @@ def test_soft_maps_follow_the_crop(tmp_path):
     np.savez(path, names=np.array(["a.png"]), offsets=np.array([0, 0]), xy=np.zeros((0, 2)), score=np.zeros(0))
     with pytest.raises(DatasetError, match="no soft target maps"):
         load_soft_maps(path)
+
+
+def test_crop_harris_targets_are_corners_of_the_crop_itself():
+    """target_source 'crop_harris': the target's blobs sit on Harris corners of the crop as the network
+    sees it (after the random scale), not on the native photo's labels."""
+    import cv2
+    from fpc_ros.train.data import CropConfig, TeacherCrops, crop_harris_points, synthetic_images
+    imgs = synthetic_images(2, 256, 352, seed=4)
+    cfg = CropConfig(height=96, width=128, target_sigma_px=1.5, target_source="crop_harris", crop_density=2e-3,
+                     scale_range=(0.6, 0.6))
+    no_labels = [np.zeros((0, 2), np.float32)] * 2
+    ds = TeacherCrops(imgs, no_labels, cfg, augment=None, seed=1)
+    x, t = ds[0]
+    crop = np.rint(x[0].numpy() * 255).astype(np.uint8)
+    pts = crop_harris_points(crop, cfg)
+    assert 5 <= len(pts) <= round(2e-3 * 96 * 128)
+    assert float(t.max()) == 1.0
+    ix, iy = np.rint(pts[:, 0]).astype(int), np.rint(pts[:, 1]).astype(int)
+    assert np.all(t[0].numpy()[iy, ix] > 0.99)            # a blob peak at every corner
+    # and the corners are Harris maxima of this crop
+    r = cv2.cornerHarris(crop.astype(np.float32) / 255, 3, 3, 0.04)
+    assert np.all(r[iy, ix] >= cv2.dilate(r, np.ones((3, 3), np.uint8))[iy, ix] - 1e-9)
+    with pytest.raises(ValueError, match="target_source: 'sift' is not one of labels, crop_harris"):
+        CropConfig(target_source="sift")
