@@ -111,6 +111,12 @@ class Recorder:
         except OSError as e:
             raise DatasetError(f"{self.out}: cannot create the bag: {e.strerror or e}") from None
         self.failure: OSError | None = None
+        # lost messages: the middleware's message_lost events, and gaps in the publication sequence
+        # numbers of a topic's single publisher (what a reliable reader's full history drops unreported)
+        self._lost_events: dict[str, int] = {}
+        self._gaps: dict[str, int] = {}
+        self._last_seq: dict[str, int] = {}
+        self._single_pub: dict[str, bool] = {}
         self.lock = threading.Lock()
         self.conns, self.subs = {}, {}
         self.summary = RecordSummary(out=str(self.out))
@@ -136,6 +142,8 @@ class Recorder:
         """Subscribe to wanted topics that appeared since the last call; returns the new ones."""
         from fpc_ros.ros.replay import message_class
         new = []
+        for topic in self.subs:
+            self._single_pub[topic] = self.node.count_publishers(topic) == 1
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.subs or not self.wanted(topic):
                 continue
@@ -154,14 +162,29 @@ class Recorder:
             is_traj = topic == self.opts.trajectory_topic and msgtype in TRAJECTORY_TYPES
             from rclpy.event_handler import SubscriptionEventCallbacks
             ev = SubscriptionEventCallbacks(message_lost=lambda st, t=topic: self._on_lost(t, st))
+            self._single_pub[topic] = self.node.count_publishers(topic) == 1
             self.subs[topic] = self.node.create_subscription(
-                cls, topic, lambda raw, t=topic, c=cls, tr=is_traj: self._on_msg(t, c, tr, raw), self._qos(), raw=True,
-                event_callbacks=ev)
+                cls, topic, lambda raw, info, t=topic, c=cls, tr=is_traj: self._on_msg(t, c, tr, raw, info),
+                self._qos(), raw=True, event_callbacks=ev)
             new.append(topic)
         return new
 
     def _on_lost(self, topic: str, status) -> None:
-        self.summary.lost[topic] = int(status.total_count)
+        self._lost_events[topic] = int(status.total_count)
+        self._update_lost(topic)
+
+    def _update_lost(self, topic: str) -> None:
+        self.summary.lost[topic] = max(self._lost_events.get(topic, 0), self._gaps.get(topic, 0))
+
+    def _count_gap(self, topic: str, info) -> None:
+        seq = (info or {}).get("publication_sequence_number") if isinstance(info, dict) else None
+        if not seq:
+            return
+        last = self._last_seq.get(topic)
+        self._last_seq[topic] = int(seq)
+        if last is not None and seq > last + 1 and self._single_pub.get(topic, False):
+            self._gaps[topic] = self._gaps.get(topic, 0) + int(seq - last - 1)
+            self._update_lost(topic)
 
     def tick(self) -> None:
         """Put a pending chunk older than a second on disk (the main loop calls this)."""
@@ -174,10 +197,11 @@ class Recorder:
             except OSError as e:
                 self.failure = e
 
-    def _on_msg(self, topic, cls, is_traj, raw: bytes) -> None:
+    def _on_msg(self, topic, cls, is_traj, raw: bytes, info=None) -> None:
         with self.lock:
             if self._closed or self.failure is not None:
                 return
+            self._count_gap(topic, info)
             try:
                 self.writer.write(self.conns[topic], time.time_ns(), raw)
             except OSError as e:  # full disk, I/O error: stop; close() keeps what is on disk

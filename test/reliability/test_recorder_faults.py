@@ -232,3 +232,43 @@ def test_record_cli_numbers_are_checked_at_parse_time(tmp_path, capsys, args, te
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].endswith(text) or text in err[-1]
     assert not (tmp_path / "never").exists()
+
+
+def test_a_flood_that_overflows_the_reader_is_counted_as_lost():
+    """3000 messages of 20 kB as fast as one publisher can, into a reader of depth 5: the middleware
+    drops most of them without a message_lost event; the publication sequence numbers show the gaps."""
+    import tempfile
+    import threading
+    from node_helpers import ros_context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    with ros_context(71) as ctx:
+        pn, rn = Node("flood_pub", context=ctx), Node("flood_rec", context=ctx)
+        pub = pn.create_publisher(String, "/flood", QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        rec = record.Recorder(rn, Path(tempfile.mkdtemp()) / "b", record.RecordOptions(topics=("/flood",), depth=5))
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(rn)
+        end = time.monotonic() + 10
+        while "/flood" not in rec.subs and time.monotonic() < end:
+            rec.discover()
+            ex.spin_once(timeout_sec=0.05)
+        time.sleep(0.5)
+        rec.discover()
+        n = 3000
+        t = threading.Thread(target=lambda: [pub.publish(String(data=str(k) + "x" * 20000)) for k in range(n)])
+        t.start()
+        end = time.monotonic() + 8
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+            time.sleep(0.002)  # a slow consumer
+        t.join()
+        s = rec.close()
+        ex.shutdown()
+        pn.destroy_node()
+        rn.destroy_node()
+    got, lost = s.counts["/flood"], s.lost.get("/flood", 0)
+    print(f"flood: {n} sent, {got} recorded, {lost} counted lost")
+    assert got < n and lost > 0 and got + lost <= n
+    assert f"{lost} lost in the middleware" in s.table()
