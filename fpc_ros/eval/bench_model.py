@@ -1,7 +1,9 @@
 """fpc_bench_model: inference latency of the shipped FPC-Net (onnxruntime, CPU) at 480x640.
 
 Prints the median of the network alone (session.run) and of the full heatmap call (pad, run,
-bicubic upsample, sigmoid; with --input-scale also the resize of the input), with the thread count, and each as a ratio against a fixed OpenCV
+bicubic upsample, sigmoid; with --input-scale also the resize of the input), with the thread count; the
+models are timed round-robin (one call of each per repeat) and the heatmap is also given as a ratio to
+the first --model; each figure is also a ratio against a fixed OpenCV
 reference op timed in the same process (Shi-Tomasi response, cv2.cornerMinEigenVal 3x3, on the
 same image with the same thread count), so figures from a loaded machine stay comparable.
 """
@@ -33,6 +35,18 @@ def _median_ms(fn, repeats: int, warmup: int) -> float:
     return float(np.median(ts))
 
 
+def _round_robin_ms(calls: dict, repeats: int, warmup: int) -> dict:
+    """Median ms of each callable, timed in turn within every repeat (after ``warmup`` rounds)."""
+    ts: dict = {k: [] for k in calls}
+    for i in range(warmup + repeats):
+        for k, fn in calls.items():
+            t = time.perf_counter()
+            fn()
+            if i >= warmup:
+                ts[k].append((time.perf_counter() - t) * 1e3)
+    return {k: float(np.median(v)) for k, v in ts.items()}
+
+
 def bench(models: list[Path], height: int = 480, width: int = 640, threads: int = 2, repeats: int = 50,
           warmup: int = 5, seed: int = 0, input_scales: tuple[float, ...] = (1.0,)) -> dict:
     """Median latencies (ms) of each model and of the cv2 reference op; see the module docstring."""
@@ -48,15 +62,21 @@ def bench(models: list[Path], height: int = 480, width: int = 640, threads: int 
     out = {"height": height, "width": width, "threads": threads, "repeats": repeats,
            "reference": "cv2.cornerMinEigenVal(3, 3) float32", "models": {}}
     out["reference_ms"] = _median_ms(ref, repeats, warmup)
+    # Every model's network and heatmap calls are timed round-robin, one call of each per repeat, so a
+    # load change on the machine hits them all alike and their ratios stay meaningful.
+    calls, meta = {}, {}
     for path in models:
         for scale in input_scales:
             m = OnnxHeatmapModel(path, threads=threads, input_scale=scale)
             x = network_input(scale_for_network(img, scale))
-            net = _median_ms(lambda: m.session.run(["heatmap"], {"image": x}), repeats, warmup)
-            full = _median_ms(lambda: m(img), repeats, warmup)
             key = str(path) if scale == 1.0 else f"{path} x{scale:g}"
-            out["models"][key] = {"network_ms": net, "heatmap_ms": full, "input_scale": scale,
-                                  "network_input": list(x.shape[2:]), "size_mb": os.path.getsize(path) / 1e6}
+            calls[(key, "network_ms")] = (lambda m=m, x=x: m.session.run(["heatmap"], {"image": x}))
+            calls[(key, "heatmap_ms")] = (lambda m=m: m(img))
+            meta[key] = {"input_scale": scale, "network_input": list(x.shape[2:]),
+                         "size_mb": os.path.getsize(path) / 1e6}
+    times = _round_robin_ms(calls, repeats, warmup)
+    for key, v in meta.items():
+        out["models"][key] = {"network_ms": times[(key, "network_ms")], "heatmap_ms": times[(key, "heatmap_ms")], **v}
     # Re-measure the reference after the models: a load change during the run shows up as a drift.
     out["reference_ms_after"] = _median_ms(ref, repeats, warmup)
     return out
@@ -85,10 +105,13 @@ def main(argv: list[str] | None = None) -> int:
     ref = r["reference_ms"]
     print(f"{r['width']}x{r['height']}, {r['threads']} threads, median of {r['repeats']} runs")
     print(f"reference {r['reference']}: {ref:.2f} ms (after the models: {r['reference_ms_after']:.2f} ms)")
-    print(f"{'model':<48} {'MB':>6} {'network ms':>11} {'x ref':>7} {'heatmap ms':>11} {'x ref':>7}")
+    first = next(iter(r["models"].values()))
+    print(f"{'model':<48} {'MB':>6} {'network ms':>11} {'x ref':>7} {'heatmap ms':>11} {'x ref':>7} "
+          f"{'heatmap x 1st':>13}")
     for name, v in r["models"].items():
         print(f"{Path(name).name:<48} {v['size_mb']:>6.2f} {v['network_ms']:>11.2f} {v['network_ms'] / ref:>7.1f} "
-              f"{v['heatmap_ms']:>11.2f} {v['heatmap_ms'] / ref:>7.1f}")
+              f"{v['heatmap_ms']:>11.2f} {v['heatmap_ms'] / ref:>7.1f} {v['heatmap_ms'] / first['heatmap_ms']:>13.2f}")
+    print("(models timed round-robin in one process; 'x 1st': against the first --model)")
     if args.json:
         write_text_atomic(args.json, json.dumps(r, indent=1))
     return 0
