@@ -203,3 +203,14 @@ def test_a_point_exactly_eps_away_is_repeated(eps):
     r = repeatability(xy1, xy1 + off, np.eye(3), (H, W), (H, W), eps_px=(eps, np.nextafter(eps, 0)))
     assert r.score(eps) == 1.0
     assert r.score(float(np.nextafter(eps, 0))) == 0.0
+
+
+def test_inside_bounds_on_both_axes_and_colour_shapes():
+    pts = np.array([[0, -0.5], [0, -0.6], [0, 479.5], [0, 479.6], [-0.6, 0], [639.5, 479.5]])
+    expect = [True, False, True, False, False, True]
+    assert list(inside(pts, (H, W))) == expect
+    assert list(inside(pts, (H, W, 3))) == expect              # (H, W, channels) as image shapes come
+    from fpc_ros.eval.repeatability import image_corners
+    np.testing.assert_array_equal(image_corners((H, W, 3)), [[0, 0], [W - 1, 0], [W - 1, H - 1], [0, H - 1]])
+    assert corner_error(np.eye(3)[:2], np.eye(3), (H, W)) == float("inf")       # not a (3, 3) estimate
+    assert mean_repeatability([], (3.0,)) == {3.0: None}
