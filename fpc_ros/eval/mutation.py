@@ -42,8 +42,22 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "repeatability": ("fpc_ros/eval/repeatability.py", ("test/eval/test_repeatability.py",)),
 }
 
-#: mutant name -> why no input can tell it from the original (excluded from the counts)
-EQUIVALENT: dict[str, str] = {}
+#: mutant name -> why no input can tell it from the original (excluded from the counts). Names
+#: are mutmut's numbering of the source as it is: re-check them when the module changes.
+_R = "fpc_ros.eval.repeatability."
+_DTYPE = "dtype dropped on np.asarray/np.array: every caller's values become float64 in the next operation"
+_ERRSTATE = "np.errstate argument changed: only silences or shows a warning, never a result"
+EQUIVALENT: dict[str, str] = {
+    **{f"{_R}x_warp_points__mutmut_{k}": _DTYPE for k in (7, 9, 22, 24)},
+    f"{_R}x_warp_points__mutmut_11": "reshape(-2, 2): numpy takes any negative size as the unknown one",
+    **{f"{_R}x_warp_points__mutmut_{k}": _ERRSTATE for k in (25, 26, 27, 28)},
+    f"{_R}x_inside__mutmut_6": _ERRSTATE,
+    f"{_R}x__nearest_dist__mutmut_14": "chunk size 2049 instead of 2048: the same minima",
+    **{f"{_R}x__check_points__mutmut_{k}": _DTYPE for k in (3, 5)},
+    **{f"{_R}x_image_corners__mutmut_{k}": _DTYPE for k in (4, 6)},
+    **{f"{_R}x_corner_error__mutmut_{k}": _DTYPE for k in (5, 7)},
+    **{f"{_R}x_homography_accuracy__mutmut_{k}": _DTYPE for k in (3, 5)},
+}
 
 #: message-text mutants, not generated unless --strings
 STRING_TYPES = ("string.wrap", "string.lower", "string.upper")

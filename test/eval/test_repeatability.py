@@ -214,3 +214,8 @@ def test_inside_bounds_on_both_axes_and_colour_shapes():
     np.testing.assert_array_equal(image_corners((H, W, 3)), [[0, 0], [W - 1, 0], [W - 1, H - 1], [0, H - 1]])
     assert corner_error(np.eye(3)[:2], np.eye(3), (H, W)) == float("inf")       # not a (3, 3) estimate
     assert mean_repeatability([], (3.0,)) == {3.0: None}
+
+
+def test_corner_error_of_an_estimate_sending_a_corner_to_infinity_is_inf():
+    Hinf = np.array([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0]])   # x = 0 (two corners) maps to infinity
+    assert corner_error(Hinf, np.eye(3), (H, W)) == float("inf")
