@@ -50,3 +50,19 @@ def test_classical_heatmap_finds_square_corners():
     assert len(kp) == 4 and d.max() < 2.0
     with pytest.raises(InputError, match="dtype uint8"):
         ClassicalHeatmap()(img.astype(np.float32))
+
+
+def test_subpixel_vertex_is_exact_on_a_quadratic_peak():
+    """On an exact paraboloid peak the per-axis parabola through the 3x3 neighbourhood is the peak
+    itself: the sub-pixel position is its vertex (different curvature and offset on each axis)."""
+    yy, xx = np.mgrid[:120, :160].astype(np.float64)
+    peaks = [(40.3, 30.2), (100.0, 60.45), (120.7, 90.0)]
+    hm = np.zeros((120, 160))
+    for x0, y0 in peaks:
+        hm = np.maximum(hm, 1.0 - 0.05 * (xx - x0) ** 2 - 0.2 * (yy - y0) ** 2)
+    kp = detect_keypoints(hm.astype(np.float32), KeypointConfig(quantile=0.5, min_score=0.1))
+    assert len(kp) == 3
+    got = sorted(map(tuple, kp.xy.tolist()))
+    np.testing.assert_allclose(got, sorted(peaks), atol=2e-3)
+    plain = detect_keypoints(hm.astype(np.float32), KeypointConfig(quantile=0.5, min_score=0.1, subpixel=False))
+    assert sorted(map(tuple, plain.xy.tolist())) == [(40.0, 30.0), (100.0, 60.0), (121.0, 90.0)]
