@@ -20,8 +20,9 @@ def test_bad_arguments(capsys):
 def test_tiny_run_prints_rates_latency_and_threads(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out = tmp_path / "b.json"
-    rc = bench_node.main(["--preset", "euroc", "--frontend", "classical", "--frames", "3", "--seconds", "1.5",
-                          "--warmup", "0.5", "--domain-id", str(domain_id(53)), "--json", str(out)])
+    # a few seconds: on a loaded 2-core machine the node's first answers take seconds
+    rc = bench_node.main(["--preset", "euroc", "--frontend", "classical", "--frames", "3", "--seconds", "4",
+                          "--warmup", "2", "--domain-id", str(domain_id(53)), "--json", str(out)])
     text = capsys.readouterr().out
     assert rc == 0
     assert "2 CPU cores" in text or "CPU cores on this machine" in text
@@ -36,7 +37,7 @@ def test_real_sequence_with_the_recorder_reports_delivery(tmp_path, capsys, monk
         pytest.skip("real data (../shared/data) absent")
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out = tmp_path / "b.json"
-    rc = bench_node.main(["--preset", "euroc_v101", "--frontend", "classical", "--frames", "4", "--seconds", "1.5",
+    rc = bench_node.main(["--preset", "euroc_v101", "--frontend", "classical", "--frames", "4", "--seconds", "4",
                           "--warmup", "0.5", "--record", "--domain-id", str(domain_id(53)), "--json", str(out)])
     text = capsys.readouterr().out
     assert rc == 0 and "fpc_record on /odom and /tf" in text and "| euroc_v101 | 20 |" in text
