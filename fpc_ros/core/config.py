@@ -90,8 +90,10 @@ class StereoConfig:
     max_depth_m: float = 200.0
     #: descriptor front ends: Lowe ratio on the epipolar band
     descriptor_ratio: float = 0.8
-    #: sub-pixel disparity (SUBPIXEL_MODES; core/stereo.py, docs/vo.md for the measured bias)
-    subpixel: str = "parabola"
+    #: sub-pixel disparity (SUBPIXEL_MODES; core/stereo.py, docs/vo.md for the measured bias). 'lk' by
+    #: default (issue 15): seed-3 drift parabola -> lk, highway FPC-Net 3.73 -> 2.35 %, classical 0.52 ->
+    #: 0.38 %; drone clean rotation FPC-Net 0.0107 -> 0.0051, classical 0.0099 -> 0.0078 deg/m
+    subpixel: str = "lk"
     #: 'lk': Gauss-Newton iterations, and the largest move from the initial disparity (else dropped)
     lk_iterations: int = 6
     lk_max_shift_px: float = 1.0
