@@ -28,11 +28,12 @@ from fpc_ros.eval.vo_eval import MAX_DT_NS, load_odometry_config, run_offline
 REPO_CONFIG = {"kitti": "config/kitti.yaml", "euroc": "config/euroc.yaml"}
 
 #: KITTI 06, 36 frames: ATE SE3 RMSE m, ATE origin-aligned RMSE m, RPE 1 frame trans m / rot deg, as measured
+#: (shipped model, stereo.subpixel 'lk' default of 01ecf64)
 KNOWN_KITTI = {
-    "fpc_net": dict(ate_se3_m=0.1368, ate_origin_m=0.3502, rpe_trans_m=0.0409, rpe_rot_deg=0.0788),
-    "classical": dict(ate_se3_m=0.1090, ate_origin_m=0.2879, rpe_trans_m=0.0164, rpe_rot_deg=0.0697),
-    "orb": dict(ate_se3_m=0.1228, ate_origin_m=0.4597, rpe_trans_m=0.0585, rpe_rot_deg=0.0717),
-    "sift": dict(ate_se3_m=0.1549, ate_origin_m=0.3674, rpe_trans_m=0.0304, rpe_rot_deg=0.0698),
+    "fpc_net": dict(ate_se3_m=0.1304, ate_origin_m=0.3244, rpe_trans_m=0.0313, rpe_rot_deg=0.0733),
+    "classical": dict(ate_se3_m=0.1059, ate_origin_m=0.2816, rpe_trans_m=0.0165, rpe_rot_deg=0.0705),
+    "orb": dict(ate_se3_m=0.1133, ate_origin_m=0.3776, rpe_trans_m=0.0684, rpe_rot_deg=0.0806),
+    "sift": dict(ate_se3_m=0.1193, ate_origin_m=0.3158, rpe_trans_m=0.0183, rpe_rot_deg=0.0710),
 }
 #: the bounds every KITTI run must meet (zero motion scores: SE3 undefined, 24.3 m, 1.19 m, 0.065 deg)
 KITTI_BOUNDS = dict(ate_se3_m=0.25, ate_origin_m=0.75, rpe_trans_m=0.10, rpe_rot_deg=0.15)
