@@ -1,6 +1,5 @@
 """python -m fpc_ros.train.average: weight averaging of checkpoints with BatchNorm statistics recomputed."""
 import cv2
-import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
