@@ -32,13 +32,10 @@ def sequence(case: str, seed: int):
 
 
 #: Known misses (issue 15 stays open for these), measured on seed 3 (sequence_drift --kind highway).
-#: Every case is a miss today: a miss is an xfail naming its figure, a pass passes; losing track on
-#: any frame fails. Single-seed figures move by a factor 2-3 with any small change upstream (the
-#: classical clean run measured 0.52 % / 0.49 %, then 1.32 % / 1.10 % after an unrelated keypoint
-#: border clip): the three seeds are the check.
+#: A miss there is an xfail naming its figure; losing track on any frame fails; the clean classical
+#: runs must meet both bounds (seeds 3/4/5 with stereo.subpixel lk: 0.37/0.38/0.28 % drift,
+#: 0.22/0.20/0.31 % scale; with the parabola step seed 3 measured 1.32 % / 1.10 %).
 KNOWN_MISSES = {
-    ("classical", "clean"): "seed 3: 0.38 % drift, 0.13 % scale with stereo.subpixel lk at first; 1.32 % / "
-                            "1.10 % (parabola) after upstream keypoint changes",
     ("fpc_net", "clean"): "shipped model: under 80 inliers, so every frame is a keyframe and each step rests on "
                           "freshly triangulated far points; seed 3: 2.35 % drift, 2.29 % scale (3.73 / 3.21 % "
                           "with the parabola sub-pixel step)",
