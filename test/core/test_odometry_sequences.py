@@ -32,11 +32,12 @@ pytestmark = pytest.mark.slow
 
 #: the target (issue 5): rotation drift of the generated sequences, deg/m
 ROT_BOUND_DEG_M = 0.01
-#: measured with the shipped FPC-Net model: drone rotation drift, mean over renderer seeds 3-5, clean
-#: and noisy (docs/vo.md, "Third session": 0.0088 / 0.0088 / 0.0442 / 0.0121 / 0.0191 / 0.0294)
-FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0204
-#: ... and seed 3 alone, the worse of clean / noisy over the runs seen (0.0088 here, 0.0107 in a fresh clone)
-FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0107
+#: measured with the shipped FPC-Net+ model (fourth session, stereo.subpixel lk): drone rotation drift,
+#: mean over renderer seeds 3-5, clean and noisy (docs/vo.md: 0.0118 / 0.0042 / 0.0193 / 0.0113 /
+#: 0.0043 / 0.0056; the paper model before it: 0.0204)
+FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0094
+#: ... and seed 3 alone, the worse of clean / noisy (0.0118 clean)
+FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0118
 #: regression ceilings: a model this much worse than the known figure fails outright
 FPC_NET_DRONE_ROT_MEAN_CEILING_DEG_M = 1.5 * FPC_NET_DRONE_ROT_MEAN_DEG_M
 FPC_NET_DRONE_ROT_SEED3_CEILING_DEG_M = 2.0 * FPC_NET_DRONE_ROT_SEED3_DEG_M
