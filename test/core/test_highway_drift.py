@@ -31,27 +31,48 @@ def sequence(case: str, seed: int):
     return _CACHE[key]
 
 
-#: Known misses (issue 15 stays open for these), measured on seed 3 (sequence_drift --kind highway).
-#: A miss there is an xfail naming its figure; losing track on any frame fails; the clean classical
-#: runs must meet both bounds (seeds 3/4/5 with stereo.subpixel lk: 0.37/0.38/0.28 % drift,
-#: 0.22/0.20/0.31 % scale; with the parabola step seed 3 measured 1.32 % / 1.10 %).
+#: Known misses (issue 15 stays open for these), measured on renderer seed 3 with stereo.subpixel lk
+#: (python -m fpc_ros.eval.sequence_drift --kind highway --seeds 3): translation drift and scale error at
+#: the last frame, fractions. Each is a strict xfail raising BoundMissed only (an unnoticed improvement
+#: fails as XPASS: then update the figure), under an enforced regression ceiling of 1.5x the figure.
 KNOWN_MISSES = {
-    ("fpc_net", "clean"): "shipped model: under 80 inliers, so every frame is a keyframe and each step rests on "
-                          "freshly triangulated far points; seed 3: 2.35 % drift, 2.29 % scale (3.73 / 3.21 % "
-                          "with the parabola sub-pixel step)",
-    ("fpc_net", "noisy"): "as clean, with noise",
-    ("classical", "noisy"): "seed 3: 1.29 % drift, 1.35 % scale with stereo.subpixel lk (1.59 / 1.38 % parabola): "
-                            "noisy far disparities; the depth gates and weighting tried did not reach 1 %",
+    # FPC-Net+ (fourth session): under 80 inliers on most frames, so most frames are keyframes
+    ("fpc_net", "clean"): (0.01366, 0.01485),
+    ("fpc_net", "noisy"): (0.02022, 0.02041),
+    # noisy far disparities; the depth gates and weighting tried did not reach 1 %
+    ("classical", "noisy"): (0.0163, 0.0155),
 }
+CEILING = 1.5
+#: the clean classical runs meet both bounds on every seed (3/4/5: 0.37/0.38/0.28 % drift,
+#: 0.22/0.20/0.31 % scale); the known misses are checked on seed 3 only (the suite's time budget), the
+#: other seeds with the command above
+CLEAN_CLASSICAL_SEEDS = (3, 4, 5)
 
-FRONTENDS = [pytest.param("fpc_net", marks=pytest.mark.skipif(
-    not default_model_path().is_file(), reason=f"FPC-Net model {default_model_path()} not shipped yet")),
-    "classical"]
+
+class BoundMissed(AssertionError):
+    """The 1 % acceptance bound is missed (the known, written-down miss; anything else is a plain failure)."""
 
 
-@pytest.mark.parametrize("frontend", FRONTENDS)
-@pytest.mark.parametrize("case", ["clean", "noisy"])
-@pytest.mark.parametrize("seed", [3, 4, 5])
+NO_MODEL = pytest.mark.skipif(not default_model_path().is_file(),
+                              reason=f"FPC-Net model {default_model_path()} not shipped yet")
+
+
+def _case(seed, case, frontend):
+    marks = [NO_MODEL] if frontend == "fpc_net" else []
+    if (frontend, case) in KNOWN_MISSES:
+        d, sc = KNOWN_MISSES[frontend, case]
+        marks.append(pytest.mark.xfail(strict=True, raises=BoundMissed,
+                                       reason=f"known miss (issue 15): seed {seed} {case} {frontend} "
+                                              f"{100 * d:.2f} % drift, {100 * sc:.2f} % scale"))
+    return pytest.param(seed, case, frontend, marks=marks, id=f"{seed}-{case}-{frontend}")
+
+
+# ordered so that each sequence is rendered once (the cache holds one)
+CASES = ([_case(3, "clean", "classical"), _case(3, "clean", "fpc_net"), _case(3, "noisy", "fpc_net"),
+          _case(3, "noisy", "classical")] + [_case(s, "clean", "classical") for s in CLEAN_CLASSICAL_SEEDS[1:]])
+
+
+@pytest.mark.parametrize("seed,case,frontend", CASES)
 def test_highway_drift_and_scale(seed, case, frontend):
     calib, stamps, gt, frames = sequence(case, seed)
     vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=1))
@@ -65,7 +86,8 @@ def test_highway_drift_and_scale(seed, case, frontend):
            f"scale error {100 * scale:.3f} %, rotation {r_deg_m:.4f} deg/m, "
            f"keyframes {sum(r.is_keyframe for r in res)}")
     print(msg)
-    if (frontend, case) in KNOWN_MISSES and (t_frac >= 0.01 or scale >= 0.01):
-        pytest.xfail(f"{msg} ({KNOWN_MISSES[frontend, case]})")
-    assert t_frac < 0.01, msg
-    assert scale < 0.01, msg
+    if (frontend, case) in KNOWN_MISSES:
+        d, sc = KNOWN_MISSES[frontend, case]
+        assert t_frac < CEILING * d and scale < CEILING * sc, f"{msg}: above the regression ceiling ({CEILING}x known)"
+    if t_frac >= 0.01 or scale >= 0.01:
+        raise BoundMissed(msg)
