@@ -332,10 +332,12 @@ def test_queue_all_processes_every_pair_in_order(seq):
             assert h.spin_until(lambda: len(h.got["odom"]) >= n - h.node.counters["dropped"], 20)
             got = [cv.stamp_to_ns(m.header.stamp) for m in h.got["odom"]]
             dropped = h.node.counters["dropped"]
-            # one pair is in the blocked step, `size` wait behind it, the oldest of the rest were dropped
-            assert dropped == n - 1 - size, dropped
-            assert got == sorted(got) and got[1:] == stamps[-size:]
-            assert made[0].stamps == got and h.node.counters["processed"] == len(got) == size + 1
+            # `size` wait behind the blocked step and the oldest of the rest were dropped; whether the
+            # first pair had reached the step before the flood depends on thread timing (one more drop if not)
+            in_step = n - size - dropped
+            assert in_step in (0, 1), dropped
+            assert got == sorted(got) and got[-size:] == stamps[-size:]
+            assert made[0].stamps == got and h.node.counters["processed"] == len(got) == size + in_step
         finally:
             gate.set()
             h.close()
