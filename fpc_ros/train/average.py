@@ -17,14 +17,13 @@ import argparse
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
 from fpc_ros.datasets.photos import split_photos
 from fpc_ros.errors import DatasetError, FpcError, InputError
 from fpc_ros.train.data import CropConfig, TeacherCrops
-from fpc_ros.train.train import load_checkpoint, model_from_checkpoint, save_checkpoint
+from fpc_ros.train.train import load_checkpoint, model_from_checkpoint, read_photo, save_checkpoint
 
 
 def average_state_dicts(states: list[dict]) -> dict:
@@ -69,12 +68,7 @@ def crop_batches(photo_dir: Path, n_batches: int, batch: int, crop: CropConfig, 
                  max_photos: int = 300):
     """Fixed (seeded) training crops of the train split, gray / 255, (batch, 1, H, W) each."""
     train, _ = split_photos(photo_dir)
-    images = []
-    for p in train[:max_photos]:
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise DatasetError(f"{p}: cannot be read as an image")
-        images.append(img)
+    images = [read_photo(p) for p in train[:max_photos]]
     if not images:
         raise DatasetError(f"{photo_dir}: no training photos")
     ds = TeacherCrops(images, [np.zeros((0, 2), np.float32)] * len(images), crop, seed=seed)

@@ -173,6 +173,14 @@ def _parse_scale_range(text: str) -> tuple[float, float]:
     return lo, hi
 
 
+def read_photo(path: Path) -> np.ndarray:
+    """A training photo as gray uint8 (H, W); DatasetError naming it when it cannot be read."""
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise DatasetError(f"{path}: cannot be read as an image")
+    return img
+
+
 def load_training_set(data: Path, labels_path: Path, max_photos: int | None = None, soft_targets: bool = False):
     """Train-split photos (gray uint8, native size), teacher keypoints, validation photos, soft maps or None."""
     train, val = split_photos(data)
@@ -185,9 +193,7 @@ def load_training_set(data: Path, labels_path: Path, max_photos: int | None = No
     soft = load_soft_maps(labels_path) if soft_targets else None
     maps = []
     for p in train[:max_photos]:
-        img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise DatasetError(f"{p}: cannot be read as an image")
+        img = read_photo(p)
         images.append(img)
         kps.append(labels[p.name][0])
         if soft is not None:
