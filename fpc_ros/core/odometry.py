@@ -21,7 +21,7 @@ import numpy as np
 
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.config import OdometryConfig, config_to_params, load_config  # noqa: F401 (re-exported)
-from fpc_ros.core.frontends import Features, make_frontend
+from fpc_ros.core.frontends import Features, HeatmapFrontend, make_frontend
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.heatmap import check_gray
 from fpc_ros.core.pose import (estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
@@ -30,14 +30,23 @@ from fpc_ros.core.stereo import StereoMatches, match_descriptors, match_epipolar
 from fpc_ros.core.tracking import associate_descriptors, associate_proximity, project, refine_klt
 from fpc_ros.errors import CalibrationError, InputError
 
-__all__ = ["TrackingStatus", "FrameResult", "StereoOdometry", "OdometryConfig", "load_config",
+__all__ = ["TrackingStatus", "FrameResult", "StereoOdometry", "FRONTEND_FIELDS", "OdometryConfig", "load_config",
            "config_to_params"]
 
 
-class TrackingStatus(enum.Enum):
-    INITIALIZING = 0
-    TRACKING = 1
-    LOST = 2
+class TrackingStatus(str, enum.Enum):
+    """A step's tracking status. str-valued: ``status == "LOST"`` and JSON give the name."""
+
+    INITIALIZING = "INITIALIZING"
+    TRACKING = "TRACKING"
+    LOST = "LOST"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+#: OdometryConfig fields make_frontend builds the front end from (besides keypoints, which re-wraps it)
+FRONTEND_FIELDS = ("frontend", "model_path", "providers", "threads", "input_scale")
 
 
 #: keypoint_state values
@@ -87,6 +96,27 @@ class _Lazy:
         return self._value
 
 
+def _check_calibration(calib) -> None:
+    """CalibrationError unless ``calib`` is a StereoCalibration with finite K, D, R, P."""
+    if not isinstance(calib, StereoCalibration):
+        raise CalibrationError(f"calib: expected a StereoCalibration, got {type(calib).__name__}")
+    for cam in (calib.left, calib.right):
+        for k in ("K", "D", "R", "P"):
+            if not np.all(np.isfinite(getattr(cam, k))):
+                raise CalibrationError(f"{cam.name}.{k}: holds NaN or inf")
+
+
+def _frontend_for(frontend, old: OdometryConfig, new: OdometryConfig):
+    """The front end for ``new``: ``frontend`` (built for ``old``) kept or re-wrapped when it can be."""
+    if any(getattr(old, f) != getattr(new, f) for f in FRONTEND_FIELDS):
+        return make_frontend(new)
+    if getattr(frontend, "cfg", new.keypoints) == new.keypoints:
+        return frontend
+    if isinstance(frontend, HeatmapFrontend):
+        return HeatmapFrontend(frontend.model, new.keypoints)
+    return make_frontend(new)
+
+
 def _scale_motion(delta: np.ndarray, s: float) -> np.ndarray:
     """Relative motion (4, 4) scaled by s on the manifold (rotation vector and translation)."""
     if abs(s - 1.0) < 1e-9:
@@ -102,29 +132,64 @@ class StereoOdometry:
     """Stereo visual odometry over rectified (or raw, rectified here) image pairs."""
 
     def __init__(self, calib: StereoCalibration, config: OdometryConfig = OdometryConfig(), frontend=None):
-        if not isinstance(calib, StereoCalibration):
-            raise CalibrationError(f"calib: expected a StereoCalibration, got {type(calib).__name__}")
-        for cam in (calib.left, calib.right):
-            for k in ("K", "D", "R", "P"):
-                if not np.all(np.isfinite(getattr(cam, k))):
-                    raise CalibrationError(f"{cam.name}.{k}: holds NaN or inf")
+        _check_calibration(calib)
         if not isinstance(config, OdometryConfig):
             raise InputError(f"config: expected an OdometryConfig, got {type(config).__name__}")
         from fpc_ros.core.calibration import Rectifier
 
         self.calib, self.cfg = calib, config
         self.rectifier = Rectifier(calib)
-        self._maps = None if calib.is_rectified else calib.rectification_maps()
+        self._use_calibration(calib)
         self.frontend = frontend if frontend is not None else make_frontend(config)
+        cv2.setNumThreads(int(config.threads))
+        self._T_world_rect = self.T_raw_rect.copy()  # world = raw left camera at the first frame
+        self._left_rect = None
+        self._clear_state()
+
+    def _use_calibration(self, calib: StereoCalibration) -> None:
+        """Rectification maps and the rectified geometry of ``calib`` (checked already)."""
+        self.calib = calib
+        self._maps = None if calib.is_rectified else calib.rectification_maps()
         self.K = calib.K_rect
         self.baseline_m = calib.baseline_m
         # x_rect = R_left x_raw
         self.T_rect_raw = np.eye(4)
         self.T_rect_raw[:3, :3] = calib.left.R
         self.T_raw_rect = se3_inverse(self.T_rect_raw)
+
+    # --- changes at run time ------------------------------------------------------------------
+    def reconfigure(self, config: OdometryConfig, frontend=None) -> None:
+        """Run on with a new configuration from the current pose (the trajectory continues).
+
+        Tracking re-initialises from stereo on the next step, as after reset(). The front end is
+        kept while the fields it is built from (FRONTEND_FIELDS) are unchanged: a heatmap front end
+        whose keypoint settings changed is re-wrapped around the same model, any other change
+        builds the one the new config names; ``frontend`` given is used as it is."""
+        if not isinstance(config, OdometryConfig):
+            raise InputError(f"config: expected an OdometryConfig, got {type(config).__name__}")
+        if frontend is None:
+            frontend = _frontend_for(self.frontend, self.cfg, config)
+        self.cfg, self.frontend = config, frontend
         cv2.setNumThreads(int(config.threads))
-        self._T_world_rect = self.T_raw_rect.copy()  # world = raw left camera at the first frame
         self._clear_state()
+
+    def set_calibration(self, calib: StereoCalibration) -> None:
+        """Run on with a new calibration (another size, intrinsics or baseline) from the current pose.
+
+        T_world_cam (the raw left camera) is kept; tracking re-initialises on the next step."""
+        _check_calibration(calib)
+        T_world_cam = self.T_world_cam
+        self._use_calibration(calib)
+        self._T_world_rect = T_world_cam @ self.T_raw_rect
+        self._left_rect = None
+        self._clear_state()
+
+    @property
+    def left_rect(self) -> np.ndarray | None:
+        """The last step's left image in the rectified geometry the keypoints live in: (H, W) uint8
+        (the input itself when the calibration is rectified). None before the first step and after
+        set_calibration(); kept by reset()."""
+        return self._left_rect
 
     # --- state ------------------------------------------------------------------------------
     def _clear_state(self) -> None:
@@ -212,7 +277,7 @@ class StereoOdometry:
         self._last_stamp = stamp_ns
         if dt_ns is not None and status == TrackingStatus.TRACKING:
             self._dt_prev_ns = dt_ns
-        self._prev_left = lrect
+        self._prev_left = self._left_rect = lrect
         timings["total"] = (time.perf_counter() - t_start) * 1e3
         B = np.zeros((6, 6))
         B[:3, :3] = B[3:, 3:] = self.calib.left.R.T

@@ -206,3 +206,98 @@ def test_constant_velocity_prediction_scales_with_the_frame_interval(box_run):
     # and that lands near where the camera really is 3 frames on (constant speed along z)
     assert np.linalg.norm(lost.T_world_cam[:3, 3] - (se3_inverse(Ts[0]) @ Ts[7])[:3, 3]) < 0.1
 
+
+
+def test_tracking_status_is_a_str_enum():
+    import json
+
+    assert TrackingStatus.LOST == "LOST" and TrackingStatus("TRACKING") is TrackingStatus.TRACKING
+    assert str(TrackingStatus.INITIALIZING) == "INITIALIZING" and f"{TrackingStatus.LOST}" == "LOST"
+    assert json.dumps({"status": TrackingStatus.TRACKING}) == '{"status": "TRACKING"}'
+    assert TrackingStatus.LOST.name == "LOST"
+
+
+def test_reconfigure_keeps_the_pose_and_the_model(box_run):
+    """A new configuration: the pose runs on (re-initialised there), the front end is reused while
+    what it is built from is unchanged, re-wrapped for new keypoint settings, rebuilt otherwise."""
+    from dataclasses import replace
+
+    from fpc_ros.core.frontends import DescriptorFrontend, HeatmapFrontend
+
+    cal, Ts, frames = box_run
+    cfg = OdometryConfig(frontend="classical")
+    vo = StereoOdometry(cal, cfg)
+    res = run(vo, frames[:5])
+    fe = vo.frontend
+    cfg2 = replace(cfg, tracking=replace(cfg.tracking, radius_px=cfg.tracking.radius_px + 1.0))
+    vo.reconfigure(cfg2)
+    assert vo.cfg is cfg2 and vo.frontend is fe and np.allclose(vo.T_world_cam, res[-1].T_world_cam)
+    after = [vo.step((5 + k) * DT, *frames[5 + k]) for k in range(4)]
+    assert after[0].status == TrackingStatus.INITIALIZING
+    assert np.allclose(after[0].T_world_cam, res[-1].T_world_cam, atol=1e-12)
+    assert all(r.status == TrackingStatus.TRACKING for r in after[1:]), [r.reason for r in after]
+    # the trajectory continues from there (re-initialised at frame 5): motion 5 -> 8 is the true one
+    gt = se3_inverse(Ts[5]) @ Ts[8]
+    e = se3_inverse(gt) @ (se3_inverse(after[0].T_world_cam) @ after[-1].T_world_cam)
+    assert np.linalg.norm(e[:3, 3]) < 0.02 and np.degrees(rotation_angle(e[:3, :3])) < 0.1
+
+    cfg3 = replace(cfg2, keypoints=replace(cfg2.keypoints, top_k=cfg2.keypoints.top_k // 2))
+    vo.reconfigure(cfg3)
+    assert isinstance(vo.frontend, HeatmapFrontend) and vo.frontend is not fe
+    assert vo.frontend.model is fe.model and vo.frontend.cfg == cfg3.keypoints
+    vo.reconfigure(replace(cfg3, frontend="orb"))
+    assert isinstance(vo.frontend, DescriptorFrontend) and vo.frontend.name == "orb"
+    mine = HeatmapFrontend(fe.model, cfg.keypoints)
+    vo.reconfigure(cfg, frontend=mine)
+    assert vo.frontend is mine
+    with pytest.raises(InputError, match=r"config: expected an OdometryConfig, got dict"):
+        vo.reconfigure({"frontend": "classical"})
+
+
+def test_set_calibration_keeps_the_pose(box_run):
+    """A new calibration (here another image size and focal length): the raw left camera's pose is
+    kept, images of the old size are refused, tracking resumes from stereo."""
+    cal, _Ts, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    res = run(vo, frames[:4])
+    assert vo.left_rect is not None
+    half = StereoCalibration.rectified(W // 2, H // 2, FX / 2, FX / 2, W / 4, H / 4, B)
+    vo.set_calibration(half)
+    assert vo.calib is half and vo.left_rect is None
+    assert np.allclose(vo.T_world_cam, res[-1].T_world_cam) and np.allclose(vo.K, half.K_rect)
+    import cv2
+    small = [tuple(cv2.resize(im, (W // 2, H // 2), interpolation=cv2.INTER_AREA) for im in f) for f in frames[4:8]]
+    after = [vo.step((4 + k) * DT, *p) for k, p in enumerate(small)]
+    assert after[0].status == TrackingStatus.INITIALIZING
+    assert np.allclose(after[0].T_world_cam, res[-1].T_world_cam, atol=1e-12)
+    assert all(r.status == TrackingStatus.TRACKING for r in after[1:]), [r.reason for r in after]
+    with pytest.raises(InputError, match=r"left image: is 480x300, the calibration says 240x150"):
+        vo.step(9 * DT, *frames[9])
+    with pytest.raises(CalibrationError, match=r"calib: expected a StereoCalibration, got str"):
+        vo.set_calibration("left.yaml")
+
+
+def test_left_rect_is_the_image_the_keypoints_live_in(box_run):
+    """Rectified input: left_rect is the input itself; raw input: the left image remapped with the
+    calibration's rectification maps, (H, W) uint8."""
+    import cv2
+
+    from fpc_ros.core.geometry import make_T
+
+    cal, _Ts, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    assert vo.left_rect is None
+    vo.step(0, *frames[0])
+    assert vo.left_rect is frames[0][0]
+    vo.reset()
+    assert vo.left_rect is frames[0][0]
+    K = np.array([[FX, 0, W / 2], [0, FX, H / 2], [0, 0, 1.0]])
+    R_rl = cv2.Rodrigues(np.array([0.03, -0.05, 0.02]))[0]
+    raw = StereoCalibration.from_raw(W, H, K, np.array([-0.1, 0.01, 0, 0]), K, np.zeros(4),
+                                     make_T(R_rl, R_rl @ np.array([-B, 0.0, 0.0])), "plumb_bob")
+    vo = StereoOdometry(raw, OdometryConfig(frontend="classical"))
+    vo.step(0, *frames[0])
+    m = raw.rectification_maps()
+    want = cv2.remap(frames[0][0], m[0], m[1], cv2.INTER_LINEAR)
+    assert vo.left_rect.shape == (H, W) and vo.left_rect.dtype == np.uint8
+    assert np.array_equal(vo.left_rect, want) and not np.array_equal(want, frames[0][0])
