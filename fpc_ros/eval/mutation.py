@@ -33,7 +33,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 #: module key -> (file to mutate, its own test files)
 MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
-    "stereo": ("fpc_ros/core/stereo.py", ("test/core/test_stereo.py", "test/core/test_disparity_bias.py")),
+    "stereo": ("fpc_ros/core/stereo.py", ("test/core/test_stereo.py", "test/core/test_disparity_bias.py",
+                                              "test/core/test_stereo_mutants.py")),
     "pose": ("fpc_ros/core/pose.py", ("test/core/test_pose.py", "test/core/test_pose_mutants.py")),
     "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py",)),
     "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py", "test/core/test_keypoint_selection.py")),
