@@ -126,8 +126,7 @@ class FpcVoNode(Node):
     def _declare_all(self) -> None:
         """Declare node.* and every core knob; bad values raise InputError with the reason."""
         self._p = {}
-        base = cfgmod.OdometryConfig()
-        self._core_specs = pm.core_param_specs(base, cfgmod.config_to_params(base))
+        self._core_specs = pm.core_param_specs()
         self._core_names = [sp.name for sp in self._core_specs]
         for spec in pm.node_param_specs() + self._core_specs:
             try:
@@ -136,8 +135,8 @@ class FpcVoNode(Node):
                 raise InputError(f"parameter '{spec.name}': wrong type ({e}); expected "
                                  f"{type(spec.default).__name__} like the default {spec.default!r}") from None
             except (InvalidParameterValueException, ParameterException) as e:
-                rng = f" (range {spec.range[0]}..{spec.range[1]})" if spec.range else ""
-                raise InputError(f"parameter '{spec.name}': value refused{rng}: {e}") from None
+                bounds = f" (must be {spec.bounds})" if spec.bounds else ""
+                raise InputError(f"parameter '{spec.name}': value refused{bounds}: {e}") from None
             self._p[spec.name] = p.value
             if spec.name.startswith("node."):
                 pm.check_node_value(spec.name, p.value)

@@ -86,3 +86,44 @@ def test_flat_params_round_trip():
     assert params_to_config(flat) == cfg
     with pytest.raises(InputError, match=r"unknown key 'pose.foo'"):
         params_to_config({"pose.foo": 1})
+
+
+def test_every_setting_is_declared_once_with_doc_and_bounds():
+    import dataclasses
+
+    from fpc_ros.core.config import settings
+    names = [name for name, _, _ in settings(OdometryConfig)]
+    assert names == list(config_to_params(OdometryConfig()))
+    for name, default, st in settings(OdometryConfig):
+        assert st.doc and st.doc != name, name
+        if st.choices:
+            assert default in st.choices, name
+        if st.lo is not None:
+            assert default > st.lo if st.lo_open else default >= st.lo, name
+        if st.hi is not None:
+            assert default < st.hi if st.hi_open else default <= st.hi, name
+    for f in dataclasses.fields(OdometryConfig):
+        assert "setting" in f.metadata, f.name
+
+
+def test_generic_validator_messages():
+    from fpc_ros.core.config import KeypointConfig, setting
+    with pytest.raises(InputError, match=r"keypoints.quantile: must be in \[0, 1\), got 1.0"):
+        KeypointConfig(quantile=1.0)
+    with pytest.raises(InputError, match=r"pose.ransac_confidence: must be in \(0, 1\), got 0"):
+        PoseConfig(ransac_confidence=0)
+    with pytest.raises(InputError, match=r"stereo.descriptor_ratio: must be in \(0, 1\], got 1.5"):
+        StereoConfig(descriptor_ratio=1.5)
+    with pytest.raises(InputError, match=r"keypoints.top_k: must be a number, got 'many'"):
+        KeypointConfig(top_k="many")
+    with pytest.raises(InputError, match=r"model_path: must be a string, got 3"):
+        OdometryConfig(model_path=3)
+    with pytest.raises(InputError, match=r"providers: must be one of \('cpu', 'cuda'\), got 'tpu'"):
+        OdometryConfig(providers="tpu")
+    with pytest.raises(InputError, match=r"stereo: must be a StereoConfig"):
+        OdometryConfig(stereo={"mode": "epipolar"})
+    # relations between two settings follow the generic checks
+    with pytest.raises(InputError, match=r"stereo.max_depth_m: must be > min_depth_m, got 4.0"):
+        StereoConfig(min_depth_m=5.0, max_depth_m=4.0)
+    with pytest.raises(ValueError, match="at most one lower"):
+        setting(1.0, "doc", ge=0, gt=0)

@@ -79,5 +79,5 @@ def test_greedy_on_harris_matches_good_features_to_track():
 
 
 def test_bad_selection_is_an_error():
-    with pytest.raises(InputError, match="keypoints.selection: 'best' is not one of nms, greedy"):
+    with pytest.raises(InputError, match=r"keypoints.selection: must be one of \('nms', 'greedy'\), got 'best'"):
         KeypointConfig(selection="best")

@@ -1,5 +1,6 @@
 """fpc_vo in-process: own rclpy Context per test (domains 40-49), bounded spin loops, a generated
 EuRoC-like raw stereo sequence (320x240, 30 frames) in, every output checked."""
+import math
 import threading
 
 import numpy as np
@@ -18,7 +19,7 @@ from fpc_ros.ros.node import FpcVoNode
 
 from node_helpers import DRONE, Harness, as_sequence, diag_values, ros_context
 
-T_BC = cv.pose_to_T([0, 0, 0], pm.NODE_PARAMS["node.base_T_camera"][0][3:])
+T_BC = cv.pose_to_T([0, 0, 0], pm.NODE_PARAMS["node.base_T_camera"].default[3:])
 
 
 def odom_T(m) -> np.ndarray:
@@ -360,9 +361,14 @@ def test_parameters_are_declared_with_descriptions_and_ranges():
             lk = node.describe_parameter("tracking.lk_measure_window_px")
             assert "window" in lk.description and lk.description != node.describe_parameter(
                 "tracking.refine_measurements").description
-            fr = node.describe_parameter("pose.refine_inlier_px").floating_point_range[0]
-            assert (fr.from_value, fr.to_value) == (0.05, 100.0)
             assert node.describe_parameter("stereo.mode").additional_constraints == "one of: epipolar, keypoints"
+            assert node.describe_parameter("node.queue").additional_constraints == "one of: newest, all"
+            fr = node.describe_parameter("pose.refine_inlier_px").floating_point_range[0]
+            assert (fr.from_value, fr.to_value) == (0.0, math.inf)   # declared gt=0, no upper bound
+            ir = node.describe_parameter("stereo.patch_radius_px").integer_range[0]
+            assert (ir.from_value, ir.to_value) == (1, 15)
+            r = node.set_parameters([Parameter("stereo.patch_radius_px", value=16)])[0]
+            assert not r.successful
             # run time: refused with a reason, or accepted (then the pipeline re-initialises)
             r = node.set_parameters([Parameter("tracking.radius_px", value=0.0)])[0]
             assert not r.successful and "tracking.radius_px" in r.reason
@@ -381,13 +387,48 @@ def test_parameters_are_declared_with_descriptions_and_ranges():
             node.destroy_node()
 
 
+def test_every_core_parameter_is_described_by_its_declaration():
+    """Description, range and choices of each core parameter are the ones declared in core/config.py."""
+    import dataclasses
+
+    def leaves(cls, prefix=""):
+        for f in dataclasses.fields(cls):
+            if dataclasses.is_dataclass(f.default):
+                yield from leaves(type(f.default), prefix + f.name + ".")
+            else:
+                yield prefix + f.name, f.default, f.metadata["setting"]
+
+    declared = list(leaves(OdometryConfig))
+    assert len(declared) == len(cv_params()) > 50
+    with ros_context(47) as ctx:
+        node = FpcVoNode(context=ctx, parameter_overrides=[Parameter("frontend", value="classical")])
+        try:
+            for name, default, st in declared:
+                d = node.describe_parameter(name)
+                assert d.description == st.doc and st.doc, name
+                assert d.additional_constraints == ("one of: " + ", ".join(st.choices) if st.choices else ""), name
+                if isinstance(default, bool) or not isinstance(default, (int, float)):
+                    assert not d.floating_point_range and not d.integer_range, name
+                elif isinstance(default, float):
+                    r = d.floating_point_range[0]
+                    assert r.from_value == (-math.inf if st.lo is None else st.lo), name
+                    assert r.to_value == (math.inf if st.hi is None else st.hi), name
+                else:
+                    r = d.integer_range[0]
+                    assert r.from_value == (-2 ** 63 if st.lo is None else st.lo), name
+                    assert r.to_value == (2 ** 63 - 1 if st.hi is None else st.hi), name
+        finally:
+            node.close()
+            node.destroy_node()
+
+
 def cv_params():
     from fpc_ros.core.config import config_to_params
     return config_to_params(OdometryConfig())
 
 
 @pytest.mark.parametrize("name,value,match", [
-    ("keypoints.top_k", 0, r"parameter 'keypoints.top_k': value refused \(range 1..100000\)"),
+    ("keypoints.top_k", 0, r"parameter 'keypoints.top_k': value refused \(must be >= 1\)"),
     ("keypoints.top_k", 2.5, r"parameter 'keypoints.top_k': wrong type .* expected int"),
     ("stereo.max_disparity_px", 101.0, r"stereo.max_disparity_px: must be > min_disparity_px \+ 2"),
     ("node.image_qos", "fast", r"node.image_qos': 'fast' is not 'sensor_data' or 'reliable'"),
@@ -437,18 +478,7 @@ def test_params_file_node_block_matches_the_declared_defaults():
     block = doc["fpc_vo"]["ros__parameters"]["node"]
     assert {f"node.{k}" for k in block} == set(pm.NODE_PARAMS)
     for k, v in block.items():
-        assert v == pm.NODE_PARAMS[f"node.{k}"][0], k
-
-
-def test_probe_range_finds_the_interval_the_core_accepts():
-    c = OdometryConfig()
-    assert pm.probe_range(c, "stereo.patch_radius_px", 3) == (1, 15)
-    assert pm.probe_range(c, "keypoints.min_score", 0.01) == (0.0, 1.0)
-    lo, hi = pm.probe_range(c, "pose.ransac_reproj_px", 2.0)  # "> 0", no upper bound
-    assert 0 < lo < 1e-6 and hi == 1e9
-    # knobs the table leaves out still get a range in the node (see test_parameters_are_declared...)
-    assert pm.probe_choices(c, "tracking.refine", "none") == ("none", "klt")
-    assert pm.probe_choices(c, "model_path", "") == ()
+        assert v == pm.NODE_PARAMS[f"node.{k}"].default, k
 
 
 @pytest.mark.skipif(not __import__("fpc_ros.core.heatmap", fromlist=["x"]).default_model_path().is_file(),

@@ -206,7 +206,7 @@ def test_fpc_vo_cli_errors_and_help(tmp_path):
     r = subprocess.run([sys.executable, "-m", "fpc_ros.ros.node", "--ros-args", "-p", "frontend:=classical",
                         "-p", "keypoints.top_k:=0"], capture_output=True, text=True, timeout=60, env=env)
     assert r.returncode == 2, r.stderr
-    assert "error: parameter 'keypoints.top_k': value refused (range 1..100000)" in r.stderr
+    assert "error: parameter 'keypoints.top_k': value refused (must be >= 1)" in r.stderr
     r = subprocess.run([sys.executable, "-m", "fpc_ros.ros.node", "--ros-args", "--params-file",
                         str(tmp_path / "none.yaml")], capture_output=True, text=True, timeout=60, env=env)
     assert r.returncode == 2 and "error: invalid ROS arguments:" in r.stderr and "none.yaml" in r.stderr, r.stderr
