@@ -36,7 +36,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "stereo": ("fpc_ros/core/stereo.py", ("test/core/test_stereo.py", "test/core/test_disparity_bias.py",
                                               "test/core/test_stereo_mutants.py")),
     "pose": ("fpc_ros/core/pose.py", ("test/core/test_pose.py", "test/core/test_pose_mutants.py")),
-    "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py",)),
+    "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py", "test/core/test_tracking_mutants.py")),
     "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py", "test/core/test_keypoint_selection.py",
                                                     "test/core/test_keypoints_mutants.py")),
     "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py",)),
