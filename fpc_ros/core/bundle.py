@@ -1,0 +1,427 @@
+"""Windowed local bundle adjustment over stereo keyframes (issue 15, item 4).
+
+The window is N keyframe poses and the landmarks they see. Each observation is a rectified stereo
+measurement: the left pixel (x, y) and, where the stereo matcher found one, the right-image x, which
+pins the depth (x_right = x_left - fx b / z). Poses are 6-dof; the first ``n_fixed`` poses (the
+oldest keyframe of the window) hold the gauge. The loss is robust (Huber or Cauchy on the pixel norm
+of each observation's residual), minimised by Levenberg-Marquardt with iteratively re-weighted
+normal equations, the landmarks eliminated by the Schur complement: the reduced camera system is
+6 x (free poses) square (<= 60 x 60 for a 10-keyframe window), so one step costs a few dense
+products over the observations. Pure numpy: no ROS, no torch, no scipy.
+
+Frames: world is the odometry world; a pose is T_world_cam of the RECTIFIED left camera (x_world =
+R x_cam + t); the right camera is the left one shifted by +baseline_m along its x axis.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fpc_ros.core.geometry import se3_inverse
+from fpc_ros.errors import InputError
+
+__all__ = ["StereoCamera", "BundleOptions", "BundleProblem", "BundleResult", "bundle_adjust",
+           "stereo_residuals", "LOSSES"]
+
+#: robust losses on the pixel norm s of one observation's residual, scale k:
+#: huber rho = s^2/2 (s <= k), k (s - k/2) beyond; cauchy rho = k^2/2 log(1 + s^2/k^2)
+LOSSES = ("huber", "cauchy")
+
+
+@dataclass(frozen=True)
+class StereoCamera:
+    """Rectified stereo pair: left intrinsics (pixels) and baseline (metres, > 0)."""
+
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    baseline_m: float
+
+    def __post_init__(self):
+        for name in ("fx_px", "fy_px", "cx_px", "cy_px", "baseline_m"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
+                raise InputError(f"StereoCamera.{name}: expected a finite number, got {v!r}")
+        for name in ("fx_px", "fy_px", "baseline_m"):
+            if getattr(self, name) <= 0:
+                raise InputError(f"StereoCamera.{name}: must be > 0, got {getattr(self, name)}")
+
+    @staticmethod
+    def from_K(K_rect: np.ndarray, baseline_m: float) -> "StereoCamera":
+        """From a rectified (3, 3) camera matrix and the baseline in metres."""
+        K = np.asarray(K_rect, dtype=np.float64)
+        if K.shape != (3, 3):
+            raise InputError(f"StereoCamera.from_K: K_rect must be (3, 3), got {K.shape}")
+        return StereoCamera(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), float(baseline_m))
+
+
+@dataclass(frozen=True)
+class BundleOptions:
+    """Solver knobs. iterations: most LM steps (accepted or not); robust_scale_px: the loss's k."""
+
+    iterations: int = 10
+    loss: str = "huber"
+    robust_scale_px: float = 1.0
+    #: observations whose point lies closer than this in front of the camera are left out (weight 0)
+    min_depth_m: float = 0.05
+    #: initial Marquardt damping, relative to the normal equations' diagonal
+    initial_damping: float = 1e-4
+    #: stop when an accepted step lowers the robust cost by less than this fraction
+    relative_tolerance: float = 1e-6
+
+    def __post_init__(self):
+        if isinstance(self.iterations, bool) or not isinstance(self.iterations, (int, np.integer)) \
+                or self.iterations < 0:
+            raise InputError(f"BundleOptions.iterations: expected an integer >= 0, got {self.iterations!r}")
+        if self.loss not in LOSSES:
+            raise InputError(f"BundleOptions.loss: expected one of {LOSSES}, got {self.loss!r}")
+        for name in ("robust_scale_px", "min_depth_m", "initial_damping", "relative_tolerance"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) or v <= 0:
+                raise InputError(f"BundleOptions.{name}: expected a finite number > 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class BundleProblem:
+    """One window. K poses, P points, M observations.
+
+    T_world_cam (K, 4, 4) float64: rectified left camera of each keyframe in the world.
+    points_world (P, 3) float64, metres. obs_pose (M,) int64 into the poses; obs_point (M,) int64 into
+    the points; obs_xy (M, 2) float64 left pixels (x, y); obs_x_right (M,) float64 right-image x, NaN
+    where the observation has no stereo match (then only x, y count). n_fixed: how many of the first
+    poses are held (the gauge), 1 by default.
+    """
+
+    T_world_cam: np.ndarray
+    points_world: np.ndarray
+    obs_pose: np.ndarray
+    obs_point: np.ndarray
+    obs_xy: np.ndarray
+    obs_x_right: np.ndarray
+    n_fixed: int = 1
+
+    def __post_init__(self):
+        T = np.asarray(self.T_world_cam, dtype=np.float64)
+        if T.ndim != 3 or T.shape[1:] != (4, 4) or len(T) == 0:
+            raise InputError(f"BundleProblem.T_world_cam: expected (K >= 1, 4, 4), got {T.shape}")
+        X = np.asarray(self.points_world, dtype=np.float64).reshape(-1, 3) \
+            if np.size(self.points_world) == 0 else np.asarray(self.points_world, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != 3:
+            raise InputError(f"BundleProblem.points_world: expected (P, 3), got {X.shape}")
+        ip = np.asarray(self.obs_pose).reshape(-1)
+        ix = np.asarray(self.obs_point).reshape(-1)
+        xy = np.asarray(self.obs_xy, dtype=np.float64)
+        xy = xy.reshape(-1, 2) if xy.size == 0 else xy
+        xr = np.asarray(self.obs_x_right, dtype=np.float64).reshape(-1)
+        m = len(ip)
+        if xy.ndim != 2 or xy.shape != (m, 2) or len(ix) != m or len(xr) != m:
+            raise InputError(f"BundleProblem: obs_pose {ip.shape}, obs_point {ix.shape}, obs_xy {xy.shape} and "
+                             f"obs_x_right {xr.shape} must describe the same M observations ((M,), (M,), (M, 2), (M,))")
+        for name, idx, n in (("obs_pose", ip, len(T)), ("obs_point", ix, len(X))):
+            if m and (not np.issubdtype(idx.dtype, np.integer)):
+                raise InputError(f"BundleProblem.{name}: expected integers, got dtype {idx.dtype}")
+            if m and (idx.min() < 0 or idx.max() >= n):
+                raise InputError(f"BundleProblem.{name}: indices must lie in [0, {n}), got [{idx.min()}, {idx.max()}]")
+        for name, a in (("T_world_cam", T), ("points_world", X), ("obs_xy", xy)):
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"BundleProblem.{name}: holds NaN or inf")
+        if np.any(np.isinf(xr)):
+            raise InputError("BundleProblem.obs_x_right: holds inf (NaN marks a missing right match)")
+        R = T[:, :3, :3]
+        if not np.allclose(R @ np.swapaxes(R, 1, 2), np.eye(3), atol=1e-6) or not np.allclose(T[:, 3], [0, 0, 0, 1]):
+            raise InputError("BundleProblem.T_world_cam: every pose must be a rigid transform (orthonormal R, last row 0 0 0 1)")
+        if isinstance(self.n_fixed, bool) or not isinstance(self.n_fixed, (int, np.integer)) \
+                or not 1 <= self.n_fixed <= len(T):
+            raise InputError(f"BundleProblem.n_fixed: expected an integer in [1, {len(T)}], got {self.n_fixed!r}")
+        object.__setattr__(self, "T_world_cam", T)
+        object.__setattr__(self, "points_world", X)
+        object.__setattr__(self, "obs_pose", ip.astype(np.int64))
+        object.__setattr__(self, "obs_point", ix.astype(np.int64))
+        object.__setattr__(self, "obs_xy", xy)
+        object.__setattr__(self, "obs_x_right", xr)
+
+
+@dataclass(frozen=True)
+class BundleResult:
+    """The refined window. T_world_cam (K, 4, 4), points_world (P, 3): as in the problem.
+
+    weights (M,) in [0, 1]: each observation's final robust weight (0 where left out: behind the
+    camera); residual_px (M,): its residual norm at the solution, pixels. cost: robust cost
+    (sum of rho, px^2) before and after; iterations: LM steps tried; converged: stopped on the
+    tolerance rather than the step limit; n_free_poses / n_free_points: what was optimised.
+    """
+
+    T_world_cam: np.ndarray
+    points_world: np.ndarray
+    weights: np.ndarray
+    residual_px: np.ndarray
+    cost_initial: float
+    cost_final: float
+    iterations: int
+    converged: bool
+    n_free_poses: int
+    n_free_points: int
+    timings_ms: dict = field(default_factory=dict)
+
+
+def _project(T_cw: np.ndarray, X: np.ndarray, ip: np.ndarray, ix: np.ndarray):
+    """Points X[ix] into cameras T_cw[ip]: camera-frame points (M, 3)."""
+    return (T_cw[ip, :3, :3] @ X[ix][:, :, None])[:, :, 0] + T_cw[ip, :3, 3]
+
+
+def stereo_residuals(cam: StereoCamera, Xc: np.ndarray, xy: np.ndarray, x_right: np.ndarray) -> np.ndarray:
+    """Predicted minus measured (M, 3) pixels: left x, left y, right x (0 where x_right is NaN).
+
+    Xc (M, 3) points in the left camera frame, metres (z > 0 expected).
+    """
+    z = Xc[:, 2]
+    u = cam.fx_px * Xc[:, 0] / z + cam.cx_px
+    v = cam.fy_px * Xc[:, 1] / z + cam.cy_px
+    ur = u - cam.fx_px * cam.baseline_m / z
+    r = np.stack([u - xy[:, 0], v - xy[:, 1], ur - np.nan_to_num(x_right)], axis=1)
+    r[np.isnan(x_right), 2] = 0.0
+    return r
+
+
+def _robust(s: np.ndarray, loss: str, k: float):
+    """rho(s) and the IRLS weight rho'(s)/s for residual norms s (M,)."""
+    if loss == "huber":
+        inside = s <= k
+        rho = np.where(inside, 0.5 * s * s, k * (s - 0.5 * k))
+        w = np.where(inside, 1.0, k / np.maximum(s, 1e-300))
+    else:
+        q = (s / k) ** 2
+        rho = 0.5 * k * k * np.log1p(q)
+        w = 1.0 / (1.0 + q)
+    return rho, w
+
+
+def _evaluate(cam, T_cw, X, pb: BundleProblem, opts: BundleOptions):
+    """Residuals (M, 3), valid mask (M,), norms (M,), robust cost and weights at (T_cw, X)."""
+    Xc = _project(T_cw, X, pb.obs_pose, pb.obs_point)
+    valid = Xc[:, 2] > opts.min_depth_m
+    Xc_safe = np.where(valid[:, None], Xc, [0.0, 0.0, 1.0])
+    r = stereo_residuals(cam, Xc_safe, pb.obs_xy, pb.obs_x_right)
+    r[~valid] = 0.0
+    s = np.linalg.norm(r, axis=1)
+    rho, w = _robust(s, opts.loss, opts.robust_scale_px)
+    w = np.where(valid, w, 0.0)
+    return Xc_safe, r, valid, s, float(np.sum(rho[valid])), w
+
+
+def _jacobian(cam: StereoCamera, Xc: np.ndarray, R_cw: np.ndarray, has_right: np.ndarray) -> np.ndarray:
+    """d residual / d [pose perturbation (6), point_world (3)] per observation: (M, 3, 9).
+
+    The pose update is T_cw <- Exp(rho, phi) T_cw, so d Xc = rho + phi x Xc, i.e. [I, -[Xc]x];
+    d Xc / d point_world = R_cw (M, 3, 3).
+    """
+    x, y, z = Xc[:, 0], Xc[:, 1], Xc[:, 2]
+    iz = 1.0 / z
+    m = len(z)
+    Jproj = np.zeros((m, 3, 3))
+    Jproj[:, 0, 0] = Jproj[:, 2, 0] = cam.fx_px * iz
+    Jproj[:, 0, 2] = -cam.fx_px * x * iz * iz
+    Jproj[:, 1, 1] = cam.fy_px * iz
+    Jproj[:, 1, 2] = -cam.fy_px * y * iz * iz
+    Jproj[:, 2, 2] = -cam.fx_px * (x - cam.baseline_m) * iz * iz
+    Jproj[~has_right, 2, :] = 0.0
+    skew = np.zeros((m, 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2] = -z, y
+    skew[:, 1, 0], skew[:, 1, 2] = z, -x
+    skew[:, 2, 0], skew[:, 2, 1] = -y, x
+    J = np.empty((m, 3, 9))
+    J[:, :, :3] = Jproj
+    J[:, :, 3:6] = -(Jproj @ skew)
+    J[:, :, 6:] = Jproj @ R_cw
+    return J
+
+
+def _exp_update(T_cw: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Left update of (F, 4, 4) poses by (F, 6) (translation, rotation vector)."""
+    out = T_cw.copy()
+    for i in range(len(d)):
+        phi = d[i, 3:]
+        th = float(np.linalg.norm(phi))
+        Kx = np.array([[0, -phi[2], phi[1]], [phi[2], 0, -phi[0]], [-phi[1], phi[0], 0]])
+        if th < 1e-12:
+            R = np.eye(3) + Kx
+        else:
+            R = np.eye(3) + np.sin(th) / th * Kx + (1 - np.cos(th)) / th ** 2 * (Kx @ Kx)
+        out[i, :3, :3] = R @ T_cw[i, :3, :3]
+        out[i, :3, 3] = R @ T_cw[i, :3, 3] + d[i, :3]
+    return out
+
+
+def _free_sets(pb: BundleProblem, valid: np.ndarray):
+    """Which poses and points the solver moves: poses after the gauge with a valid observation; points
+    with a valid stereo observation or two valid observations (else their depth is unobservable)."""
+    has_right = ~np.isnan(pb.obs_x_right)
+    n_obs = np.bincount(pb.obs_point[valid], minlength=len(pb.points_world))
+    n_st = np.bincount(pb.obs_point[valid & has_right], minlength=len(pb.points_world))
+    free_pt = (n_st >= 1) | (n_obs >= 2)
+    pose_obs = np.bincount(pb.obs_pose[valid], minlength=len(pb.T_world_cam))
+    free_pose = pose_obs > 0
+    free_pose[:pb.n_fixed] = False
+    return free_pose, free_pt
+
+
+class _Layout:
+    """Index bookkeeping, built once per problem: observation -> free pose f / free point q (-1 when
+    held), and the sort orders that sum observations per pose and per point (np.add.at is slow)."""
+
+    def __init__(self, pb: BundleProblem, free_pose: np.ndarray, free_pt: np.ndarray):
+        self.nf, self.nq = int(free_pose.sum()), int(free_pt.sum())
+        fmap = np.full(len(free_pose), -1)
+        fmap[free_pose] = np.arange(self.nf)
+        qmap = np.full(len(free_pt), -1)
+        qmap[free_pt] = np.arange(self.nq)
+        self.f, self.q = fmap[pb.obs_pose], qmap[pb.obs_point]
+        self.pose_ok, self.pt_ok = self.f >= 0, self.q >= 0
+        self.by_pose = self._segments(self.f)
+        self.by_point = self._segments(self.q)
+        both = self.pose_ok & self.pt_ok
+        self.both = np.nonzero(both)[0]
+        key = self.q[both] * max(self.nf, 1) + self.f[both]
+        self.pairs_unique = len(np.unique(key)) == len(key)
+
+    @staticmethod
+    def _segments(idx):
+        """(order, starts, keys) of the observations with idx >= 0, grouped by idx."""
+        sel = np.nonzero(idx >= 0)[0]
+        order = sel[np.argsort(idx[sel], kind="stable")]
+        s = idx[order]
+        starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1]]) if len(s) else np.zeros(0, np.int64)
+        return order, starts, s[starts] if len(s) else np.zeros(0, np.int64)
+
+
+def _sum_by(H: np.ndarray, seg, n: int) -> np.ndarray:
+    order, starts, keys = seg
+    out = np.zeros((n,) + H.shape[1:])
+    if len(order):
+        out[keys] = np.add.reduceat(H[order], starts, axis=0)
+    return out
+
+
+# Products here are batched matmuls over small blocks, never one large 2-D matmul: a threaded BLAS call
+# on a (30 x 1600) @ (1600 x 30) product took 208 ms on this loaded 2-core machine (0.6 ms on one
+# thread); the batched form never starts BLAS threads.
+def _normal_equations(cam, T_cw, Xc, r, w, has_right, pb: BundleProblem, lay: _Layout):
+    """IRLS-weighted Gauss-Newton blocks over the free variables: U (F, 6, 6), bp (F, 6),
+    V (Q, 3, 3), bx (Q, 3), W (Q, 6 F, 3) (pose-point coupling, dense over the window's poses)."""
+    sw = np.sqrt(w)
+    A = np.empty((len(w), 3, 10))
+    A[:, :, :9] = _jacobian(cam, Xc, T_cw[pb.obs_pose, :3, :3], has_right)
+    A[:, :, 9] = r
+    A *= sw[:, None, None]
+    # only the blocks the solver needs, each summed over as few groups as it has (reduceat over 500
+    # groups of a (M, 10, 10) array took 4 ms here, over 6 groups it is cheap)
+    Ap, Ax = A[:, :, :6], A[:, :, 6:9]
+    Hp = _sum_by(np.swapaxes(Ap, 1, 2) @ A[:, :, [0, 1, 2, 3, 4, 5, 9]], lay.by_pose, lay.nf)   # (F, 6, 7)
+    Hq = _sum_by(np.swapaxes(Ax, 1, 2) @ A[:, :, 6:], lay.by_point, lay.nq)                     # (Q, 3, 4)
+    W = np.zeros((lay.nq, lay.nf, 6, 3))
+    b = lay.both
+    Wm = np.swapaxes(Ap[b], 1, 2) @ Ax[b]
+    if lay.pairs_unique:
+        W[lay.q[b], lay.f[b]] = Wm
+    else:
+        np.add.at(W, (lay.q[b], lay.f[b]), Wm)
+    return Hp[:, :, :6], Hp[:, :, 6], Hq[:, :, :3], Hq[:, :, 3], W.reshape(lay.nq, 6 * lay.nf, 3)
+
+
+def _gram(A: np.ndarray, B: np.ndarray, chunk: int = 96) -> np.ndarray:
+    """sum_p A[p] B[p]^T for A, B (P, n, 3) -> (n, n), as batched products over chunks of at most
+    ``chunk`` columns (each too small to start BLAS threads; einsum took 20 ms here, this 0.5 ms)."""
+    n = A.shape[1]
+    k = A.shape[0] * A.shape[2]
+    if n == 0 or k == 0:
+        return np.zeros((n, n))
+    a = np.swapaxes(A, 0, 1).reshape(n, k)
+    b = np.swapaxes(B, 0, 1).reshape(n, k)
+    c = max(1, -(-k // chunk))
+    pad = c * chunk - k
+    a = np.pad(a, ((0, 0), (0, pad))).reshape(n, c, chunk).transpose(1, 0, 2)
+    b = np.pad(b, ((0, 0), (0, pad))).reshape(n, c, chunk).transpose(1, 2, 0)
+    return (a @ b).sum(axis=0)
+
+
+def _solve_schur(U, bp, V, bx, W, lam):
+    """One damped step: pose updates (6 F,) from the reduced camera system, then point updates (Q, 3)."""
+    nf = len(U)
+    eye6, eye3 = np.eye(6), np.eye(3)
+    # Marquardt damping of both blocks (relative to their diagonals; a tiny floor keeps them invertible)
+    Ud = U + lam * np.einsum("fii->fi", U)[:, :, None] * eye6 + 1e-12 * eye6
+    Vinv = np.linalg.inv(V + lam * np.einsum("pii->pi", V)[:, :, None] * eye3 + 1e-12 * eye3)
+    WV = W @ Vinv                                                # (Q, 6F, 3)
+    bxc = bx[:, :, None]
+    S = -_gram(WV, W)
+    for f in range(nf):
+        S[6 * f:6 * f + 6, 6 * f:6 * f + 6] += Ud[f]
+    g = bp.reshape(-1) - (WV @ bxc).sum(axis=0)[:, 0]
+    dc = np.linalg.solve(S, -g) if nf else np.zeros(0)
+    rhs = bxc + np.swapaxes(W, 1, 2) @ np.broadcast_to(dc[:, None], (len(W), 6 * nf, 1))
+    return dc, -(Vinv @ rhs)[:, :, 0]
+
+
+def bundle_adjust(problem: BundleProblem, camera: StereoCamera, options: BundleOptions = BundleOptions()) -> BundleResult:
+    """Robust windowed stereo BA: refine the free poses and points of ``problem``; see the module doc."""
+    import time
+
+    if not isinstance(problem, BundleProblem):
+        raise InputError(f"bundle_adjust: problem must be a BundleProblem, got {type(problem).__name__}")
+    if not isinstance(camera, StereoCamera):
+        raise InputError(f"bundle_adjust: camera must be a StereoCamera, got {type(camera).__name__}")
+    if not isinstance(options, BundleOptions):
+        raise InputError(f"bundle_adjust: options must be BundleOptions, got {type(options).__name__}")
+    t0 = time.perf_counter()
+    pb, opts = problem, options
+    T_cw = se3_inverse(pb.T_world_cam)
+    X = pb.points_world.copy()
+    has_right = ~np.isnan(pb.obs_x_right)
+    Xc, r, valid, s, cost, w = _evaluate(camera, T_cw, X, pb, opts)
+    cost0 = cost
+    free_pose, free_pt = _free_sets(pb, valid)
+    lay = _Layout(pb, free_pose, free_pt)
+    nf = lay.nf
+    lam, iters, converged = opts.initial_damping, 0, False
+    n_iter = opts.iterations if (nf or lay.nq) and len(pb.obs_pose) else 0
+    while iters < n_iter:
+        ne = _normal_equations(camera, T_cw, Xc, r, w, has_right, pb, lay)
+        accepted = False
+        while iters < n_iter and not accepted:
+            iters += 1
+            try:
+                dc, dxf = _solve_schur(*ne, lam)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            T_new = T_cw.copy()
+            if nf:
+                T_new[free_pose] = _exp_update(T_cw[free_pose], dc.reshape(nf, 6))
+            X_new = X.copy()
+            X_new[free_pt] += dxf
+            ev = _evaluate(camera, T_new, X_new, pb, opts)
+            # a step that drops observations (points pushed behind a camera) must not look cheaper
+            if ev[4] < cost and int(ev[2].sum()) >= int(valid.sum()):
+                rel = (cost - ev[4]) / max(cost, 1e-300)
+                T_cw, X = T_new, X_new
+                Xc, r, valid, s, cost, w = ev
+                lam = max(lam / 10.0, 1e-12)
+                accepted = True
+                if rel < opts.relative_tolerance:
+                    converged = True
+            else:
+                lam *= 10.0
+                if lam > 1e8:
+                    converged = True   # no descent direction left: at a minimum to working precision
+                    break
+        if converged or not accepted:
+            break
+    T_out = pb.T_world_cam.copy()   # fixed poses come back bit for bit
+    T_out[free_pose] = se3_inverse(T_cw[free_pose])
+    return BundleResult(
+        T_world_cam=T_out, points_world=X, weights=w,
+        residual_px=s, cost_initial=cost0, cost_final=cost, iterations=iters,
+        converged=bool(converged or n_iter == 0), n_free_poses=nf, n_free_points=lay.nq,
+        timings_ms={"bundle": (time.perf_counter() - t0) * 1e3})

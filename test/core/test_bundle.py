@@ -1,0 +1,201 @@
+"""Windowed stereo bundle adjustment on generated windows: exact poses/points, noisy stereo
+observations, outliers, a perturbed start (as the odometry hands it: drifted poses, landmarks
+triangulated once at their first keyframe)."""
+import numpy as np
+import pytest
+
+from fpc_ros.core.bundle import (BundleOptions, BundleProblem, StereoCamera, bundle_adjust, stereo_residuals)
+from fpc_ros.core.geometry import make_T, rotation_angle, se3_inverse
+from fpc_ros.errors import FpcError, InputError
+
+CAM = StereoCamera(fx_px=450.0, fy_px=450.0, cx_px=310.0, cy_px=94.0, baseline_m=0.54)
+SIZE = (620, 188)
+
+
+def _rot(rv):
+    import cv2
+    return cv2.Rodrigues(np.asarray(rv, np.float64))[0]
+
+
+def make_window(n_kf=6, n_pts=600, noise_px=0.3, outlier_frac=0.05, pose_noise=(0.05, 0.3), seed=0,
+                mono_frac=0.2):
+    """A car-like window: keyframes 1.5 m apart along z with a slow yaw, points 4-60 m ahead.
+
+    Returns (start problem, true T_world_cam (K, 4, 4), true points (P, 3), outlier mask (M,)).
+    """
+    rng = np.random.default_rng(seed)
+    T_true = np.stack([make_T(_rot([0, 0.02 * k, 0]), [0.05 * k, 0.0, 1.5 * k]) for k in range(n_kf)])
+    pts = np.stack([rng.uniform(-15, 15, n_pts), rng.uniform(-2.5, 1.5, n_pts),
+                    rng.uniform(4, 60, n_pts) + 1.5 * rng.integers(0, n_kf, n_pts)], axis=1)
+    ip, ix, xy, xr = [], [], [], []
+    for k in range(n_kf):
+        Xc = (pts - T_true[k, :3, 3]) @ T_true[k, :3, :3]
+        r = stereo_residuals(CAM, Xc, np.zeros((n_pts, 2)), np.zeros(n_pts))
+        ok = (Xc[:, 2] > 2.0) & (r[:, 0] > 0) & (r[:, 0] < SIZE[0]) & (r[:, 1] > 0) & (r[:, 1] < SIZE[1]) \
+            & (r[:, 2] > 0)
+        sel = np.nonzero(ok)[0]
+        ip.append(np.full(len(sel), k))
+        ix.append(sel)
+        xy.append(r[sel, :2] + rng.normal(0, noise_px, (len(sel), 2)))
+        right = r[sel, 2] + rng.normal(0, noise_px, len(sel))
+        right[rng.random(len(sel)) < mono_frac] = np.nan
+        xr.append(right)
+    ip, ix, xy, xr = map(np.concatenate, (ip, ix, xy, xr))
+    bad = rng.random(len(ip)) < outlier_frac
+    xy[bad] += rng.choice([-1, 1], (bad.sum(), 2)) * rng.uniform(8, 30, (bad.sum(), 2))
+    # start: every pose after the first drifted, each point triangulated at its first stereo observation
+    T0 = T_true.copy()
+    for k in range(1, n_kf):
+        dT = make_T(_rot(rng.normal(0, np.radians(pose_noise[1]), 3)), rng.normal(0, pose_noise[0], 3))
+        T0[k] = T_true[k] @ dT
+    X0 = pts.copy()
+    seen = np.zeros(n_pts, bool)
+    for m in np.argsort(ip, kind="stable"):
+        p = ix[m]
+        if seen[p] or np.isnan(xr[m]) or bad[m]:
+            continue
+        d = max(xy[m, 0] - xr[m], 0.5)
+        z = CAM.fx_px * CAM.baseline_m / d
+        xc = np.array([(xy[m, 0] - CAM.cx_px) * z / CAM.fx_px, (xy[m, 1] - CAM.cy_px) * z / CAM.fy_px, z])
+        X0[p] = T0[ip[m], :3, :3] @ xc + T0[ip[m], :3, 3]
+        seen[p] = True
+    keep = seen  # points never triangulated would not be landmarks
+    remap = np.full(n_pts, -1)
+    remap[keep] = np.arange(keep.sum())
+    om = keep[ix]
+    prob = BundleProblem(T0, X0[keep], ip[om], remap[ix[om]], xy[om], xr[om])
+    return prob, T_true, pts[keep], bad[om]
+
+
+def _pose_err(Ta, Tb):
+    """Mean translation (m) and rotation (deg) difference over poses (K, 4, 4)."""
+    d = se3_inverse(Ta) @ Tb
+    return (float(np.mean(np.linalg.norm(d[:, :3, 3], axis=1))),
+            float(np.mean([np.degrees(rotation_angle(R)) for R in d[:, :3, :3]])))
+
+
+def test_lowers_pose_and_point_error_and_keeps_the_gauge():
+    prob, T_true, X_true, _bad = make_window(seed=1)
+    assert 2000 < len(prob.obs_pose) < 5000 and 300 < len(prob.points_world) < 800
+    res = bundle_adjust(prob, CAM, BundleOptions(iterations=15))
+    t0, r0 = _pose_err(prob.T_world_cam[1:], T_true[1:])
+    t1, r1 = _pose_err(res.T_world_cam[1:], T_true[1:])
+    assert t1 < 0.25 * t0 and r1 < 0.25 * r0, (t0, t1, r0, r1)
+    assert t1 < 0.02 and r1 < 0.03
+    e0 = np.median(np.linalg.norm(prob.points_world - X_true, axis=1))
+    e1 = np.median(np.linalg.norm(res.points_world - X_true, axis=1))
+    assert e1 < 0.5 * e0, (e0, e1)
+    assert np.array_equal(res.T_world_cam[0], prob.T_world_cam[0])
+    assert res.cost_final < res.cost_initial
+    assert res.n_free_poses == len(T_true) - 1
+
+
+def test_outliers_are_down_weighted():
+    prob, _T, _X, bad = make_window(seed=2, outlier_frac=0.08)
+    for loss in ("huber", "cauchy"):
+        res = bundle_adjust(prob, CAM, BundleOptions(iterations=15, loss=loss, robust_scale_px=1.0))
+        assert np.median(res.weights[bad]) < 0.15, loss
+        assert np.median(res.weights[~bad]) > 0.8, loss
+        assert np.median(res.residual_px[~bad]) < 1.0
+
+
+def test_robust_loss_beats_plain_least_squares_with_outliers():
+    prob, T_true, _X, _bad = make_window(seed=3, outlier_frac=0.1)
+    robust = bundle_adjust(prob, CAM, BundleOptions(iterations=15, robust_scale_px=1.0))
+    # a Huber scale far above every residual is plain least squares
+    plain = bundle_adjust(prob, CAM, BundleOptions(iterations=15, robust_scale_px=1e4))
+    assert _pose_err(robust.T_world_cam, T_true)[0] < 0.5 * _pose_err(plain.T_world_cam, T_true)[0]
+
+
+def test_more_fixed_poses_stay_put():
+    prob, _T, _X, _bad = make_window(seed=4)
+    prob2 = BundleProblem(prob.T_world_cam, prob.points_world, prob.obs_pose, prob.obs_point, prob.obs_xy,
+                          prob.obs_x_right, n_fixed=2)
+    res = bundle_adjust(prob2, CAM)
+    assert np.array_equal(res.T_world_cam[:2], prob.T_world_cam[:2])
+    assert not np.allclose(res.T_world_cam[2:], prob.T_world_cam[2:])
+
+
+def test_exact_window_does_not_move():
+    prob, T_true, X_true, _bad = make_window(seed=5, noise_px=0.0, outlier_frac=0.0, pose_noise=(0.0, 0.0))
+    res = bundle_adjust(prob, CAM)
+    assert res.cost_initial < 1e-12
+    assert np.allclose(res.T_world_cam, T_true, atol=1e-9) and np.allclose(res.points_world, X_true, atol=1e-7)
+
+
+def test_degenerate_windows_return_unchanged():
+    T = np.stack([np.eye(4)])
+    empty = BundleProblem(T, np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
+                          np.zeros(0))
+    res = bundle_adjust(empty, CAM)
+    assert res.iterations == 0 and res.converged and np.array_equal(res.T_world_cam, T)
+    assert res.points_world.shape == (0, 3) and res.weights.shape == (0,)
+    # one keyframe with points: the pose is the gauge, each point pinned by its single stereo view
+    prob, _T, _X, _bad = make_window(n_kf=1, n_pts=50, noise_px=0.0, outlier_frac=0.0, mono_frac=0.0)
+    res = bundle_adjust(prob, CAM)
+    assert res.n_free_poses == 0
+    assert np.array_equal(res.T_world_cam, prob.T_world_cam)
+    assert np.allclose(res.points_world, prob.points_world, atol=1e-6)
+
+
+def test_single_mono_observation_leaves_the_point_alone():
+    prob, _T, _X, _bad = make_window(seed=6, outlier_frac=0.0)
+    # point 0 keeps only one observation, without its right match: its depth is unobservable
+    m0 = np.nonzero(prob.obs_point == 0)[0]
+    keep = np.ones(len(prob.obs_point), bool)
+    keep[m0[1:]] = False
+    xr = prob.obs_x_right.copy()
+    xr[m0[0]] = np.nan
+    p = BundleProblem(prob.T_world_cam, prob.points_world, prob.obs_pose[keep], prob.obs_point[keep],
+                      prob.obs_xy[keep], xr[keep])
+    res = bundle_adjust(p, CAM)
+    assert np.array_equal(res.points_world[0], prob.points_world[0])
+    assert res.n_free_points == len(prob.points_world) - 1
+
+
+def test_behind_camera_observation_gets_zero_weight():
+    prob, _T, _X, _bad = make_window(seed=7, outlier_frac=0.0)
+    X = prob.points_world.copy()
+    p0 = prob.obs_point[0]
+    X[p0] = prob.T_world_cam[prob.obs_pose[0], :3, 3] - 5.0 * prob.T_world_cam[prob.obs_pose[0], :3, 2]
+    p = BundleProblem(prob.T_world_cam, X, prob.obs_pose, prob.obs_point, prob.obs_xy, prob.obs_x_right)
+    res = bundle_adjust(p, CAM)
+    assert res.weights[0] == 0.0 and np.isfinite(res.T_world_cam).all()
+
+
+@pytest.mark.parametrize("change, text", [
+    (dict(T_world_cam=np.zeros((0, 4, 4))), "T_world_cam: expected (K >= 1, 4, 4)"),
+    (dict(points_world=np.zeros((5, 2))), "points_world: expected (P, 3)"),
+    (dict(obs_xy=np.zeros((3, 2))), "must describe the same M observations"),
+    (dict(obs_pose=np.full(4, 9)), "obs_pose: indices must lie in [0, 2)"),
+    (dict(obs_point=np.array([0, 1, 2, 5])), "obs_point: indices must lie in [0, 3)"),
+    (dict(obs_point=np.zeros(4)), "obs_point: expected integers"),
+    (dict(points_world=np.full((3, 3), np.nan)), "points_world: holds NaN or inf"),
+    (dict(obs_x_right=np.full(4, np.inf)), "obs_x_right: holds inf"),
+    (dict(T_world_cam=np.stack([np.eye(4), 2 * np.eye(4)])), "must be a rigid transform"),
+    (dict(n_fixed=0), "n_fixed: expected an integer in [1, 2]"),
+    (dict(n_fixed=3), "n_fixed: expected an integer in [1, 2]"),
+])
+def test_bad_problem_names_the_field(change, text):
+    args = dict(T_world_cam=np.stack([np.eye(4), np.eye(4)]), points_world=np.ones((3, 3)),
+                obs_pose=np.array([0, 0, 1, 1]), obs_point=np.array([0, 1, 1, 2]), obs_xy=np.zeros((4, 2)),
+                obs_x_right=np.full(4, np.nan), n_fixed=1)
+    args.update(change)
+    with pytest.raises(InputError) as e:
+        BundleProblem(**args)
+    assert text in str(e.value)
+
+
+@pytest.mark.parametrize("make, text", [
+    (lambda: StereoCamera(450.0, 450.0, 310.0, 94.0, 0.0), "StereoCamera.baseline_m: must be > 0"),
+    (lambda: StereoCamera(float("nan"), 450.0, 310.0, 94.0, 0.5), "StereoCamera.fx_px: expected a finite"),
+    (lambda: StereoCamera.from_K(np.eye(2), 0.5), "K_rect must be (3, 3)"),
+    (lambda: BundleOptions(loss="l2"), "BundleOptions.loss: expected one of"),
+    (lambda: BundleOptions(iterations=-1), "BundleOptions.iterations: expected an integer >= 0"),
+    (lambda: BundleOptions(robust_scale_px=0.0), "BundleOptions.robust_scale_px: expected a finite number > 0"),
+    (lambda: bundle_adjust("window", CAM), "problem must be a BundleProblem"),
+])
+def test_bad_arguments_name_what_was_wrong(make, text):
+    with pytest.raises(FpcError) as e:
+        make()
+    assert text in str(e.value)
