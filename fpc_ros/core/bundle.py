@@ -211,31 +211,27 @@ def _evaluate(cam, T_cw, X, pb: BundleProblem, opts: BundleOptions):
     return Xc_safe, r, valid, s, float(np.sum(rho[valid])), w
 
 
-def _jacobian(cam: StereoCamera, Xc: np.ndarray, R_cw: np.ndarray, has_right: np.ndarray) -> np.ndarray:
-    """d residual / d [pose perturbation (6), point_world (3)] per observation: (M, 3, 9).
+def _jacobian_into(A: np.ndarray, cam: StereoCamera, Xc: np.ndarray, R_cw: np.ndarray, has_right: np.ndarray):
+    """Write d residual / d [pose perturbation (6), point_world (3)] of every observation into
+    A[:, :, :9] (A (M, 3, >= 9)), column by column (a batched matmul per term cost more here).
 
-    The pose update is T_cw <- Exp(rho, phi) T_cw, so d Xc = rho + phi x Xc, i.e. [I, -[Xc]x];
-    d Xc / d point_world = R_cw (M, 3, 3).
+    The pose update is T_cw <- Exp(rho, phi) T_cw, so d Xc = rho + phi x Xc = [I, -[Xc]x] (rho, phi);
+    d Xc / d point_world = R_cw (M, 3, 3). A row [p, q, c] of d pixel / d Xc gives the rotation
+    columns [c y - q z, p z - c x, q x - p y] and the point columns p R0 + q R1 + c R2.
     """
     x, y, z = Xc[:, 0], Xc[:, 1], Xc[:, 2]
     iz = 1.0 / z
-    m = len(z)
-    Jproj = np.zeros((m, 3, 3))
-    Jproj[:, 0, 0] = Jproj[:, 2, 0] = cam.fx_px * iz
-    Jproj[:, 0, 2] = -cam.fx_px * x * iz * iz
-    Jproj[:, 1, 1] = cam.fy_px * iz
-    Jproj[:, 1, 2] = -cam.fy_px * y * iz * iz
-    Jproj[:, 2, 2] = -cam.fx_px * (x - cam.baseline_m) * iz * iz
-    Jproj[~has_right, 2, :] = 0.0
-    skew = np.zeros((m, 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = -z, y
-    skew[:, 1, 0], skew[:, 1, 2] = z, -x
-    skew[:, 2, 0], skew[:, 2, 1] = -y, x
-    J = np.empty((m, 3, 9))
-    J[:, :, :3] = Jproj
-    J[:, :, 3:6] = -(Jproj @ skew)
-    J[:, :, 6:] = Jproj @ R_cw
-    return J
+    fxz, fyz = cam.fx_px * iz, cam.fy_px * iz
+    zero = np.zeros_like(z)
+    rows = ((fxz, zero, -fxz * x * iz), (zero, fyz, -fyz * y * iz),
+            (fxz, zero, -fxz * (x - cam.baseline_m) * iz))
+    for k, (p, q, c) in enumerate(rows):
+        A[:, k, 0], A[:, k, 1], A[:, k, 2] = p, q, c
+        A[:, k, 3] = c * y - q * z
+        A[:, k, 4] = p * z - c * x
+        A[:, k, 5] = q * x - p * y
+        A[:, k, 6:9] = p[:, None] * R_cw[:, 0] + q[:, None] * R_cw[:, 1] + c[:, None] * R_cw[:, 2]
+    A[~has_right, 2, :9] = 0.0
 
 
 def _exp_update(T_cw: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -312,38 +308,37 @@ def _normal_equations(cam, T_cw, Xc, r, w, has_right, pb: BundleProblem, lay: _L
     V (Q, 3, 3), bx (Q, 3), W (Q, 6 F, 3) (pose-point coupling, dense over the window's poses)."""
     sw = np.sqrt(w)
     A = np.empty((len(w), 3, 10))
-    A[:, :, :9] = _jacobian(cam, Xc, T_cw[pb.obs_pose, :3, :3], has_right)
+    _jacobian_into(A, cam, Xc, T_cw[pb.obs_pose, :3, :3], has_right)
     A[:, :, 9] = r
     A *= sw[:, None, None]
     # only the blocks the solver needs, each summed over as few groups as it has (reduceat over 500
     # groups of a (M, 10, 10) array took 4 ms here, over 6 groups it is cheap)
-    Ap, Ax = A[:, :, :6], A[:, :, 6:9]
-    Hp = _sum_by(np.swapaxes(Ap, 1, 2) @ A[:, :, [0, 1, 2, 3, 4, 5, 9]], lay.by_pose, lay.nf)   # (F, 6, 7)
-    Hq = _sum_by(np.swapaxes(Ax, 1, 2) @ A[:, :, 6:], lay.by_point, lay.nq)                     # (Q, 3, 4)
+    Hp = np.swapaxes(A[:, :, :6], 1, 2) @ A          # (M, 6, 10): pose rows of J^T [J r]
+    Hq = np.swapaxes(A[:, :, 6:9], 1, 2) @ A[:, :, 6:]   # (M, 3, 4): point rows
+    Up = _sum_by(Hp[:, :, [0, 1, 2, 3, 4, 5, 9]], lay.by_pose, lay.nf)
+    Vq = _sum_by(Hq, lay.by_point, lay.nq)
     W = np.zeros((lay.nq, lay.nf, 6, 3))
     b = lay.both
-    Wm = np.swapaxes(Ap[b], 1, 2) @ Ax[b]
     if lay.pairs_unique:
-        W[lay.q[b], lay.f[b]] = Wm
+        W[lay.q[b], lay.f[b]] = Hp[b, :, 6:9]
     else:
-        np.add.at(W, (lay.q[b], lay.f[b]), Wm)
-    return Hp[:, :, :6], Hp[:, :, 6], Hq[:, :, :3], Hq[:, :, 3], W.reshape(lay.nq, 6 * lay.nf, 3)
+        np.add.at(W, (lay.q[b], lay.f[b]), Hp[b, :, 6:9])
+    return Up[:, :, :6], Up[:, :, 6], Vq[:, :, :3], Vq[:, :, 3], W.reshape(lay.nq, 6 * lay.nf, 3)
 
 
-def _gram(A: np.ndarray, B: np.ndarray, chunk: int = 96) -> np.ndarray:
-    """sum_p A[p] B[p]^T for A, B (P, n, 3) -> (n, n), as batched products over chunks of at most
-    ``chunk`` columns (each too small to start BLAS threads; einsum took 20 ms here, this 0.5 ms)."""
-    n = A.shape[1]
-    k = A.shape[0] * A.shape[2]
+def _gram(A: np.ndarray, B: np.ndarray, chunk: int = 192) -> np.ndarray:
+    """sum_p A[p] B[p]^T for A, B (P, n, 3) -> (n, n), as products over chunks of at most ``chunk``
+    columns, each too small to start BLAS threads (one (30 x 1900) product: 33 ms here, chunks: 0.9 ms;
+    einsum: 6 ms)."""
+    n, k = A.shape[1], A.shape[0] * A.shape[2]
+    S = np.zeros((n, n))
     if n == 0 or k == 0:
-        return np.zeros((n, n))
+        return S
     a = np.swapaxes(A, 0, 1).reshape(n, k)
     b = np.swapaxes(B, 0, 1).reshape(n, k)
-    c = max(1, -(-k // chunk))
-    pad = c * chunk - k
-    a = np.pad(a, ((0, 0), (0, pad))).reshape(n, c, chunk).transpose(1, 0, 2)
-    b = np.pad(b, ((0, 0), (0, pad))).reshape(n, c, chunk).transpose(1, 2, 0)
-    return (a @ b).sum(axis=0)
+    for i in range(0, a.shape[1], chunk):
+        S += a[:, i:i + chunk] @ b[:, i:i + chunk].T
+    return S
 
 
 def _solve_schur(U, bp, V, bx, W, lam):
