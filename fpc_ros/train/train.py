@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import copy
 import io
 import json
 import math
@@ -110,6 +111,17 @@ def baselines(pairs, out: Path, key: str, teacher: TeacherConfig) -> dict[str, f
     rep = {k: mean_repeatability(d, pairs) for k, d in tqdm(dets.items(), desc="baselines")}
     write_text_atomic(path, json.dumps({"key": key, "rep": rep}, indent=1))
     return rep
+
+
+@torch.no_grad()
+def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    """ema <- decay * ema + (1 - decay) * model for every floating-point parameter and buffer (BatchNorm's
+    running statistics too, so the average is a usable model as it is); integer buffers are copied."""
+    for e, m in zip(ema.state_dict().values(), model.state_dict().values()):
+        if torch.is_floating_point(e):
+            e.mul_(decay).add_(m.detach(), alpha=1.0 - decay)
+        else:
+            e.copy_(m)
 
 
 def save_checkpoint(path: Path, model, opt, state: dict) -> None:
@@ -279,6 +291,8 @@ def _train(args) -> int:
                          f"must be >= 1, --workers ({args.workers}) >= 0")
     if not (math.isfinite(args.lr) and args.lr > 0):
         raise InputError(f"--lr: must be a positive number, got {args.lr}")
+    if not (math.isfinite(args.ema) and 0.0 <= args.ema < 1.0):
+        raise InputError(f"--ema: the decay must be in [0, 1), got {args.ema}")
     if args.max_minutes is not None and not (math.isfinite(args.max_minutes) and args.max_minutes > 0):
         raise InputError(f"--max-minutes: must be a positive number, got {args.max_minutes}")
     try:
@@ -338,6 +352,8 @@ def _train(args) -> int:
         model = model_from_checkpoint(ck)
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
         opt.load_state_dict(ck["optimizer"])
+        for g in opt.param_groups:  # --lr applies to the continued run (cosine sets it per iteration anyway)
+            g["lr"] = args.lr
         start_epoch, best, elapsed0 = ck["epoch"] + 1, ck.get("best_rep", -1.0), ck.get("wall_s", 0.0)
         iters_done = ck.get("iters_total", 0)
     elif args.init:
@@ -350,6 +366,13 @@ def _train(args) -> int:
         for k, v in st.items():
             if torch.is_tensor(v) and k != "step":
                 st[k] = v.to(device)
+    ema = None
+    if args.ema > 0:
+        ema = copy.deepcopy(model).eval()
+        if args.resume and "ema_model" in ck:
+            ema.load_state_dict(ck["ema_model"])
+        for p in ema.parameters():
+            p.requires_grad_(False)
     teacher_net = None
     if args.distill_scale is not None:
         teacher_net = model_from_checkpoint(load_checkpoint(args.init), **net_over).eval().to(device)
@@ -404,6 +427,8 @@ def _train(args) -> int:
             opt.zero_grad(set_to_none=True)
             terms["loss"].backward()
             opt.step()
+            if ema is not None:
+                update_ema(ema, model, args.ema)
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + float(v.detach())
             n += 1
@@ -411,20 +436,25 @@ def _train(args) -> int:
             if time.time() > deadline:
                 stop = True
                 break
-        rep = validate(model, pairs, args.val_input_scale)
-        real = validate_real(model, real_pairs, args.val_input_scale) if real_pairs else None
+        judged = ema if ema is not None else model   # the weights that are validated, kept best and exported
+        rep = validate(judged, pairs, args.val_input_scale)
+        real = validate_real(judged, real_pairs, args.val_input_scale) if real_pairs else None
         wall = elapsed0 + time.time() - t0
         is_best = rep > best
         best = max(best, rep)
         iters_done += n
         state = {"epoch": epoch, "phase": args.phase, "val_rep": rep, "best_rep": best, "wall_s": wall,
                  "iters_total": iters_done, "real_rep": real,
+                 # float16 keeps the one checkpoint in git under its 15 MB (an average of 1,000+ steps)
+                 **({"ema_model": {k: v.half() if torch.is_floating_point(v) else v
+                                   for k, v in ema.state_dict().items()}, "ema_decay": args.ema}
+                    if ema is not None else {}),
                  "net": asdict(model.cfg), "crop": [ch, cw], "args": vars(args), "baselines": base}
         save_checkpoint(out / "last.ckpt", model, opt, state)
         if args.state:
             save_checkpoint(Path(args.state), model, opt, state)
         if is_best:
-            save_checkpoint(out / "best.ckpt", model, opt, state)
+            save_checkpoint(out / "best.ckpt", judged, opt, state)
         terms_txt = " ".join(f"{k} {v / max(n, 1):.4f}" for k, v in sums.items())
         log(f"epoch {epoch} iters {n} total {iters_done} lr {opt.param_groups[0]['lr']:.2e} {terms_txt} val_rep {rep:.4f}{f' real_rep {real:.4f}' if real is not None else ''} best {best:.4f}"
             f"{' *' if is_best else ''} wall {wall / 60:.1f} min")

@@ -217,3 +217,25 @@ def test_train_plus_variant_and_resume_continues_the_count(photo_dir, labels, tm
     log = (tmp_path / "c" / "train.log").read_text()
     assert "real_rep 0." in log or "real_rep 1.0000" in log
     assert 0.0 <= train.load_checkpoint(tmp_path / "c" / "last.ckpt")["real_rep"] <= 1.0
+
+
+def test_ema_weights_are_validated_kept_and_resumed(photo_dir, labels, tmp_path):
+    """--ema: best.ckpt holds the average (what is validated and exported), last.ckpt the live weights
+    and the average (float16), and a resume continues the average instead of restarting it."""
+    state = tmp_path / "state.ckpt"
+    args = ["--data", str(photo_dir), "--labels", str(labels), "--phase", "1", "--variant", "plus",
+            "--crop", "64x96", "--batch", "2", "--iters-per-epoch", "3", "--val-pairs", "2", "--lr", "1e-2",
+            "--val-size", "64x96", "--threads", "1", "--target", "points", "--target-sigma", "1.5",
+            "--out", str(tmp_path / "a"), "--ema", "0.5", "--state", str(state)]
+    assert train.main(args + ["--epochs", "1"]) == 0
+    ck = train.load_checkpoint(state)
+    live, avg = ck["model"], ck["ema_model"]
+    assert ck["ema_decay"] == 0.5 and set(live) == set(avg)
+    w = "fpn.lateral.0.weight" if "fpn.lateral.0.weight" in live else next(k for k in live if k.endswith("weight"))
+    assert avg[w].dtype == torch.float16 and not torch.allclose(avg[w].float(), live[w], atol=1e-4)
+    best = train.load_checkpoint(tmp_path / "a" / "best.ckpt")
+    torch.testing.assert_close(best["model"][w].half(), avg[w])        # best.ckpt's model is the average
+    assert train.main(args + ["--epochs", "2", "--resume", str(state)]) == 0
+    ck2 = train.load_checkpoint(state)
+    assert ck2["epoch"] == 1 and not torch.equal(ck2["ema_model"][w], avg[w])
+    assert train.main(args + ["--epochs", "1", "--ema", "1.0"]) == 2     # a decay of 1 never moves: refused
