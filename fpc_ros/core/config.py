@@ -136,6 +136,7 @@ MEASURE_MODES = ("keypoint", "keyframe_lk")
 LK_FAILED_MODES = ("drop", "keypoint")
 LOST_MOTION = ("constant_velocity", "hold")
 PROVIDERS = ("cpu", "cuda")
+BUNDLE_LOSSES = ("huber", "cauchy")  # the same as fpc_ros.core.bundle.LOSSES (test_bundle checks)
 
 
 @dataclass(frozen=True)
@@ -260,6 +261,22 @@ class PoseConfig:
 
 
 @dataclass(frozen=True)
+class BundleConfig:
+    """Windowed local bundle adjustment at keyframes (core/bundle.py; docs/vo.md)."""
+
+    enabled: bool = setting(False, "at each new keyframe, refine the last window_keyframes keyframe poses (the "
+                            "oldest fixed) and the landmarks they see; later frames track against the result")
+    window_keyframes: int = setting(5, "keyframes in the window, the oldest one fixed (the gauge)", ge=2, le=50)
+    iterations: int = setting(5, "most Levenberg-Marquardt steps per adjustment", ge=1, le=100)
+    loss: str = setting("huber", "robust loss on each observation's pixel residual norm: 'huber' or 'cauchy'",
+                        choices=BUNDLE_LOSSES)
+    robust_scale_px: float = setting(1.0, "scale of the robust loss (Huber corner, Cauchy width), pixels", gt=0)
+
+    def __post_init__(self):
+        validate(self, "bundle")
+
+
+@dataclass(frozen=True)
 class OdometryConfig:
     """Everything StereoOdometry reads. One YAML file (config/fpc_vo.yaml) loads into it."""
 
@@ -275,6 +292,7 @@ class OdometryConfig:
     stereo: StereoConfig = setting(StereoConfig(), "left/right association and triangulation")
     tracking: TrackingConfig = setting(TrackingConfig(), "frame-to-frame association and keyframes")
     pose: PoseConfig = setting(PoseConfig(), "P3P-RANSAC, refinement and gates")
+    bundle: BundleConfig = setting(BundleConfig(), "windowed local bundle adjustment at keyframes")
 
     def __post_init__(self):
         validate(self)

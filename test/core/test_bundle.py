@@ -199,3 +199,11 @@ def test_bad_arguments_name_what_was_wrong(make, text):
     with pytest.raises(FpcError) as e:
         make()
     assert text in str(e.value)
+
+
+def test_config_offers_the_losses_the_solver_knows():
+    from fpc_ros.core.bundle import LOSSES
+    from fpc_ros.core.config import BUNDLE_LOSSES, BundleConfig
+    assert BUNDLE_LOSSES == LOSSES
+    with pytest.raises(InputError, match=r"bundle.window_keyframes: must be in \[2, 50\], got 1"):
+        BundleConfig(window_keyframes=1)
