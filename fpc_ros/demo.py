@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from fpc_ros.errors import FpcError
+from fpc_ros.errors import run_cli
 
 EXAMPLE = """example:
   fpc_demo                                   # car sequence, FPC-Net, into ./out/demo
@@ -40,42 +40,38 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from fpc_ros.datasets import convert, synthetic
-    from fpc_ros.ros import evaluate
+    from fpc_ros.tools import evaluate
     t_all = time.perf_counter()
     w, h = (args.width, args.height) if args.width else SIZES[args.kind]
     out = Path(args.out)
     seq_dir, bag, ev = out / "sequence", out / f"synthetic_{args.kind}", out / "eval"
     timings = {}
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        t = time.perf_counter()
-        render = [args.kind, str(seq_dir), "--frames", str(args.frames), "--width", str(w), "--height", str(h),
-                  "--seed", str(args.seed), "--noise", str(args.noise), "--overwrite"]
-        print(f"[1/3] fpc_render {' '.join(render)}", flush=True)
-        if synthetic.main(render) != 0:
-            return 2
-        timings["render"] = time.perf_counter() - t
-        t = time.perf_counter()
-        conv = ["synthetic", str(seq_dir), str(bag), "--overwrite"] + (["--no-progress"] if args.no_progress else [])
-        print(f"[2/3] fpc_convert {' '.join(conv)}", flush=True)
-        if convert.main(conv) != 0:
-            return 2
-        timings["convert"] = time.perf_counter() - t
-        t = time.perf_counter()
-        ev_args = [args.mode, str(bag), "--out", str(ev), "--frontend", *args.frontend, "--config", args.config,
-                   "--rate", str(args.rate)] + ([] if args.no_pairs else ["--pairs"]) + \
-                  (["--no-progress"] if args.no_progress else [])
-        print(f"[3/3] fpc_eval {' '.join(ev_args)}", flush=True)
-        doc = evaluate.evaluate(args.mode, bag, ev, args.frontend, args.config, rate=args.rate,
-                                progress=not args.no_progress, pairs=not args.no_pairs,
-                                command="fpc_eval " + " ".join(ev_args))
-        timings["evaluate"] = time.perf_counter() - t
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
+    out.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    render = [args.kind, str(seq_dir), "--frames", str(args.frames), "--width", str(w), "--height", str(h),
+              "--seed", str(args.seed), "--noise", str(args.noise), "--overwrite"]
+    print(f"[1/3] fpc_render {' '.join(render)}", flush=True)
+    if synthetic.main(render) != 0:
         return 2
+    timings["render"] = time.perf_counter() - t
+    t = time.perf_counter()
+    conv = ["synthetic", str(seq_dir), str(bag), "--overwrite"] + (["--no-progress"] if args.no_progress else [])
+    print(f"[2/3] fpc_convert {' '.join(conv)}", flush=True)
+    if convert.main(conv) != 0:
+        return 2
+    timings["convert"] = time.perf_counter() - t
+    t = time.perf_counter()
+    ev_args = [args.mode, str(bag), "--out", str(ev), "--frontend", *args.frontend, "--config", args.config,
+               "--rate", str(args.rate)] + ([] if args.no_pairs else ["--pairs"]) + \
+              (["--no-progress"] if args.no_progress else [])
+    print(f"[3/3] fpc_eval {' '.join(ev_args)}", flush=True)
+    doc = evaluate.evaluate(args.mode, bag, ev, args.frontend, args.config, rate=args.rate,
+                            progress=not args.no_progress, pairs=not args.no_pairs,
+                            command="fpc_eval " + " ".join(ev_args))
+    timings["evaluate"] = time.perf_counter() - t
     print()
     print(doc["markdown"])
     total = time.perf_counter() - t_all
@@ -84,6 +80,10 @@ def main(argv=None) -> int:
     print(f"results: {ev / 'results.md'}, {ev / 'results.json'}; plots: "
           + ", ".join(str(Path(f)) for f in doc["files"] if f.endswith(".png")))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

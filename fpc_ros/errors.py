@@ -43,3 +43,16 @@ def number_arg(kind=float, lo=None, hi=None, *, lo_open: bool = False):
 
     parse.__name__ = kind.__name__
     return parse
+
+
+def run_cli(body, argv=None) -> int:
+    """The one runner of every console program's main (evo's entry_points): ``body(argv)`` returns the
+    exit code; an FpcError it raises becomes one line ``error: <message>`` on stderr and exit code 2.
+    Anything else is a bug and keeps its traceback."""
+    import sys
+
+    try:
+        return body(argv)
+    except FpcError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2

@@ -1,6 +1,7 @@
-"""Imports point one way: core <- datasets <- eval <- ros; train is a leaf nothing imports.
+"""Imports point one way: core <- datasets <- eval, core <- ros, core <- train; tools on top; train is a
+leaf nothing imports.
 
-rclpy and ROS messages only in fpc_ros/ros; torch only in fpc_ros/train.
+rclpy and ROS messages only in fpc_ros/ros and fpc_ros/tools; torch only in fpc_ros/train.
 """
 import ast
 from pathlib import Path
@@ -14,7 +15,8 @@ ALLOWED = {
     "core": {"core", "errors"},
     "datasets": {"core", "datasets", "errors"},
     "eval": {"core", "datasets", "eval", "errors"},
-    "ros": {"core", "datasets", "eval", "ros", "errors"},
+    "ros": {"core", "ros", "errors"},  # the node and its message conversion
+    "tools": {"core", "datasets", "eval", "ros", "tools", "errors"},  # console programs
     "train": {"core", "datasets", "eval", "train", "errors"},  # eval: real-pair validation (HPatches, Oxford)
     "models": {"errors"},
 }
@@ -50,8 +52,8 @@ def test_imports_point_one_way(path):
             target = parts[1] if len(parts) > 1 else None
             if target is not None and target not in ALLOWED[sub]:
                 bad.append(f"{rel}:{line} imports {mod} ({sub} may import {sorted(ALLOWED[sub])})")
-        if top in ROS_MODULES and sub != "ros":
-            bad.append(f"{rel}:{line} imports {mod}: ROS only in fpc_ros/ros")
+        if top in ROS_MODULES and sub not in ("ros", "tools"):
+            bad.append(f"{rel}:{line} imports {mod}: ROS only in fpc_ros/ros and fpc_ros/tools")
         if top in TORCH_MODULES and sub != "train":
             bad.append(f"{rel}:{line} imports {mod}: torch only in fpc_ros/train")
     assert not bad, "\n".join(bad)

@@ -16,7 +16,7 @@ from fpc_ros.datasets.bag import STORAGES, write_bag
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.euroc import read_euroc
 from fpc_ros.datasets.kitti import read_kitti, sequence_name
-from fpc_ros.errors import DatasetError, FpcError, number_arg
+from fpc_ros.errors import DatasetError, number_arg, run_cli
 
 #: how many skip reports the summary prints before it only counts
 SHOW_SKIPPED = 5
@@ -72,23 +72,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
-    try:
-        if (args.out.exists() or args.out.is_symlink()) and not args.overwrite:
-            raise DatasetError(f"{args.out}: output path exists (expected a new path; pass --overwrite to replace it)")
-        from fpc_ros.core.fileio import check_output_dir
-        check_output_dir(args.out.parent, str(args.out))  # before reading anything
-        seq = load_source(args.kind, args.src, args.sequence)
-        a, b = seq.index_range(args.start, args.count)
-        from fpc_ros.datasets.bag import stamp_notes
-        seq.skipped.extend(stamp_notes(seq.stamps_ns[a:b], f"{seq.name} stamps")[0])
-        write_bag(seq, args.out, storage=args.storage, start=a, count=b - a, overwrite=args.overwrite,
-                  progress=not args.no_progress, compressed=args.compressed, jpeg_quality=args.jpeg_quality)
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if (args.out.exists() or args.out.is_symlink()) and not args.overwrite:
+        raise DatasetError(f"{args.out}: output path exists (expected a new path; pass --overwrite to replace it)")
+    from fpc_ros.core.fileio import check_output_dir
+    check_output_dir(args.out.parent, str(args.out))  # before reading anything
+    seq = load_source(args.kind, args.src, args.sequence)
+    a, b = seq.index_range(args.start, args.count)
+    from fpc_ros.datasets.bag import stamp_notes
+    seq.skipped.extend(stamp_notes(seq.stamps_ns[a:b], f"{seq.name} stamps")[0])
+    write_bag(seq, args.out, storage=args.storage, start=a, count=b - a, overwrite=args.overwrite,
+              progress=not args.no_progress, compressed=args.compressed, jpeg_quality=args.jpeg_quality)
     wall = time.perf_counter() - t0
     n_gt = 0 if seq.ground_truth is None else len(seq.ground_truth_range(a, b - a))
     span = (seq.stamps_ns[b - 1] - seq.stamps_ns[a]) * 1e-9 if b > a else 0.0
@@ -102,6 +98,10 @@ def main(argv=None) -> int:
         if len(seq.skipped) > SHOW_SKIPPED:
             print(f"  ... and {len(seq.skipped) - SHOW_SKIPPED} more")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ from fpc_ros.core.geometry import Trajectory, make_T, se3_inverse
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.scenes import HIGHWAY_SPEED_MPS, make_car_world, make_drone_world, make_highway_world
 from fpc_ros.datasets.raycast import RayGrid, render_view
-from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg
+from fpc_ros.errors import DatasetError, InputError, number_arg, run_cli
 
 KINDS = ("car", "drone", "highway")
 #: fastest speed of each kind's path, m/s (sizes the road)
@@ -346,7 +346,7 @@ def write_sequence(seq_or_cfg: SyntheticSequence | SyntheticConfig, out_dir: str
 
 
 # --- command line -------------------------------------------------------------------------------
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     """fpc_render: render a generated stereo sequence to a KITTI or EuRoC folder."""
     ap = argparse.ArgumentParser(
         prog="fpc_render", description=__doc__.split("\n\n")[0],
@@ -370,22 +370,22 @@ def main(argv=None) -> int:
     ap.add_argument("--overwrite", action="store_true")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
-    try:
-        cfg = SyntheticConfig(kind=a.kind, n_frames=a.frames, width=a.width, height=a.height, seed=a.seed,
-                              noise_sigma=a.noise, brightness_jitter=a.brightness,
-                              brightness_per_camera=a.brightness_per_camera,
-                              distort=False if a.no_distort else None, supersample=a.supersample)
-        t0 = time.perf_counter()
-        seq = render_sequence(cfg)
-        out = write_sequence(seq, a.out, a.layout, a.sequence, overwrite=a.overwrite, progress=not a.no_progress)
-        dt = time.perf_counter() - t0
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    cfg = SyntheticConfig(kind=a.kind, n_frames=a.frames, width=a.width, height=a.height, seed=a.seed,
+                          noise_sigma=a.noise, brightness_jitter=a.brightness,
+                          brightness_per_camera=a.brightness_per_camera,
+                          distort=False if a.no_distort else None, supersample=a.supersample)
+    t0 = time.perf_counter()
+    seq = render_sequence(cfg)
+    out = write_sequence(seq, a.out, a.layout, a.sequence, overwrite=a.overwrite, progress=not a.no_progress)
+    dt = time.perf_counter() - t0
     w, h = cfg.size
     print(f"{out}: {len(seq)} frames {w}x{h} ({a.kind}, seed {a.seed}), {seq.ground_truth.path_length_m():.1f} m, "
           f"{dt / len(seq):.3f} s/frame including writing")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

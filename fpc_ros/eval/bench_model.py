@@ -21,7 +21,7 @@ import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.heatmap import OnnxHeatmapModel, default_model_path, network_input, scale_for_network
-from fpc_ros.errors import FpcError, InputError, number_arg
+from fpc_ros.errors import InputError, number_arg, run_cli
 
 
 def _median_ms(fn, repeats: int, warmup: int) -> float:
@@ -82,7 +82,7 @@ def bench(models: list[Path], height: int = 480, width: int = 640, threads: int 
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="fpc_bench_model", description="Median inference latency of FPC-Net at 480x640 on the CPU.",
         epilog="example: fpc_bench_model --threads 2 --repeats 50 [--model a.onnx --model b_int8.onnx]")
@@ -95,13 +95,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="also time the model on the image enlarged this much (repeatable; default 1 only)")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
-    try:
-        models = [Path(m) for m in args.model] if args.model else [default_model_path()]
-        scales = tuple(dict.fromkeys([1.0] + (args.input_scale or [])))
-        r = bench(models, args.height, args.width, args.threads, args.repeats, input_scales=scales)
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    models = [Path(m) for m in args.model] if args.model else [default_model_path()]
+    scales = tuple(dict.fromkeys([1.0] + (args.input_scale or [])))
+    r = bench(models, args.height, args.width, args.threads, args.repeats, input_scales=scales)
     ref = r["reference_ms"]
     print(f"{r['width']}x{r['height']}, {r['threads']} threads, median of {r['repeats']} runs")
     print(f"reference {r['reference']}: {ref:.2f} ms (after the models: {r['reference_ms_after']:.2f} ms)")
@@ -115,6 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps(r, indent=1))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

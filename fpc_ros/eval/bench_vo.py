@@ -28,7 +28,7 @@ from fpc_ros.core.config import OdometryConfig, StereoConfig, load_config
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.geometry import Trajectory
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
-from fpc_ros.errors import FpcError, InputError, ModelError
+from fpc_ros.errors import InputError, ModelError, run_cli
 from fpc_ros.eval import metrics as M
 
 FRONTENDS = ("fpc_net", "classical", "sift", "orb")
@@ -112,7 +112,7 @@ def table(name: str, rows: list[tuple[str, dict]], base_ms: float | None) -> str
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     data = default_data()
     ap = argparse.ArgumentParser(
         prog="fpc_bench_vo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -130,54 +130,54 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="bench_vo_out", help="folder for bench_vo.json / bench_vo.md")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    try:
-        args.frontends = [f.strip() for f in args.frontends.split(",") if f.strip()]
-        bad = [f for f in args.frontends if f not in FRONTENDS]
-        if bad or not args.frontends:
-            raise InputError(f"--frontends: {bad or 'empty'} not in {FRONTENDS}")
-        args.stereo_modes = [m.strip() for m in args.stereo_modes.split(",") if m.strip()]
-        for m in args.stereo_modes:
-            StereoConfig(mode=m)
-        if args.repeat < 1 or args.threads < 1:
-            raise InputError("--repeat and --threads must be >= 1")
-        base = load_config(args.config) if args.config else OdometryConfig()
-        import cv2
-        cv2.setNumThreads(args.threads)
-        report = dict(threads=args.threads, machine=platform.processor() or platform.machine(),
-                      cpu_count=os.cpu_count(), python=sys.version.split()[0], opencv=cv2.__version__,
-                      started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), datasets={})
-        md = [f"fpc_bench_vo: {args.threads} thread(s), {os.cpu_count()} CPUs; median ms per stage "
-              "(stages run only on some frames, e.g. stereo on keyframes, have their own median)."]
-        for key, seq in _datasets(args):
-            frames = list(seq.frames()) * 1
-            for s in seq.skipped[:3]:
-                print(f"note: {seq.name}: {s}", file=sys.stderr)
-            rows = []
-            w, h = seq.calib.image_size
-            for label, cfg in _variants(args, base):
-                try:
-                    r = None
-                    for _ in range(args.repeat):
-                        r = run_one(seq, cfg, frames, progress=not args.no_progress)
-                except ModelError as e:
-                    r = dict(error=f"not run: {e}")
-                rows.append((label, r))
-            base_ms = next((r["median_ms"]["total"] for lab, r in rows if lab.startswith("classical") and "error" not in r),
-                           None)
-            title = f"{key}: {seq.name} ({len(frames)} frames, {w}x{h})"
-            md.append(table(title, rows, base_ms))
-            report["datasets"][key] = dict(name=seq.name, frames=len(frames), size=[w, h],
-                                           skipped=len(seq.skipped), results=dict(rows))
-        text = "\n\n".join(md) + "\n"
-        print(text)
-        out = Path(args.out)
-        write_text_atomic(out / "bench_vo.json", json.dumps(report, indent=2) + "\n")
-        write_text_atomic(out / "bench_vo.md", text)
-        print(f"wrote {out / 'bench_vo.json'}")
-        return 0
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    args.frontends = [f.strip() for f in args.frontends.split(",") if f.strip()]
+    bad = [f for f in args.frontends if f not in FRONTENDS]
+    if bad or not args.frontends:
+        raise InputError(f"--frontends: {bad or 'empty'} not in {FRONTENDS}")
+    args.stereo_modes = [m.strip() for m in args.stereo_modes.split(",") if m.strip()]
+    for m in args.stereo_modes:
+        StereoConfig(mode=m)
+    if args.repeat < 1 or args.threads < 1:
+        raise InputError("--repeat and --threads must be >= 1")
+    base = load_config(args.config) if args.config else OdometryConfig()
+    import cv2
+    cv2.setNumThreads(args.threads)
+    report = dict(threads=args.threads, machine=platform.processor() or platform.machine(),
+                  cpu_count=os.cpu_count(), python=sys.version.split()[0], opencv=cv2.__version__,
+                  started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), datasets={})
+    md = [f"fpc_bench_vo: {args.threads} thread(s), {os.cpu_count()} CPUs; median ms per stage "
+          "(stages run only on some frames, e.g. stereo on keyframes, have their own median)."]
+    for key, seq in _datasets(args):
+        frames = list(seq.frames()) * 1
+        for s in seq.skipped[:3]:
+            print(f"note: {seq.name}: {s}", file=sys.stderr)
+        rows = []
+        w, h = seq.calib.image_size
+        for label, cfg in _variants(args, base):
+            try:
+                r = None
+                for _ in range(args.repeat):
+                    r = run_one(seq, cfg, frames, progress=not args.no_progress)
+            except ModelError as e:
+                r = dict(error=f"not run: {e}")
+            rows.append((label, r))
+        base_ms = next((r["median_ms"]["total"] for lab, r in rows if lab.startswith("classical") and "error" not in r),
+                       None)
+        title = f"{key}: {seq.name} ({len(frames)} frames, {w}x{h})"
+        md.append(table(title, rows, base_ms))
+        report["datasets"][key] = dict(name=seq.name, frames=len(frames), size=[w, h],
+                                       skipped=len(seq.skipped), results=dict(rows))
+    text = "\n\n".join(md) + "\n"
+    print(text)
+    out = Path(args.out)
+    write_text_atomic(out / "bench_vo.json", json.dumps(report, indent=2) + "\n")
+    write_text_atomic(out / "bench_vo.md", text)
+    print(f"wrote {out / 'bench_vo.json'}")
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

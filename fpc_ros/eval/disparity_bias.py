@@ -22,7 +22,7 @@ from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.frontends import make_frontend
 from fpc_ros.core.stereo import match_descriptors, match_epipolar, match_keypoints
 from fpc_ros.datasets import synthetic
-from fpc_ros.errors import FpcError, InputError
+from fpc_ros.errors import InputError, run_cli
 
 #: disparity bins (px): lower edges, the last edge closes the range
 BINS = (1, 2, 3, 4, 5, 6, 7, 8, 10, 15, 20, 30, 40)
@@ -152,7 +152,7 @@ def summary(e: Errors, lo: float = 2.0, hi: float = 10.0) -> dict:
                 rms_in=float(np.sqrt(np.mean(xg * xg))) if len(xg) else np.nan)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     from fpc_ros.eval.sequence_drift import apply_overrides
 
     ap = argparse.ArgumentParser(
@@ -167,13 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise", type=float, default=0.0, help="Gaussian noise sigma, grey levels")
     ap.add_argument("--json", help="also write the rows to this JSON file")
     a = ap.parse_args(argv)
-    try:
-        cfg = apply_overrides(OdometryConfig(), [f"frontend={a.frontend}", "threads=1", *a.set])
-        seeds = tuple(int(s) for s in a.seeds.split(","))
-        parts = [measure(a.mode, cfg, size, seeds, noise_sigma=a.noise) for size in SIZES]
-    except FpcError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
+    cfg = apply_overrides(OdometryConfig(), [f"frontend={a.frontend}", "threads=1", *a.set])
+    seeds = tuple(int(s) for s in a.seeds.split(","))
+    parts = [measure(a.mode, cfg, size, seeds, noise_sigma=a.noise) for size in SIZES]
     e = Errors(np.concatenate([p.true_px for p in parts]), np.concatenate([p.err_px for p in parts]))
     rows = table(e)
     print(f"{a.frontend} {a.mode} {' '.join(a.set)} noise {a.noise}: disparity error (px) vs exact depth")
@@ -190,6 +186,10 @@ def main(argv: list[str] | None = None) -> int:
         write_text_atomic(a.json, json.dumps({"frontend": a.frontend, "mode": a.mode, "set": a.set,
                                               "rows": rows, "summary_2_10": s}, indent=1))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 from fpc_ros.datasets import synthetic
-from fpc_ros.errors import FpcError, InputError
+from fpc_ros.errors import InputError, run_cli
 
 N_FRAMES = 200
 #: image sizes of the acceptance sequences: the car at half KITTI resolution, the drone at EuRoC's
@@ -90,7 +90,7 @@ def apply_overrides(cfg: OdometryConfig, items: list[str]) -> OdometryConfig:
     return params_to_config(flat, "--set")
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m fpc_ros.eval.sequence_drift",
         description="Endpoint drift of the VO on generated sequences over several renderer seeds.",
@@ -107,35 +107,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1, help="onnxruntime / OpenCV threads (default 1)")
     ap.add_argument("--json", help="also write the rows to this JSON file")
     args = ap.parse_args(argv)
+    cfg = load_config(args.config) if args.config else OdometryConfig()
+    items = list(args.set) + [f"threads={args.threads}"]
+    if args.frontend:
+        items.append(f"frontend={args.frontend}")
+    cfg = apply_overrides(cfg, items)
     try:
-        cfg = load_config(args.config) if args.config else OdometryConfig()
-        items = list(args.set) + [f"threads={args.threads}"]
-        if args.frontend:
-            items.append(f"frontend={args.frontend}")
-        cfg = apply_overrides(cfg, items)
-        try:
-            seeds = [int(s) for s in args.seeds.split(",")]
-        except ValueError:
-            raise InputError(f"--seeds: expected a comma list of integers, got '{args.seeds}'") from None
-        cases = args.cases.split(",")
-        if args.frames < 2:
-            raise InputError(f"--frames: must be >= 2, got {args.frames}")
-        if args.kind not in SIZES:
-            raise InputError(f"kind: '{args.kind}' is not one of {sorted(SIZES)}")
-        bad = [c for c in cases if c not in CASES]
-        if bad:
-            raise InputError(f"case: '{bad[0]}' is not one of {sorted(CASES)}")
-        rows = []
-        for seed in tqdm(seeds, desc="seeds"):
-            for case in cases:
-                r = run(*render(args.kind, case, seed, args.frames), cfg)
-                rows.append({"kind": args.kind, "case": case, "seed": seed, **r})
-                tqdm.write(f"{args.kind} {case} seed {seed}: translation {r['trans_pct']:.3f} %, rotation "
-                           f"{r['rot_deg_per_m']:.4f} deg/m, scale {r['scale_pct']:.3f} %, keyframes {r['keyframes']}, "
-                           f"not tracking {r['not_tracking']}")
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        raise InputError(f"--seeds: expected a comma list of integers, got '{args.seeds}'") from None
+    cases = args.cases.split(",")
+    if args.frames < 2:
+        raise InputError(f"--frames: must be >= 2, got {args.frames}")
+    if args.kind not in SIZES:
+        raise InputError(f"kind: '{args.kind}' is not one of {sorted(SIZES)}")
+    bad = [c for c in cases if c not in CASES]
+    if bad:
+        raise InputError(f"case: '{bad[0]}' is not one of {sorted(CASES)}")
+    rows = []
+    for seed in tqdm(seeds, desc="seeds"):
+        for case in cases:
+            r = run(*render(args.kind, case, seed, args.frames), cfg)
+            rows.append({"kind": args.kind, "case": case, "seed": seed, **r})
+            tqdm.write(f"{args.kind} {case} seed {seed}: translation {r['trans_pct']:.3f} %, rotation "
+                       f"{r['rot_deg_per_m']:.4f} deg/m, scale {r['scale_pct']:.3f} %, keyframes {r['keyframes']}, "
+                       f"not tracking {r['not_tracking']}")
     rot = [r["rot_deg_per_m"] for r in rows]
     print(f"{cfg.frontend} {' '.join(args.set) or '(defaults)'}: rotation drift mean {np.mean(rot):.4f} deg/m, "
           f"max {max(rot):.4f}, {sum(v < 0.01 for v in rot)}/{len(rot)} below 0.01; translation mean "
@@ -145,6 +141,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps({"config_overrides": args.set, "rows": rows}, indent=1))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

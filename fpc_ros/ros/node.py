@@ -35,7 +35,7 @@ from std_srvs.srv import Trigger
 
 from fpc_ros.core import config as cfgmod
 from fpc_ros.core.covariance import DriftCovariance
-from fpc_ros.errors import FpcError, InputError
+from fpc_ros.errors import FpcError, InputError, run_cli
 from fpc_ros.ros import convert as cv
 from fpc_ros.ros import diagnostics as dg
 from fpc_ros.ros import params as pm
@@ -592,8 +592,7 @@ def _parser() -> argparse.ArgumentParser:
                "  (or launch_scripts/fpc_vo.sh, which also sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)")
 
 
-def main(argv=None) -> int:
-    """Run the node until SIGINT / SIGTERM. Returns 0, or 2 with a one-line error."""
+def _main(argv=None) -> int:
     from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
     from rclpy.utilities import remove_ros_args
 
@@ -604,8 +603,7 @@ def main(argv=None) -> int:
         ctx = rclpy.Context()
         rclpy.init(args=argv, context=ctx)
     except _impl.RCLError as e:  # a bad remap rule, a params file that cannot be read...
-        print(f"error: invalid ROS arguments: {str(e).split(', at ')[0]}", file=sys.stderr)
-        return 2
+        raise InputError(f"invalid ROS arguments: {str(e).split(', at ')[0]}") from None
     node = None
     try:
         node = FpcVoNode(context=ctx)
@@ -620,15 +618,17 @@ def main(argv=None) -> int:
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         return 0
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
     finally:
         if node is not None:
             node.close()
             node.destroy_node()
         if ctx.ok():
             ctx.try_shutdown()
+
+
+def main(argv=None) -> int:
+    """Run the node until SIGINT / SIGTERM. Returns 0, or 2 with a one-line error."""
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
-from fpc_ros.errors import FpcError, InputError
+from fpc_ros.errors import InputError, run_cli
 
 PRESETS = {"euroc": ("drone", 752, 480, 20.0), "kitti": ("car", 1241, 376, 10.0)}
 #: real sequences from --data (../shared/data by default): name -> (reader, sub-folder, camera Hz)
@@ -123,7 +123,7 @@ def _run_node(calib, frames, rate_hz: float, seconds: float, frontend: str, thre
     rec_dir = tempfile.mkdtemp(prefix="fpc_bench_record_") if record else None
     rec = None
     if record:
-        rec = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.record", os.path.join(rec_dir, "bag"),
+        rec = subprocess.Popen([sys.executable, "-m", "fpc_ros.tools.record", os.path.join(rec_dir, "bag"),
                                 "--topics", "/odom", "/tf", "--tum", os.path.join(rec_dir, "odom.tum")],
                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     ctx = rclpy.Context()
@@ -245,73 +245,73 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     a = _parser().parse_args(argv)
-    try:
-        if a.seconds <= 0 or (a.frames is not None and a.frames < 3) or a.threads < 1:
-            raise InputError("--seconds must be > 0, --frames >= 3 and --threads >= 1")
-        for p in a.node_param:
-            if ":=" not in p:
-                raise InputError(f"--node-param '{p}': expected NAME:=VALUE")
-        if a.frontend == "fpc_net":
-            from fpc_ros.core.heatmap import default_model_path
-            if not default_model_path().is_file():
-                raise InputError(f"{default_model_path()}: model file not found (use --frontend classical)")
-        rows = []
-        for name in a.preset:
-            if name in REAL:
-                rate = REAL[name][2]
-                calib, frames, w, h = _load_real(name, a.data)
-                frames = frames[:a.frames] if a.frames else frames
-            else:
-                kind, w, h, rate = PRESETS[name]
-                calib, frames = _render(kind, w, h, a.frames or 20, a.seed)
-            base_ms, base_p95 = _baseline_ms(calib, frames, a.frontend, a.threads, int(1e9 / rate))
-            r = _run_node(calib, frames, rate, a.seconds, a.frontend, a.threads, a.domain_id, a.warmup, a.node_param,
-                          a.record)
-            r["core_same_frames_ms"] = _replay_ms(calib, frames, r.pop("processed_frames"), a.frontend, a.threads)
-            r.update(preset=name, size=f"{w}x{h}", camera_hz=rate, core_ms_mean=base_ms, core_ms_p95=base_p95,
-                     core_max_hz=1e3 / base_ms, rate_ratio_node_vs_core=r["output_hz"] / min(rate, 1e3 / base_ms))
-            rows.append(r)
-        info = {"cpu_count": os.cpu_count(), "threads": a.threads, "frontend": a.frontend, "node_params": a.node_param,
-                "seconds": a.seconds, "warmup_s": a.warmup, "record": a.record,
-                "fastrtps_profile": os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")}
-        print(f"fpc_bench_node: frontend {a.frontend}, node threads (onnxruntime/OpenCV) {a.threads}, "
-              f"{os.cpu_count()} CPU cores on this machine, {a.seconds:.0f} s measured per preset, "
-              f"load average {os.getloadavg()[0]:.1f}" + (f", node params {' '.join(a.node_param)}" if a.node_param else "")
-              + (", fpc_record on /odom and /tf" if a.record else "")
-              + f", Fast DDS profile {os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE') or 'none (builtin transports)'}")
-        print("| preset | camera Hz | core ms | delivered | processed | dropped in node | lost in DDS | latency ms "
-              "p50 / p95 / p99 | p50 / core | recorded |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
-        for r in rows:
-            print(f"| {r['preset']} | {r['camera_hz']:.0f} | {r['core_ms_mean']:.1f} | {100 * r['delivered_share']:.1f}% "
-                  f"| {100 * r['processed_share']:.1f}% | {r['node_dropped']} | {r['node_dds_lost_left']} "
-                  f"| {r['latency_ms_p50']:.0f} / {r['latency_ms_p95']:.0f} / {r['latency_ms_p99']:.0f} "
-                  f"| {r['latency_ms_p50'] / r['core_ms_mean']:.2f} "
-                  f"| {r['recorded_poses'] if r['recorded_poses'] >= 0 else '-'} |")
-        print("| preset | size | camera Hz | core ms (p95) | core max Hz | input Hz | output Hz | processed | "
-              "latency ms mean / p50 / p95 / max | node proc ms (step) | core ms on the node's frames | received/sent (lost) | "
-              "dropped/paired | node threads | output/achievable |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for r in rows:
-            print(f"| {r['preset']} | {r['size']} | {r['camera_hz']:.0f} | {r['core_ms_mean']:.1f} ({r['core_ms_p95']:.1f}) "
-                  f"| {r['core_max_hz']:.1f} | {r['input_hz']:.1f} | {r['output_hz']:.1f} | {100 * r['processed_share']:.0f}% "
-                  f"| {r['latency_ms_mean']:.0f} / {r['latency_ms_p50']:.0f} / {r['latency_ms_p95']:.0f} / "
-                  f"{r['latency_ms_max']:.0f} | {r['node_processing_ms_mean']:.1f} ({r['node_step_ms_mean']:.1f}) "
-                  f"| {r['core_same_frames_ms']:.1f} | {r['node_received_left']}/{r['pairs_sent']} "
-                  f"({r['node_dds_lost_left']}) "
-                  f"| {r['node_dropped']}/{r['node_paired']} "
-                  f"| {r['node_threads']} | {r['rate_ratio_node_vs_core']:.2f} |")
-        print("core ms (p95): StereoOdometry.step alone on consecutive frames, in this process, before the node ran; "
-              "core ms on the node's frames: the same, after, on exactly the frames the node processed (same gaps); "
-              "output/achievable: node output rate / min(camera rate, core-alone rate on consecutive frames)")
-        if a.json:
-            write_text_atomic(a.json, json.dumps({"info": info, "results": rows}, indent=2))
-        return 0
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if a.seconds <= 0 or (a.frames is not None and a.frames < 3) or a.threads < 1:
+        raise InputError("--seconds must be > 0, --frames >= 3 and --threads >= 1")
+    for p in a.node_param:
+        if ":=" not in p:
+            raise InputError(f"--node-param '{p}': expected NAME:=VALUE")
+    if a.frontend == "fpc_net":
+        from fpc_ros.core.heatmap import default_model_path
+        if not default_model_path().is_file():
+            raise InputError(f"{default_model_path()}: model file not found (use --frontend classical)")
+    rows = []
+    for name in a.preset:
+        if name in REAL:
+            rate = REAL[name][2]
+            calib, frames, w, h = _load_real(name, a.data)
+            frames = frames[:a.frames] if a.frames else frames
+        else:
+            kind, w, h, rate = PRESETS[name]
+            calib, frames = _render(kind, w, h, a.frames or 20, a.seed)
+        base_ms, base_p95 = _baseline_ms(calib, frames, a.frontend, a.threads, int(1e9 / rate))
+        r = _run_node(calib, frames, rate, a.seconds, a.frontend, a.threads, a.domain_id, a.warmup, a.node_param,
+                      a.record)
+        r["core_same_frames_ms"] = _replay_ms(calib, frames, r.pop("processed_frames"), a.frontend, a.threads)
+        r.update(preset=name, size=f"{w}x{h}", camera_hz=rate, core_ms_mean=base_ms, core_ms_p95=base_p95,
+                 core_max_hz=1e3 / base_ms, rate_ratio_node_vs_core=r["output_hz"] / min(rate, 1e3 / base_ms))
+        rows.append(r)
+    info = {"cpu_count": os.cpu_count(), "threads": a.threads, "frontend": a.frontend, "node_params": a.node_param,
+            "seconds": a.seconds, "warmup_s": a.warmup, "record": a.record,
+            "fastrtps_profile": os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "")}
+    print(f"fpc_bench_node: frontend {a.frontend}, node threads (onnxruntime/OpenCV) {a.threads}, "
+          f"{os.cpu_count()} CPU cores on this machine, {a.seconds:.0f} s measured per preset, "
+          f"load average {os.getloadavg()[0]:.1f}" + (f", node params {' '.join(a.node_param)}" if a.node_param else "")
+          + (", fpc_record on /odom and /tf" if a.record else "")
+          + f", Fast DDS profile {os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE') or 'none (builtin transports)'}")
+    print("| preset | camera Hz | core ms | delivered | processed | dropped in node | lost in DDS | latency ms "
+          "p50 / p95 / p99 | p50 / core | recorded |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['preset']} | {r['camera_hz']:.0f} | {r['core_ms_mean']:.1f} | {100 * r['delivered_share']:.1f}% "
+              f"| {100 * r['processed_share']:.1f}% | {r['node_dropped']} | {r['node_dds_lost_left']} "
+              f"| {r['latency_ms_p50']:.0f} / {r['latency_ms_p95']:.0f} / {r['latency_ms_p99']:.0f} "
+              f"| {r['latency_ms_p50'] / r['core_ms_mean']:.2f} "
+              f"| {r['recorded_poses'] if r['recorded_poses'] >= 0 else '-'} |")
+    print("| preset | size | camera Hz | core ms (p95) | core max Hz | input Hz | output Hz | processed | "
+          "latency ms mean / p50 / p95 / max | node proc ms (step) | core ms on the node's frames | received/sent (lost) | "
+          "dropped/paired | node threads | output/achievable |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['preset']} | {r['size']} | {r['camera_hz']:.0f} | {r['core_ms_mean']:.1f} ({r['core_ms_p95']:.1f}) "
+              f"| {r['core_max_hz']:.1f} | {r['input_hz']:.1f} | {r['output_hz']:.1f} | {100 * r['processed_share']:.0f}% "
+              f"| {r['latency_ms_mean']:.0f} / {r['latency_ms_p50']:.0f} / {r['latency_ms_p95']:.0f} / "
+              f"{r['latency_ms_max']:.0f} | {r['node_processing_ms_mean']:.1f} ({r['node_step_ms_mean']:.1f}) "
+              f"| {r['core_same_frames_ms']:.1f} | {r['node_received_left']}/{r['pairs_sent']} "
+              f"({r['node_dds_lost_left']}) "
+              f"| {r['node_dropped']}/{r['node_paired']} "
+              f"| {r['node_threads']} | {r['rate_ratio_node_vs_core']:.2f} |")
+    print("core ms (p95): StereoOdometry.step alone on consecutive frames, in this process, before the node ran; "
+          "core ms on the node's frames: the same, after, on exactly the frames the node processed (same gaps); "
+          "output/achievable: node output rate / min(camera rate, core-alone rate on consecutive frames)")
+    if a.json:
+        write_text_atomic(a.json, json.dumps({"info": info, "results": rows}, indent=2))
+    return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

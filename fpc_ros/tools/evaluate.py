@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 
-from fpc_ros.errors import FpcError, InputError, number_arg
+from fpc_ros.errors import InputError, number_arg, run_cli
 from fpc_ros.eval import vo_eval
 
 EXAMPLE = """example:
@@ -37,7 +37,7 @@ def _default_domain() -> str:
 
 def _node_base_T_camera(config_path):
     """node.base_T_camera from the params file when it sets one, else fpc_vo's default."""
-    from fpc_ros.ros.record import DEFAULT_BASE_T_CAMERA
+    from fpc_ros.tools.record import DEFAULT_BASE_T_CAMERA
     if config_path is None or not Path(config_path).is_file():
         return DEFAULT_BASE_T_CAMERA
     import yaml
@@ -68,8 +68,8 @@ def run_live(bag, frontend: str, out_dir, config_path=None, rate: float = 1.0, l
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
 
-    from fpc_ros.ros import record as rec_mod
-    from fpc_ros.ros import replay as rep_mod
+    from fpc_ros.tools import record as rec_mod
+    from fpc_ros.tools import replay as rep_mod
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -259,19 +259,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     cmd = "fpc_eval " + shlex.join(sys.argv[1:] if argv is None else list(argv))
-    try:
-        doc = evaluate(args.mode, args.bag, args.out, args.frontend, args.config, rate=args.rate,
-                       lockstep=not args.no_lockstep, progress=not args.no_progress, plots=not args.no_plots,
-                       command=cmd, pairs=args.pairs)
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    doc = evaluate(args.mode, args.bag, args.out, args.frontend, args.config, rate=args.rate,
+                   lockstep=not args.no_lockstep, progress=not args.no_progress, plots=not args.no_plots,
+                   command=cmd, pairs=args.pairs)
     print(doc["markdown"])
     print(f"wrote {args.out}/results.md, results.json and {len(doc['files'])} files")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.geometry import Trajectory, make_T, R_from_quat, se3_inverse
-from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg
+from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg, run_cli
 from fpc_ros.eval.metrics import write_kitti_poses, write_tum
 
 EXAMPLE = """example:
@@ -140,7 +140,7 @@ class Recorder:
 
     def discover(self) -> list[str]:
         """Subscribe to wanted topics that appeared since the last call; returns the new ones."""
-        from fpc_ros.ros.replay import message_class
+        from fpc_ros.tools.replay import message_class
         new = []
         for topic in self.subs:
             self._single_pub[topic] = self.node.count_publishers(topic) == 1
@@ -307,17 +307,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    rec = None
     if args.recover:
         from fpc_ros.datasets.mcap_safe import repair_bag
-        try:
-            print(repair_bag(Path(args.out)).line())
-            return 0
-        except FpcError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
+        print(repair_bag(Path(args.out)).line())
+        return 0
+    rec = None
     try:
         opts = RecordOptions(topics=tuple(args.topics), trajectory_topic=args.trajectory_topic, frame=args.frame,
                              base_T_camera=tuple(args.base_T_camera), storage=args.storage, qos=args.qos,
@@ -371,15 +367,14 @@ def main(argv=None) -> int:
             if node is not None:
                 node.destroy_node()
             rclpy.shutdown(context=ctx)
-    except FpcError as e:
-        if rec is not None:
-            rec.abort()
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except BaseException:
+    except BaseException:  # an FpcError (the runner prints it), Ctrl-C or a bug: close what was written
         if rec is not None:
             rec.abort()
         raise
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg
+from fpc_ros.errors import DatasetError, InputError, number_arg, run_cli
 
 EXAMPLE = """example:
   fpc_replay out/kitti06_bag --rate 0.5 --clock
@@ -401,48 +401,48 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    opts = ReplayOptions(rate=args.rate, loop=args.loop or args.loops is not None, max_loops=args.loops or 0,
+                         start_s=args.start, duration_s=args.duration,
+                         topics=tuple(args.topics), clock_hz=args.clock or 0.0, qos=args.qos, depth=args.depth,
+                         wait_subscribers_s=args.wait_subscribers, progress=not args.no_progress,
+                         ack_topic=args.lockstep[0] if args.lockstep else "",
+                         ack_after=args.lockstep[1] if args.lockstep else "", ack_type=args.lockstep_type,
+                         ack_timeout_s=args.lockstep_timeout, prime=tuple(args.prime))
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
+    ctx = rclpy.Context()
+    # our own handlers stop the play cleanly; rclpy's would shut the context down under the publishers
+    rclpy.init(args=None, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
     try:
-        opts = ReplayOptions(rate=args.rate, loop=args.loop or args.loops is not None, max_loops=args.loops or 0,
-                             start_s=args.start, duration_s=args.duration,
-                             topics=tuple(args.topics), clock_hz=args.clock or 0.0, qos=args.qos, depth=args.depth,
-                             wait_subscribers_s=args.wait_subscribers, progress=not args.no_progress,
-                             ack_topic=args.lockstep[0] if args.lockstep else "",
-                             ack_after=args.lockstep[1] if args.lockstep else "", ack_type=args.lockstep_type,
-                             ack_timeout_s=args.lockstep_timeout, prime=tuple(args.prime))
-        import rclpy
-        from rclpy.node import Node
-        from rclpy.signals import SignalHandlerOptions
-        ctx = rclpy.Context()
-        # our own handlers stop the play cleanly; rclpy's would shut the context down under the publishers
-        rclpy.init(args=None, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-        node = None
+        node = Node("fpc_replay", context=ctx)
+        player = Player(node, args.bag, opts)
+        prev = {}
+        if threading.current_thread() is threading.main_thread():
+            prev = {n: signal.signal(n, lambda *_: player.stop.set()) for n in (signal.SIGINT, signal.SIGTERM)}
         try:
-            node = Node("fpc_replay", context=ctx)
-            player = Player(node, args.bag, opts)
-            prev = {}
-            if threading.current_thread() is threading.main_thread():
-                prev = {n: signal.signal(n, lambda *_: player.stop.set()) for n in (signal.SIGINT, signal.SIGTERM)}
-            try:
-                if opts.wait_subscribers_s > 0:
-                    lonely = player.wait_for_subscribers()
-                    if lonely:
-                        print(f"warning: no subscriber after {opts.wait_subscribers_s} s on {lonely}", file=sys.stderr)
-                summary = player.run()
-            finally:
-                for n, h in prev.items():
-                    signal.signal(n, h)
-                player.close()
-            print(summary.table())
-            return 0 if not summary.interrupted else 130
+            if opts.wait_subscribers_s > 0:
+                lonely = player.wait_for_subscribers()
+                if lonely:
+                    print(f"warning: no subscriber after {opts.wait_subscribers_s} s on {lonely}", file=sys.stderr)
+            summary = player.run()
         finally:
-            if node is not None:
-                node.destroy_node()
-            rclpy.shutdown(context=ctx)
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+            for n, h in prev.items():
+                signal.signal(n, h)
+            player.close()
+        print(summary.table())
+        return 0 if not summary.interrupted else 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ Every number in the document comes from this command: it converts the snippets w
 runs fpc_eval both (offline and live) with --pairs for each front end, checks the metric code
 against evo on evo's KITTI 00 trajectories, and writes the tables with the commands that made them.
 
-  python -m fpc_ros.ros.results_doc --data ../shared/data --work out/results --doc docs/results.md
+  python -m fpc_ros.tools.results_doc --data ../shared/data --work out/results --doc docs/results.md
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from fpc_ros.errors import FpcError
+from fpc_ros.errors import FpcError, run_cli
 from fpc_ros.eval.metrics import write_text_atomic
 
 DATASETS = (
@@ -104,7 +104,7 @@ def evo_check(data: Path) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m fpc_ros.ros.results_doc", description=__doc__.splitlines()[0],
+    p = argparse.ArgumentParser(prog="python -m fpc_ros.tools.results_doc", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n")[-1])
     p.add_argument("--data", type=Path, default=Path("../shared/data"))
     p.add_argument("--work", type=Path, default=Path("out/results"), help="bags, trajectories, plots")
@@ -116,12 +116,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv=None) -> int:
+def _main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from fpc_ros.datasets import convert
-    from fpc_ros.ros import evaluate
+    from fpc_ros.tools import evaluate
     t_all = time.perf_counter()
-    me = "python -m fpc_ros.ros.results_doc " + shlex.join(sys.argv[1:] if argv is None else list(argv))
+    me = "python -m fpc_ros.tools.results_doc " + shlex.join(sys.argv[1:] if argv is None else list(argv))
     work = args.work
     sections, commands = [], []
     from fpc_ros.core.frontends import make_frontend
@@ -136,32 +136,28 @@ def main(argv=None) -> int:
     if not frontends:
         print("error: no front end is usable:\n" + "\n".join(missing), file=sys.stderr)
         return 2
-    try:
-        for name, (layout, rel), preset, what in DATASETS:
-            src = args.data / rel
-            config = args.config or (preset if Path(preset).is_file() else "config/fpc_vo.yaml")
-            if not src.is_dir():
-                sections.append(f"## {name}\n\nskipped: {src} is absent.\n")
-                continue
-            bag = work / name
-            conv = [layout, str(src), str(bag), "--overwrite", "--no-progress"]
-            commands.append("fpc_convert " + shlex.join(conv))
-            if convert.main(conv) != 0:
-                return 2
-            ev = [args.mode, str(bag), "--out", str(work / f"eval_{name}"), "--frontend", *frontends,
-                  "--config", config, "--pairs", "--no-progress"]
-            commands.append("fpc_eval " + shlex.join(ev))
-            t = time.perf_counter()
-            doc = evaluate.evaluate(args.mode, bag, work / f"eval_{name}", frontends, config,
-                                    progress=False, pairs=True, command="fpc_eval " + shlex.join(ev))
-            sections.append(f"{what}; evaluated in {time.perf_counter() - t:.0f} s.\n\n"
-                            + doc["markdown"].replace(f"## {bag.name}", f"## {name}", 1)
-                            + f"\nPlots: `{work}/eval_{name}/trajectory_top.png`, `frame_error_vs_matches.png`, "
-                              f"`pairs_error_vs_matches.png`; per-frame data in `results.json`.\n")
-        evo_md = evo_check(args.data)
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    for name, (layout, rel), preset, what in DATASETS:
+        src = args.data / rel
+        config = args.config or (preset if Path(preset).is_file() else "config/fpc_vo.yaml")
+        if not src.is_dir():
+            sections.append(f"## {name}\n\nskipped: {src} is absent.\n")
+            continue
+        bag = work / name
+        conv = [layout, str(src), str(bag), "--overwrite", "--no-progress"]
+        commands.append("fpc_convert " + shlex.join(conv))
+        if convert.main(conv) != 0:
+            return 2
+        ev = [args.mode, str(bag), "--out", str(work / f"eval_{name}"), "--frontend", *frontends,
+              "--config", config, "--pairs", "--no-progress"]
+        commands.append("fpc_eval " + shlex.join(ev))
+        t = time.perf_counter()
+        doc = evaluate.evaluate(args.mode, bag, work / f"eval_{name}", frontends, config,
+                                progress=False, pairs=True, command="fpc_eval " + shlex.join(ev))
+        sections.append(f"{what}; evaluated in {time.perf_counter() - t:.0f} s.\n\n"
+                        + doc["markdown"].replace(f"## {bag.name}", f"## {name}", 1)
+                        + f"\nPlots: `{work}/eval_{name}/trajectory_top.png`, `frame_error_vs_matches.png`, "
+                          f"`pairs_error_vs_matches.png`; per-frame data in `results.json`.\n")
+    evo_md = evo_check(args.data)
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     head = [
         "# Results on the real data snippets",
@@ -193,6 +189,10 @@ def main(argv=None) -> int:
     write_text_atomic(args.doc, "\n".join(body))
     print(f"wrote {args.doc}")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import DatasetError, FpcError, InputError
+from fpc_ros.errors import DatasetError, InputError, run_cli
 from fpc_ros.train.data import CropConfig, TeacherCrops
 from fpc_ros.train.train import load_checkpoint, model_from_checkpoint, read_photo, save_checkpoint
 
@@ -76,7 +76,7 @@ def crop_batches(photo_dir: Path, n_batches: int, batch: int, crop: CropConfig, 
         yield torch.stack([ds[(b * batch + i) % len(ds)][0] for i in range(batch)])
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m fpc_ros.train.average",
         description="Average the weights of fpc_train checkpoints (SWA) and recompute BatchNorm statistics.",
@@ -90,35 +90,35 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--crop", default="128x192", help="crop HxW (default 128x192, the training crop)")
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
+    if args.bn_batches < 1 or args.batch < 1 or args.threads < 1:
+        raise InputError("--bn-batches, --batch and --threads must be >= 1")
     try:
-        if args.bn_batches < 1 or args.batch < 1 or args.threads < 1:
-            raise InputError("--bn-batches, --batch and --threads must be >= 1")
-        try:
-            ch, cw = (int(v) for v in args.crop.lower().split("x"))
-        except ValueError:
-            raise InputError(f"--crop: expected HxW such as 128x192, got '{args.crop}'") from None
-        torch.set_num_threads(args.threads)
-        cks = [load_checkpoint(p) for p in args.checkpoints]
-        nets = {repr(sorted(c.get("net", {}).items())) for c in cks}
-        if len(nets) != 1:
-            raise InputError("average: the checkpoints are not all the same network configuration")
-        model = model_from_checkpoint(cks[-1])
-        model.load_state_dict(average_state_dicts([c["model"] for c in cks]))
-        trained = cks[-1].get("args", {}).get("scale_range")       # the run's --scale-range, if it set one
-        scale_range = tuple(float(v) for v in trained.split(",")) if trained else CropConfig.scale_range
-        crop = CropConfig(height=ch, width=cw, scale_range=scale_range)
-        n = recompute_batchnorm(model, crop_batches(Path(args.data), args.bn_batches, args.batch, crop))
-        state = {k: v for k, v in cks[-1].items() if k not in ("model", "optimizer")}
-        state["averaged_from"] = [str(p) for p in args.checkpoints]
-        opt = torch.optim.Adam(model.parameters())
-        opt.load_state_dict(cks[-1]["optimizer"])
-        save_checkpoint(Path(args.out), model, opt, state)
-        print(f"{args.out}: mean of {len(cks)} checkpoints (epochs {[c.get('epoch') for c in cks]}), "
-              f"BatchNorm statistics from {n} batches of {args.batch} crops {ch}x{cw}")
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        ch, cw = (int(v) for v in args.crop.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--crop: expected HxW such as 128x192, got '{args.crop}'") from None
+    torch.set_num_threads(args.threads)
+    cks = [load_checkpoint(p) for p in args.checkpoints]
+    nets = {repr(sorted(c.get("net", {}).items())) for c in cks}
+    if len(nets) != 1:
+        raise InputError("average: the checkpoints are not all the same network configuration")
+    model = model_from_checkpoint(cks[-1])
+    model.load_state_dict(average_state_dicts([c["model"] for c in cks]))
+    trained = cks[-1].get("args", {}).get("scale_range")       # the run's --scale-range, if it set one
+    scale_range = tuple(float(v) for v in trained.split(",")) if trained else CropConfig.scale_range
+    crop = CropConfig(height=ch, width=cw, scale_range=scale_range)
+    n = recompute_batchnorm(model, crop_batches(Path(args.data), args.bn_batches, args.batch, crop))
+    state = {k: v for k, v in cks[-1].items() if k not in ("model", "optimizer")}
+    state["averaged_from"] = [str(p) for p in args.checkpoints]
+    opt = torch.optim.Adam(model.parameters())
+    opt.load_state_dict(cks[-1]["optimizer"])
+    save_checkpoint(Path(args.out), model, opt, state)
+    print(f"{args.out}: mean of {len(cks)} checkpoints (epochs {[c.get('epoch') for c in cks]}), "
+          f"BatchNorm statistics from {n} batches of {args.batch} crops {ch}x{cw}")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

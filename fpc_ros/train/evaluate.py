@@ -23,7 +23,7 @@ from tqdm import tqdm
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.heatmap import OnnxHeatmapModel
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import DatasetError, FpcError
+from fpc_ros.errors import DatasetError, run_cli
 from fpc_ros.train.repeatability import (ValPair, classical_detectors, heatmap_detector, make_val_pairs,
                                          mean_repeatability)
 from fpc_ros.train.teacher import TeacherConfig, TeacherDetector
@@ -59,7 +59,7 @@ def _resize(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA), S
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m fpc_ros.train.evaluate",
         description="Repeatability of FPC-Net ONNX models vs the teacher, Shi-Tomasi, Harris and FAST.",
@@ -76,35 +76,31 @@ def main(argv: list[str] | None = None) -> int:
                     help="also evaluate each model on the images enlarged this much (repeatable)")
     ap.add_argument("--json", help="write the table as JSON here")
     args = ap.parse_args(argv)
-    try:
-        _, val = split_photos(args.data)
-        sets = {"val_photos": make_val_pairs(val, args.val_pairs, seed=VAL_SEED)}
-        if args.hpatches:
-            hp = hpatches_pairs(Path(args.hpatches))
-            sets.update({f"hpatches/{k}": v for k, v in hp.items()})
-            sets["hpatches_all"] = [p for v in hp.values() for p in v]
-        scales = list(dict.fromkeys([1.0] + (args.input_scale or [])))
-        dets = {}
-        for m in args.model:
-            for s in scales:
-                name = Path(m).name if s == 1.0 else f"{Path(m).name} x{s:g}"
-                dets[name] = heatmap_detector(OnnxHeatmapModel(m, threads=args.threads, input_scale=s))
-        n_h = args.teacher_homographies
-        dets[f"teacher_ha_harris{n_h}"] = heatmap_detector(TeacherDetector(TeacherConfig("harris", n_h)))
-        dets.update(classical_detectors())
-        table = {s: {} for s in sets}
-        for name, det in tqdm(dets.items(), desc="detectors"):
-            for s, pairs in sets.items():
-                if s == "hpatches_all":
-                    continue
-                table[s][name] = mean_repeatability(det, pairs)
-        if "hpatches_all" in table:
-            # mean over all 15 pairs (each sequence has 5)
-            for name in dets:
-                table["hpatches_all"][name] = float(np.mean([table[f"hpatches/{k}"][name] for k in hp]))
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    _, val = split_photos(args.data)
+    sets = {"val_photos": make_val_pairs(val, args.val_pairs, seed=VAL_SEED)}
+    if args.hpatches:
+        hp = hpatches_pairs(Path(args.hpatches))
+        sets.update({f"hpatches/{k}": v for k, v in hp.items()})
+        sets["hpatches_all"] = [p for v in hp.values() for p in v]
+    scales = list(dict.fromkeys([1.0] + (args.input_scale or [])))
+    dets = {}
+    for m in args.model:
+        for s in scales:
+            name = Path(m).name if s == 1.0 else f"{Path(m).name} x{s:g}"
+            dets[name] = heatmap_detector(OnnxHeatmapModel(m, threads=args.threads, input_scale=s))
+    n_h = args.teacher_homographies
+    dets[f"teacher_ha_harris{n_h}"] = heatmap_detector(TeacherDetector(TeacherConfig("harris", n_h)))
+    dets.update(classical_detectors())
+    table = {s: {} for s in sets}
+    for name, det in tqdm(dets.items(), desc="detectors"):
+        for s, pairs in sets.items():
+            if s == "hpatches_all":
+                continue
+            table[s][name] = mean_repeatability(det, pairs)
+    if "hpatches_all" in table:
+        # mean over all 15 pairs (each sequence has 5)
+        for name in dets:
+            table["hpatches_all"][name] = float(np.mean([table[f"hpatches/{k}"][name] for k in hp]))
     names = list(dets)
     print("| set | " + " | ".join(names) + " |")
     print("|---|" + "---|" * len(names))
@@ -113,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps(table, indent=1))
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fpc_ros.errors import FpcError, ModelError
+from fpc_ros.errors import ModelError, run_cli
 from fpc_ros.train.network import UPSAMPLE_MODES, FoldedFPCNet
 from fpc_ros.train.train import load_checkpoint, model_from_checkpoint
 
@@ -75,7 +75,7 @@ def sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="fpc_export_onnx", description="Export an fpc_train checkpoint to ONNX and check it with onnxruntime.",
         epilog="example: fpc_export_onnx runs/p2/best.ckpt fpc_ros/models/fpc_net.onnx")
@@ -88,22 +88,22 @@ def main(argv: list[str] | None = None) -> int:
                     help="export the FPN and head module for module (default for the 'paper' variant: folded "
                          "into one-channel maps, the same function, faster; 'plus' never folds)")
     args = ap.parse_args(argv)
-    try:
-        ck = load_checkpoint(args.checkpoint)
-        over = {"upsample": args.fpn_upsample} if args.fpn_upsample else {}
-        model = model_from_checkpoint(ck, **over).eval()
-        fold = not args.no_fold and model.cfg.variant == "paper"
-        graph = FoldedFPCNet(model) if fold else model
-        err = export_onnx(graph, args.out, reference=model)
-        size_mb = os.path.getsize(args.out) / 1e6
-        print(f"{args.out}: {size_mb:.2f} MB, opset {OPSET}, max |onnx - torch| {err:.1e}, "
-              f"variant {model.cfg.variant}, FPN upsample {model.cfg.upsample}{' (folded)' if fold else ''}, phase {ck.get('phase')} epoch {ck.get('epoch')} "
-              f"val_rep {ck.get('val_rep', float('nan')):.4f} (as trained), "
-              f"sha256 {sha256(args.out)}")
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    ck = load_checkpoint(args.checkpoint)
+    over = {"upsample": args.fpn_upsample} if args.fpn_upsample else {}
+    model = model_from_checkpoint(ck, **over).eval()
+    fold = not args.no_fold and model.cfg.variant == "paper"
+    graph = FoldedFPCNet(model) if fold else model
+    err = export_onnx(graph, args.out, reference=model)
+    size_mb = os.path.getsize(args.out) / 1e6
+    print(f"{args.out}: {size_mb:.2f} MB, opset {OPSET}, max |onnx - torch| {err:.1e}, "
+          f"variant {model.cfg.variant}, FPN upsample {model.cfg.upsample}{' (folded)' if fold else ''}, phase {ck.get('phase')} epoch {ck.get('epoch')} "
+          f"val_rep {ck.get('val_rep', float('nan')):.4f} (as trained), "
+          f"sha256 {sha256(args.out)}")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

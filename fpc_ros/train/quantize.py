@@ -17,7 +17,7 @@ import numpy as np
 
 from fpc_ros.core.heatmap import INPUT_NAME, OnnxHeatmapModel
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import FpcError, ModelError
+from fpc_ros.errors import ModelError, run_cli
 from fpc_ros.train.repeatability import VAL_SIZE, fit_landscape, heatmap_detector, make_val_pairs, mean_repeatability
 
 #: fraction of the fp32 repeatability the int8 model must keep (issue 3)
@@ -58,7 +58,7 @@ def quantize(fp32: Path, out: Path, images: list[np.ndarray]) -> None:
         raise ModelError(f"{fp32}: int8 quantisation failed: {e}") from e
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m fpc_ros.train.quantize",
                                  description="Static int8 FPC-Net, calibrated on training photos, with its repeatability.",
                                  epilog="example: python -m fpc_ros.train.quantize fpc_ros/models/fpc_net.onnx "
@@ -70,22 +70,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--val-pairs", type=int, default=48)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
-    try:
-        fp32 = Path(args.model)
-        OnnxHeatmapModel(fp32)  # a clear error for a missing or wrong model, before any work
-        train, val = split_photos(args.data)
-        quantize(fp32, Path(args.out), calibration_images(train, args.calibration))
-        pairs = make_val_pairs(val, args.val_pairs, seed=1234)
-        rep = {name: mean_repeatability(heatmap_detector(OnnxHeatmapModel(p, threads=args.threads)), pairs)
-               for name, p in (("fp32", fp32), ("int8", Path(args.out)))}
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    fp32 = Path(args.model)
+    OnnxHeatmapModel(fp32)  # a clear error for a missing or wrong model, before any work
+    train, val = split_photos(args.data)
+    quantize(fp32, Path(args.out), calibration_images(train, args.calibration))
+    pairs = make_val_pairs(val, args.val_pairs, seed=1234)
+    rep = {name: mean_repeatability(heatmap_detector(OnnxHeatmapModel(p, threads=args.threads)), pairs)
+           for name, p in (("fp32", fp32), ("int8", Path(args.out)))}
     ratio = rep["int8"] / rep["fp32"]
     print(f"validation repeatability ({len(pairs)} pairs): fp32 {rep['fp32']:.4f}, int8 {rep['int8']:.4f} "
           f"({100 * ratio:.1f} % of fp32; ship only if >= {100 * KEEP_FRACTION:.0f} %: "
           f"{'yes' if ratio >= KEEP_FRACTION else 'no'}); {Path(args.out).stat().st_size / 1e6:.2f} MB")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

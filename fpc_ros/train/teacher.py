@@ -26,7 +26,7 @@ from fpc_ros.core import homography as core_homography
 from fpc_ros.core.config import KeypointConfig
 from fpc_ros.core.keypoints import detect_keypoints
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import DatasetError, FpcError, InputError
+from fpc_ros.errors import DatasetError, InputError, run_cli
 from fpc_ros.train.homography import TEACHER_H
 
 
@@ -173,7 +173,7 @@ def load_soft_maps(path: Path) -> dict[str, np.ndarray]:
     return {n: z[f"map_{i}"] for i, n in enumerate(names)}
 
 
-def main(argv: list[str] | None = None) -> int:
+def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="fpc_make_labels",
         description="Homographic-adaptation teacher labels for the training photos (train split only).",
@@ -192,26 +192,26 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     # OpenCV's own thread pool thrashes on a shared, oversubscribed CPU; one thread per process.
     cv2.setNumThreads(1)
-    try:
-        if not (np.isfinite(args.density) and 0 < args.density < 0.1):
-            raise InputError(f"--density: must be in (0, 0.1) keypoints per pixel, got {args.density}")
-        cfg = TeacherConfig(kind=args.kind, n_homographies=args.n_homographies, selection=args.selection,
-                            density=args.density)
-        train, val = split_photos(args.data)
-        photos = {"train": train, "val": val, "all": sorted(train + val)}.get(args.split)
-        if photos is None:
-            raise InputError(f"--split: '{args.split}' is not train, val or all")
-        photos = photos[:args.limit] if args.limit else photos
-        t0 = time.time()
-        arrays = make_labels(photos, cfg)
-        save_labels(Path(args.out), arrays)
-        n = len(arrays["xy"])
-        print(f"{args.out}: {len(photos)} photos, {n} keypoints ({n / max(1, len(photos)):.0f}/photo), "
-              f"{cfg.kind} x{cfg.n_homographies}, {time.time() - t0:.0f} s")
-    except FpcError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    if not (np.isfinite(args.density) and 0 < args.density < 0.1):
+        raise InputError(f"--density: must be in (0, 0.1) keypoints per pixel, got {args.density}")
+    cfg = TeacherConfig(kind=args.kind, n_homographies=args.n_homographies, selection=args.selection,
+                        density=args.density)
+    train, val = split_photos(args.data)
+    photos = {"train": train, "val": val, "all": sorted(train + val)}.get(args.split)
+    if photos is None:
+        raise InputError(f"--split: '{args.split}' is not train, val or all")
+    photos = photos[:args.limit] if args.limit else photos
+    t0 = time.time()
+    arrays = make_labels(photos, cfg)
+    save_labels(Path(args.out), arrays)
+    n = len(arrays["xy"])
+    print(f"{args.out}: {len(photos)} photos, {n} keypoints ({n / max(1, len(photos)):.0f}/photo), "
+          f"{cfg.kind} x{cfg.n_homographies}, {time.time() - t0:.0f} s")
     return 0
+
+
+def main(argv=None) -> int:
+    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

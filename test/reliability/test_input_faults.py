@@ -173,7 +173,7 @@ def _bag_from(seq, out, stamps):
 
 
 def test_bag_stamps_going_back_are_an_error_in_fpc_eval(car_seq_small, tmp_path, capsys):
-    from fpc_ros.ros import evaluate
+    from fpc_ros.tools import evaluate
     s = [int(x) + 20 * 10**9 for x in car_seq_small.stamps_ns[:8]]
     bag = _bag_from(car_seq_small, tmp_path / "back", s[:4] + [x - 10**10 for x in s[4:]])  # second half 10 s earlier
     rc = evaluate.main(["offline", str(bag), "--out", str(tmp_path / "ev"), "--frontend", "classical",
@@ -197,7 +197,7 @@ def test_bag_repeated_stamps_are_reported_with_count_and_first(car_seq_small, tm
 
 def test_flipped_bytes_in_a_converted_bag_are_named_by_fpc_eval(car_seq_small, tmp_path, capsys):
     from fpc_ros.datasets.bag import write_bag
-    from fpc_ros.ros import evaluate
+    from fpc_ros.tools import evaluate
     bag = write_bag(car_seq_small, tmp_path / "flip", count=10)
     mcap = next(bag.glob("*.mcap"))
     data = bytearray(mcap.read_bytes())
@@ -214,7 +214,7 @@ def test_flipped_bytes_in_a_converted_bag_are_named_by_fpc_eval(car_seq_small, t
 
 # --- outputs -------------------------------------------------------------------------------------
 def test_fpc_eval_out_existing_file_is_refused_before_any_work(car_seq_small, tmp_path, capsys):
-    from fpc_ros.ros import evaluate
+    from fpc_ros.tools import evaluate
     f = tmp_path / "results.txt"
     f.write_text("keep me")
     rc = evaluate.main(["offline", str(tmp_path / "no_such_bag"), "--out", str(f), "--frontend", "classical"])
@@ -240,7 +240,7 @@ def read_only_dir(tmp_path):
 
 
 def test_read_only_outputs_are_refused_before_reading(kitti_src, read_only_dir, tmp_path, capsys):
-    from fpc_ros.ros import evaluate
+    from fpc_ros.tools import evaluate
     rc = convert.main(["kitti", str(kitti_src), str(read_only_dir / "bag"), "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and re.fullmatch(r"error: .*ro/bag: folder .*ro is not writable \(.*\)", err), err
@@ -267,16 +267,16 @@ def test_full_disk_in_fpc_convert_leaves_nothing_half_written(kitti_src, tmp_pat
 
 # --- CLI numbers -----------------------------------------------------------------------------------
 CLI_CASES = [
-    ("fpc_ros.ros.replay", ["bag", "--clock", "nan"], "argument --clock: must be a finite number, got 'nan'"),
-    ("fpc_ros.ros.replay", ["bag", "--start", "nan"], "argument --start: must be a finite number, got 'nan'"),
-    ("fpc_ros.ros.replay", ["bag", "--start", "inf"], "argument --start: must be a finite number, got 'inf'"),
-    ("fpc_ros.ros.replay", ["bag", "--rate", "0"], "argument --rate: must be > 0, got '0'"),
-    ("fpc_ros.ros.replay", ["bag", "--loops", "0"], "argument --loops: must be >= 1, got '0'"),
-    ("fpc_ros.ros.record", ["out", "--duration", "-5"], "argument --duration: must be > 0, got '-5'"),
-    ("fpc_ros.ros.record", ["out", "--duration", "nan"], "argument --duration: must be a finite number, got 'nan'"),
+    ("fpc_ros.tools.replay", ["bag", "--clock", "nan"], "argument --clock: must be a finite number, got 'nan'"),
+    ("fpc_ros.tools.replay", ["bag", "--start", "nan"], "argument --start: must be a finite number, got 'nan'"),
+    ("fpc_ros.tools.replay", ["bag", "--start", "inf"], "argument --start: must be a finite number, got 'inf'"),
+    ("fpc_ros.tools.replay", ["bag", "--rate", "0"], "argument --rate: must be > 0, got '0'"),
+    ("fpc_ros.tools.replay", ["bag", "--loops", "0"], "argument --loops: must be >= 1, got '0'"),
+    ("fpc_ros.tools.record", ["out", "--duration", "-5"], "argument --duration: must be > 0, got '-5'"),
+    ("fpc_ros.tools.record", ["out", "--duration", "nan"], "argument --duration: must be a finite number, got 'nan'"),
     ("fpc_ros.eval.bench_model", ["--repeats", "0"], "argument --repeats: must be >= 1, got '0'"),
     ("fpc_ros.eval.bench_model", ["--width", "nan"], "argument --width: expected an integer, got 'nan'"),
-    ("fpc_ros.ros.evaluate", ["offline", "b", "--out", "o", "--rate", "inf"], "argument --rate: must be a finite number"),
+    ("fpc_ros.tools.evaluate", ["offline", "b", "--out", "o", "--rate", "inf"], "argument --rate: must be a finite number"),
     ("fpc_ros.datasets.convert", ["kitti", "s", "o", "--count", "0"], "argument --count: must be >= 1, got '0'"),
     ("fpc_ros.datasets.synthetic", ["car", "o", "--frames", "-1"], "argument --frames: must be >= 1, got '-1'"),
     ("fpc_ros.datasets.synthetic", ["car", "o", "--noise", "nan"], "argument --noise: must be a finite number"),

@@ -6,7 +6,7 @@ pytest.importorskip("rclpy")
 from node_helpers import domain_id  # noqa: E402
 
 from fpc_ros.datasets import convert  # noqa: E402
-from fpc_ros.ros import evaluate  # noqa: E402
+from fpc_ros.tools import evaluate  # noqa: E402
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
 

@@ -18,7 +18,7 @@ from rosbags.rosbag2 import Reader  # noqa: E402
 from fpc_ros.datasets import mcap_safe  # noqa: E402
 from fpc_ros.datasets.mcap_safe import check_bag, repair_bag, scan_mcap  # noqa: E402
 from fpc_ros.errors import DatasetError  # noqa: E402
-from fpc_ros.ros import record, replay  # noqa: E402
+from fpc_ros.tools import record, replay  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -65,7 +65,7 @@ def _chunks(mcap):
 def test_recorder_killed_mid_run_keeps_every_complete_chunk(tmp_path, sig):
     out = tmp_path / "run"
     pub = _publisher_proc(71, 12)
-    rec = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.record", str(out), "--topics", "/chat"],
+    rec = subprocess.Popen([sys.executable, "-m", "fpc_ros.tools.record", str(out), "--topics", "/chat"],
                            env=_env(71), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         mcap = out / "run.mcap"
@@ -86,7 +86,7 @@ def test_recorder_killed_mid_run_keeps_every_complete_chunk(tmp_path, sig):
         assert not (out / "metadata.yaml").exists()  # the machine lost the summary, not the chunks
         with pytest.raises(DatasetError, match=rf"missing metadata.yaml; .*fpc_record --recover {out}"):
             replay.open_bag(out)
-        r = subprocess.run([sys.executable, "-m", "fpc_ros.ros.record", "--recover", str(out)], env=_env(71),
+        r = subprocess.run([sys.executable, "-m", "fpc_ros.tools.record", "--recover", str(out)], env=_env(71),
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
         assert f"{out}: recovered" in r.stdout and "complete chunks" in r.stdout

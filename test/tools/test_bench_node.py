@@ -6,7 +6,7 @@ import pytest
 from node_helpers import domain_id
 
 from fpc_ros.core.heatmap import default_model_path
-from fpc_ros.ros import bench_node
+from fpc_ros.tools import bench_node
 
 
 def test_bad_arguments(capsys):

@@ -14,7 +14,7 @@ from rclpy.node import Node  # noqa: E402
 from fpc_ros.datasets.bag import TOPIC_GT, read_bag_sequence, write_bag  # noqa: E402
 from fpc_ros.errors import DatasetError, InputError  # noqa: E402
 from fpc_ros.eval.metrics import read_tum  # noqa: E402
-from fpc_ros.ros import evaluate, record, replay  # noqa: E402
+from fpc_ros.tools import evaluate, record, replay  # noqa: E402
 from node_helpers import domain_id  # noqa: E402
 
 N_FRAMES = 15

@@ -19,7 +19,7 @@ from std_msgs.msg import String  # noqa: E402
 from fpc_ros.core.geometry import make_T, quat_from_R, se3_inverse  # noqa: E402
 from fpc_ros.errors import DatasetError, InputError  # noqa: E402
 from fpc_ros.eval.metrics import read_kitti_poses, read_tum  # noqa: E402
-from fpc_ros.ros import record, replay  # noqa: E402
+from fpc_ros.tools import record, replay  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from node_helpers import domain_id  # noqa: E402
@@ -159,7 +159,7 @@ def test_records_a_replayed_bag_and_refuses_existing_output(tmp_path, ros_ctx):
 def test_cli_stops_cleanly_on_sigint(tmp_path):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id(63)), PYTHONPATH=REPO)
     out = tmp_path / "sig"
-    p = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.record", str(out), "--duration", "60",
+    p = subprocess.Popen([sys.executable, "-m", "fpc_ros.tools.record", str(out), "--duration", "60",
                           "--tum", str(tmp_path / "t.tum")], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
     try:

@@ -16,7 +16,7 @@ from std_msgs.msg import String  # noqa: E402
 
 from fpc_ros.datasets.bag import TYPESTORE, image_msg  # noqa: E402
 from fpc_ros.errors import DatasetError, InputError  # noqa: E402
-from fpc_ros.ros import replay  # noqa: E402
+from fpc_ros.tools import replay  # noqa: E402
 from node_helpers import domain_id  # noqa: E402
 
 
