@@ -1,7 +1,8 @@
-"""The in-order hand-off of ``node.queue: all``: every pair is processed, oldest first, so a bag
-played faster than the pipeline loses nothing (it lags instead). Same interface as
-pairing.LatestSlot; bounded so that memory stays bounded: past ``maxlen`` waiting pairs the oldest
-is dropped and counted. Plain Python, thread-safe."""
+"""The hand-off from the callbacks to the processing thread, one bounded FIFO mailbox for both
+``node.queue`` modes: 'all' is a FifoSlot of ``node.queue_size`` (every pair processed, oldest first,
+so a bag played faster than the pipeline loses nothing: it lags instead; past ``maxlen`` waiting
+pairs the oldest is dropped and counted), 'newest' is a LatestSlot, the same mailbox holding one
+pair (a new pair replaces one nobody took, counted as a drop). Plain Python, thread-safe."""
 from __future__ import annotations
 
 import threading
@@ -68,3 +69,11 @@ class FifoSlot:
         with self._cond:
             self._closed = True
             self._cond.notify_all()
+
+
+class LatestSlot(FifoSlot):
+    """A one-item mailbox: ``put`` overwrites (counting a drop), ``take`` blocks until an item or
+    ``close`` and returns the newest."""
+
+    def __init__(self):
+        super().__init__(1)

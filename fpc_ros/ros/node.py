@@ -41,8 +41,8 @@ from fpc_ros.ros import diagnostics as dg
 from fpc_ros.ros import params as pm
 from fpc_ros.ros import tf as tfm
 from fpc_ros.ros import transport
-from fpc_ros.ros.fifo import FifoSlot
-from fpc_ros.ros.pairing import LatestSlot, StereoPairer
+from fpc_ros.ros.fifo import FifoSlot, LatestSlot
+from fpc_ros.ros.pairing import StereoPairer
 from fpc_ros.ros.stats import RateMeter, WindowStats
 
 NODE_NAME = "fpc_vo"

@@ -1,5 +1,4 @@
-"""Stereo pairing by stamp and the single-slot latest-pair hand-off between ROS callbacks and
-the processing thread. Plain Python (no rclpy) so it is tested without DDS.
+"""Stereo pairing by stamp. Plain Python (no rclpy) so it is tested without DDS.
 
 Pairing: a left and a right message pair when their stamps differ by at most ``tolerance_ns``
 (0: exact, what a hardware-synchronised stereo driver or a bag gives). Messages wait in a bounded
@@ -14,8 +13,7 @@ waiting is dropped (counted unpaired), the stamps are forgotten and ``resets`` c
 pair carries the epoch it was formed in, so the consumer resets its odometry exactly once per
 discontinuity (``take_reset`` gives the reason of the latest one, once).
 
-Hand-off: the processing thread always takes the newest pair; a pair overwritten before it was
-taken is counted as dropped. Nothing queues behind a slow pipeline.
+The hand-off of pairs to the processing thread is fifo.py's (LatestSlot, FifoSlot).
 """
 from __future__ import annotations
 
@@ -145,58 +143,3 @@ class StereoPairer:
         for s in [s for s in q if s < stamp_ns]:
             del q[s]
             self.counters.unpaired[side] += 1
-
-
-class LatestSlot:
-    """A one-item mailbox: ``put`` overwrites (counting a drop), ``take`` blocks until an item or
-    ``close``. Thread-safe."""
-
-    def __init__(self):
-        self._cond = threading.Condition()
-        self._item = None
-        self._full = False
-        self._closed = False
-        self.put_count = 0
-        self.dropped = 0
-        self.taken = 0
-
-    def put(self, item: Any) -> bool:
-        """Store ``item``; True when it replaced one nobody had taken (a drop)."""
-        with self._cond:
-            dropped = self._full
-            if dropped:
-                self.dropped += 1
-            self._item, self._full = item, True
-            self.put_count += 1
-            self._cond.notify()
-            return dropped
-
-    def take(self, timeout_s: float | None = None) -> Any | None:
-        """The newest item, or None on timeout or after close."""
-        with self._cond:
-            if not self._cond.wait_for(lambda: self._full or self._closed, timeout=timeout_s):
-                return None
-            if not self._full:
-                return None
-            item, self._item, self._full = self._item, None, False
-            self.taken += 1
-            return item
-
-    @property
-    def full(self) -> bool:
-        return self._full
-
-    def clear(self) -> bool:
-        """Throw away a waiting item (counted as dropped); True if there was one."""
-        with self._cond:
-            had = self._full
-            if had:
-                self.dropped += 1
-            self._item, self._full = None, False
-            return had
-
-    def close(self) -> None:
-        """Wake every ``take`` and make later ones return None at once."""
-        with self._cond:
-            self._closed = True
-            self._cond.notify_all()

@@ -4,7 +4,8 @@ import threading
 import pytest
 
 from fpc_ros.errors import InputError
-from fpc_ros.ros.pairing import LatestSlot, StereoPairer
+from fpc_ros.ros.fifo import LatestSlot
+from fpc_ros.ros.pairing import StereoPairer
 from fpc_ros.ros.stats import RateMeter, WindowStats
 
 
