@@ -359,8 +359,20 @@ def _solve_schur(U, bp, V, bx, W, lam):
     return dc, -(Vinv @ rhs)[:, :, 0]
 
 
+def _triangulate(cam: StereoCamera, xy: np.ndarray, x_right: np.ndarray) -> np.ndarray:
+    """Rectified stereo: left pixels xy (N, 2) and right x (N,) -> points (N, 3) in the left camera."""
+    z = cam.fx_px * cam.baseline_m / (xy[:, 0] - x_right)
+    return np.stack([(xy[:, 0] - cam.cx_px) * z / cam.fx_px, (xy[:, 1] - cam.cy_px) * z / cam.fy_px, z], axis=1)
+
+
 def bundle_adjust(problem: BundleProblem, camera: StereoCamera, options: BundleOptions = BundleOptions()) -> BundleResult:
-    """Robust windowed stereo BA: refine the free poses and points of ``problem``; see the module doc."""
+    """Robust windowed stereo BA: refine the free poses and points of ``problem``; see the module doc.
+
+    A point with a single stereo observation does not constrain any pose (its three residuals fit its
+    three coordinates exactly, so it adds nothing to the reduced camera system): it is left out of the
+    iterations and re-triangulated from its observation at the adjusted pose, its exact minimiser. In a
+    window where most landmarks were born at one keyframe and never seen at another, this halves the work.
+    """
     import time
 
     if not isinstance(problem, BundleProblem):
@@ -372,10 +384,42 @@ def bundle_adjust(problem: BundleProblem, camera: StereoCamera, options: BundleO
     t0 = time.perf_counter()
     pb, opts = problem, options
     T_cw = se3_inverse(pb.T_world_cam)
+    cost0 = _evaluate(camera, T_cw, pb.points_world, pb, opts)[4]
+    # single stereo observations (positive disparity, in front of the camera): closed form, not iterated
+    Xc0 = _project(T_cw, pb.points_world, pb.obs_pose, pb.obs_point)
+    n_obs = np.bincount(pb.obs_point, minlength=len(pb.points_world))
+    single_obs = (n_obs[pb.obs_point] == 1) & ~np.isnan(pb.obs_x_right) \
+        & (pb.obs_xy[:, 0] - np.nan_to_num(pb.obs_x_right) > 0) & (Xc0[:, 2] > opts.min_depth_m)
+    single_pt = np.zeros(len(pb.points_world), bool)
+    single_pt[pb.obs_point[single_obs]] = True
+    keep_obs = ~single_pt[pb.obs_point]
+    keep_pt = np.nonzero(~single_pt)[0]
+    remap = np.full(len(pb.points_world), -1)
+    remap[keep_pt] = np.arange(len(keep_pt))
+    sub = BundleProblem(pb.T_world_cam, pb.points_world[keep_pt], pb.obs_pose[keep_obs],
+                        remap[pb.obs_point[keep_obs]], pb.obs_xy[keep_obs], pb.obs_x_right[keep_obs], pb.n_fixed)
+    T_cw, X_sub, iters, converged, free_pose, nq = _levenberg_marquardt(sub, camera, opts, T_cw)
+    X = pb.points_world.copy()
+    X[keep_pt] = X_sub
+    if single_obs.any():
+        xc = _triangulate(camera, pb.obs_xy[single_obs], pb.obs_x_right[single_obs])
+        T_wc = se3_inverse(T_cw[pb.obs_pose[single_obs]])
+        X[pb.obs_point[single_obs]] = (T_wc[:, :3, :3] @ xc[:, :, None])[:, :, 0] + T_wc[:, :3, 3]
+    _Xc, _r, _valid, s, cost, w = _evaluate(camera, T_cw, X, pb, opts)
+    T_out = pb.T_world_cam.copy()   # fixed poses come back bit for bit
+    T_out[free_pose] = se3_inverse(T_cw[free_pose])
+    return BundleResult(
+        T_world_cam=T_out, points_world=X, weights=w, residual_px=s, cost_initial=cost0, cost_final=cost,
+        iterations=iters, converged=converged, n_free_poses=int(free_pose.sum()),
+        n_free_points=nq + int(single_pt.sum()), timings_ms={"bundle": (time.perf_counter() - t0) * 1e3})
+
+
+def _levenberg_marquardt(pb: BundleProblem, camera: StereoCamera, opts: BundleOptions, T_cw: np.ndarray):
+    """The iterations: (T_cam_world (K, 4, 4), points (P, 3), steps tried, converged, free pose mask (K,),
+    number of free points)."""
     X = pb.points_world.copy()
     has_right = ~np.isnan(pb.obs_x_right)
     Xc, r, valid, s, cost, w = _evaluate(camera, T_cw, X, pb, opts)
-    cost0 = cost
     free_pose, free_pt = _free_sets(pb, valid)
     lay = _Layout(pb, free_pose, free_pt)
     nf = lay.nf
@@ -413,10 +457,4 @@ def bundle_adjust(problem: BundleProblem, camera: StereoCamera, options: BundleO
                     break
         if converged or not accepted:
             break
-    T_out = pb.T_world_cam.copy()   # fixed poses come back bit for bit
-    T_out[free_pose] = se3_inverse(T_cw[free_pose])
-    return BundleResult(
-        T_world_cam=T_out, points_world=X, weights=w,
-        residual_px=s, cost_initial=cost0, cost_final=cost, iterations=iters,
-        converged=bool(converged or n_iter == 0), n_free_poses=nf, n_free_points=lay.nq,
-        timings_ms={"bundle": (time.perf_counter() - t0) * 1e3})
+    return T_cw, X, iters, bool(converged or n_iter == 0), free_pose, lay.nq

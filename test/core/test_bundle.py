@@ -207,3 +207,28 @@ def test_config_offers_the_losses_the_solver_knows():
     assert BUNDLE_LOSSES == LOSSES
     with pytest.raises(InputError, match=r"bundle.window_keyframes: must be in \[2, 50\], got 1"):
         BundleConfig(window_keyframes=1)
+
+
+def test_points_seen_once_in_stereo_follow_their_adjusted_keyframe():
+    prob, _T, _X, _bad = make_window(seed=8)
+    # 30 points seen only by the newest keyframe, in stereo, placed 5 cm off their triangulation
+    rng = np.random.default_rng(8)
+    k = len(prob.T_world_cam) - 1
+    xy = rng.uniform([20, 20], [600, 170], (30, 2))
+    xr = xy[:, 0] - rng.uniform(3, 40, 30)
+    z = CAM.fx_px * CAM.baseline_m / (xy[:, 0] - xr)
+    xc = np.stack([(xy[:, 0] - CAM.cx_px) * z / CAM.fx_px, (xy[:, 1] - CAM.cy_px) * z / CAM.fy_px, z], axis=1)
+    T = prob.T_world_cam[k]
+    X_new = xc @ T[:3, :3].T + T[:3, 3] + rng.normal(0, 0.05, (30, 3))
+    n = len(prob.points_world)
+    p = BundleProblem(prob.T_world_cam, np.vstack([prob.points_world, X_new]),
+                      np.r_[prob.obs_pose, np.full(30, k)], np.r_[prob.obs_point, n + np.arange(30)],
+                      np.vstack([prob.obs_xy, xy]), np.r_[prob.obs_x_right, xr])
+    res = bundle_adjust(p, CAM)
+    once = np.arange(len(p.obs_pose)) >= len(prob.obs_pose)
+    # re-triangulated at the adjusted pose: their three residuals vanish, and they moved with it
+    assert np.max(res.residual_px[once]) < 1e-6
+    T1 = res.T_world_cam[k]
+    assert np.allclose(res.points_world[n:], xc @ T1[:3, :3].T + T1[:3, 3], atol=1e-9)
+    assert not np.allclose(T1, T)
+    assert res.n_free_points == len(p.points_world)
