@@ -49,6 +49,11 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
 _R = "fpc_ros.eval.repeatability."
 _DTYPE = "dtype dropped on np.asarray/np.array: every caller's values become float64 in the next operation"
 _ERRSTATE = "np.errstate argument changed: only silences or shows a warning, never a result"
+_P = "fpc_ros.core.pose."
+_CVDTYPE = ("dtype dropped before OpenCV, which converts the points to double itself (float32 input measured: "
+            "the identical pose)")
+_CVSHAPE = "(N, 3) / (N, 2) instead of (N, 1, 3) / (N, 1, 2): OpenCV reads both layouts"
+_NEG = "reshape(-2, ...): numpy takes any negative size as the unknown one"
 EQUIVALENT: dict[str, str] = {
     **{f"{_R}x_warp_points__mutmut_{k}": _DTYPE for k in (7, 9, 22, 24)},
     f"{_R}x_warp_points__mutmut_11": "reshape(-2, 2): numpy takes any negative size as the unknown one",
@@ -59,6 +64,31 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_R}x_image_corners__mutmut_{k}": _DTYPE for k in (4, 6)},
     **{f"{_R}x_corner_error__mutmut_{k}": _DTYPE for k in (5, 7)},
     **{f"{_R}x_homography_accuracy__mutmut_{k}": _DTYPE for k in (3, 5)},
+    # pose.py
+    f"{_P}x__T__mutmut_11": "cv2.Rodrigues reads a (3,) vector as it reads (3, 1)",
+    **{f"{_P}x__T__mutmut_{k}": "rvec dtype: every caller passes float64 (OpenCV output, np.linalg.solve)"
+       for k in (13, 15)},
+    **{f"{_P}x__T__mutmut_{k}": "tvec dtype: assigned into a float64 array" for k in (24, 26)},
+    f"{_P}x__rt__mutmut_10": "solvePnPRefineLM reads a (3,) tvec as it reads (3, 1)",
+    **{f"{_P}x_estimate_pose__mutmut_{k}": "max(min_inliers, 5) = max(min_inliers, 4): PoseConfig enforces "
+       "min_inliers >= 6" for k in (27, 33)},
+    **{f"{_P}x_estimate_pose__mutmut_{k}": _CVSHAPE for k in (39, 54)},
+    **{f"{_P}x_estimate_pose__mutmut_{k}": _CVDTYPE for k in (42, 44, 57, 59)},
+    **{f"{_P}x_estimate_pose__mutmut_{k}": _NEG for k in (46, 61)},
+    f"{_P}x_estimate_pose__mutmut_90": "(not ok and inl is None) or ...: solvePnPRansac returns no inlier "
+                                       "array exactly when it returns not ok",
+    **{f"{_P}x_estimate_pose__mutmut_{k}": "inl.reshape(None) / (-2): the (K, 1) index array sets the same "
+       "mask entries" for k in (105, 107)},
+    f"{_P}x_estimate_pose__mutmut_168": "rms of an empty mask: the fail right after discards it",
+    f"{_P}x_estimate_pose__mutmut_190": "reason '' is the field's default",
+    **{f"{_P}x_refine_pose__mutmut_{k}": _CVSHAPE for k in (8, 23)},
+    **{f"{_P}x_refine_pose__mutmut_{k}": _CVDTYPE for k in (11, 13, 26, 28)},
+    **{f"{_P}x_refine_pose__mutmut_{k}": _NEG for k in (15, 30)},
+    **{f"{_P}x_pose_covariance__mutmut_{k}": _NEG for k in (27, 40)},
+    f"{_P}x_pose_covariance__mutmut_52": "max(2 n - 6, 2) = max(2 n - 6, 1): n >= 4 there",
+    **{f"{_P}x_refine_pose_depth_weighted__mutmut_{k}": "points dtype: used only in products with the float64 "
+       "pose" for k in (10, 12)},
+    **{f"{_P}x_reprojection_residuals__mutmut_{k}": _ERRSTATE for k in (9, 10, 11, 12)},
 }
 
 #: message-text mutants, not generated unless --strings

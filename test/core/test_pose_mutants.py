@@ -237,3 +237,64 @@ def test_estimate_pose_rejects_non_finite_and_too_few():
     e = estimate_pose(P[:12], xy[:12], K)
     assert e.ok and e.inliers.all() and e.reason == ""
     np.testing.assert_allclose(e.T_cam_world, T0, atol=1e-8)
+
+
+def test_failures_carry_a_typed_result_and_the_exact_reason():
+    # random pixels: RANSAC finds nothing (OpenCV: not ok, no inlier array) or only its 4-point sample
+    for seed, found in ((16, 0), (14, 4)):
+        rng = np.random.default_rng(seed)
+        e = estimate_pose(_points(100, seed), rng.uniform(0, 640, (100, 2)), K)
+        assert e.ok is False and e.reason == f"too few P3P-RANSAC inliers ({found} < 12)"
+        assert e.inliers.dtype == bool and e.inliers.shape == (100,) and not e.inliers.any()
+        assert e.reproj_error_px == np.inf and np.array_equal(e.T_cam_world, np.eye(4))
+    # RANSAC finds exactly 12 consistent matches; 13 are required
+    P = _points(40, 15)
+    xy = _proj(P, T0)
+    xy[12:] += rng.uniform(150, 250, (28, 2))
+    e = estimate_pose(P, xy, K, PoseConfig(min_inliers=13))
+    assert e.ok is False and e.reason == "too few P3P-RANSAC inliers (12 < 13)"
+    e = estimate_pose(P, xy, K, PoseConfig(min_inliers=12))
+    assert e.ok is True and e.inliers.sum() == 12 and e.reason == ""
+
+
+def test_ransac_iterations_are_passed_to_opencv():
+    """60 % outliers: one RANSAC iteration (a single 4-point sample) finds no pose on any of these
+    scenes; the default 200 find every one."""
+    for seed in range(6):
+        rng = np.random.default_rng(20 + seed)
+        P = _points(100, 20 + seed)
+        xy = _proj(P, T0) + rng.normal(0, 0.2, (100, 2))
+        bad = rng.random(100) < 0.6
+        xy[bad] = rng.uniform(0, 640, (bad.sum(), 2))
+        assert estimate_pose(P, xy, K).ok
+        assert not estimate_pose(P, xy, K, PoseConfig(ransac_iterations=1)).ok, seed
+
+
+def test_depth_weighted_refinement_edge_cases():
+    P, xy, ray, sig_d = _weighted_problem(seed=16, n=12)
+    # a landmark 0.5 m in front of the camera is fine (only depth <= 1e-6 m stops the refinement)
+    Pn = P.copy()
+    Pn[0] = np.linalg.inv(T0)[:3, :3] @ [0.1, 0.0, 0.5] + np.linalg.inv(T0)[:3, 3]
+    xyn = _proj(Pn, T0)
+    start = _T([0.01, 0.0, -0.01], [0.05, 0.02, -0.03]) @ T0
+    np.testing.assert_allclose(refine_pose_depth_weighted(Pn, xyn, K, start, ray, sig_d), T0, atol=1e-9)
+    # integer inputs: the pose comes back as float64 even without an iteration
+    out = refine_pose_depth_weighted(np.round(P).astype(int), xy, K, np.eye(4, dtype=int), ray, sig_d, iterations=0)
+    assert out.dtype == np.float64 and np.array_equal(out, np.eye(4))
+    # one landmark seen five times: the normal matrix is singular, the start comes back unchanged
+    Ps = np.zeros((5, 3)) + [0.0, 0.0, 5.0]
+    out = refine_pose_depth_weighted(Ps, np.zeros((5, 2)) + [311.0, 219.0], K, np.eye(4),
+                                     np.zeros((5, 3)) + [0, 0, 1.0], np.full(5, 0.1))
+    assert out is not None and np.array_equal(out, np.eye(4))
+
+
+def test_depth_weighted_refinement_default_is_ten_iterations():
+    """From 2-4 m and 20 deg off, with noise, the iteratively reweighted problem converges linearly:
+    iterations 10 and 11 still differ (by ~1e-11), and the default is 10."""
+    P, _, ray, sig_d = _weighted_problem(seed=10)
+    xy = _proj(P, T0) + np.random.default_rng(1).normal(0, 0.8, (len(P), 2))
+    start = _T([0.3, -0.2, 0.2], [2.0, -1.0, 3.0]) @ T0
+    it10 = refine_pose_depth_weighted(P, xy, K, start, ray, sig_d, iterations=10)
+    it11 = refine_pose_depth_weighted(P, xy, K, start, ray, sig_d, iterations=11)
+    assert not np.array_equal(it10, it11)
+    np.testing.assert_array_equal(refine_pose_depth_weighted(P, xy, K, start, ray, sig_d), it10)

@@ -45,3 +45,10 @@ def test_bad_arguments_exit_2(capsys):
     assert "error: --modules: ['odometry'] not among stereo" in capsys.readouterr().err
     assert mu.main(["--modules", "pose", "--jobs", "0"]) == 2
     assert "--jobs must be >= 1" in capsys.readouterr().err
+
+
+def test_every_equivalent_mutant_names_a_benchmarked_module_and_a_reason():
+    modules = {p[:-3].replace("/", ".") for p, _ in mu.MODULES.values()}
+    for name, why in mu.EQUIVALENT.items():
+        assert name.rsplit(".", 1)[0] in modules and "__mutmut_" in name, name
+        assert len(why) > 10, name
