@@ -40,8 +40,15 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py", "test/core/test_keypoint_selection.py",
                                                     "test/core/test_keypoints_mutants.py")),
     "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py",)),
-    "metrics": ("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py",)),
+    "metrics": ("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py", "test/eval/test_metrics_mutants.py")),
     "repeatability": ("fpc_ros/eval/repeatability.py", ("test/eval/test_repeatability.py",)),
+}
+
+#: module key -> tests of its files left out of the benchmark (too slow to run once per mutant; the
+#: full suite still runs them): the KITTI 00 evo comparison takes 36 s, the generated-trajectory evo
+#: comparison (2 s) and test_metrics_mutants.py's hand-computed cases stay in
+DESELECT: dict[str, tuple[str, ...]] = {
+    "metrics": ("test/eval/test_metrics.py::test_kitti00_orbslam_matches_evo",),
 }
 
 #: mutant name -> why no input can tell it from the original (excluded from the counts). Names
@@ -158,11 +165,12 @@ def group_by_function(names: list[str]) -> dict[str, list[str]]:
     return out
 
 
-def _config(path: str, tests: tuple[str, ...], strings: bool) -> str:
+def _config(path: str, tests: tuple[str, ...], strings: bool, deselect: tuple[str, ...] = ()) -> str:
     lines = ["[tool:pytest]", "testpaths = test", "markers =", "    slow: long runs", "", "[mutmut]",
              "source_paths = fpc_ros", f"only_mutate = {path}",
              "pytest_add_cli_args_test_selection =" + "".join(f"\n    {t}" for t in tests),
-             "pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -m\n    not slow"]
+             "pytest_add_cli_args =\n    -p\n    no:cacheprovider\n    -m\n    not slow"
+             + "".join(f"\n    --deselect\n    {t}" for t in deselect)]
     if not strings:
         lines.append("disable_mutation_types =" + "".join(f"\n    {t}" for t in STRING_TYPES))
     return "\n".join(lines) + "\n"
@@ -177,7 +185,7 @@ def prepare(key: str, root: Path, strings: bool) -> Path:
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "mutants")
     shutil.copytree(REPO / "fpc_ros", work / "fpc_ros", ignore=ignore)
     shutil.copytree(REPO / "test", work / "test", ignore=ignore)
-    (work / "setup.cfg").write_text(_config(path, tests, strings))
+    (work / "setup.cfg").write_text(_config(path, tests, strings, DESELECT.get(key, ())))
     return work
 
 

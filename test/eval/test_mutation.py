@@ -52,3 +52,14 @@ def test_every_equivalent_mutant_names_a_benchmarked_module_and_a_reason():
     for name, why in mu.EQUIVALENT.items():
         assert name.rsplit(".", 1)[0] in modules and "__mutmut_" in name, name
         assert len(why) > 10, name
+
+
+def test_deselected_slow_tests_exist_and_reach_the_config():
+    for key, ids in mu.DESELECT.items():
+        assert key in mu.MODULES
+        for t in ids:
+            path, name = t.split("::")
+            assert path in mu.MODULES[key][1] and f"def {name}(" in (mu.REPO / path).read_text(), t
+    text = mu._config("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py",), False, mu.DESELECT["metrics"])
+    assert "\n    --deselect\n    test/eval/test_metrics.py::test_kitti00_orbslam_matches_evo" in text
+    assert "--deselect" not in mu._config("fpc_ros/core/pose.py", ("test/core/test_pose.py",), False)
