@@ -1,14 +1,15 @@
-"""StereoOdometry: the pipeline and its state (landmarks, keyframes, motion prior, LOST, reset).
+"""StereoOdometry: the pipeline and its state (landmark map, keyframes, motion prior, LOST, reset).
 
-step(): rectify -> left features (front end) -> [keyframe: stereo + triangulation] ->
-predict landmarks with a constant-velocity prior -> proximity (or descriptor) association ->
-P3P-RANSAC + LM -> guided re-association with the new pose -> LM -> gates -> covariance.
+step(): rectify -> left features (front end) -> [no map: initialise from stereo] -> estimate
+(predict landmarks with a constant-velocity prior, associate, P3P-RANSAC + LM, ICP-like rounds)
+-> [no pose: on-lost] -> guided refinement (re-associate around the pose, LM, gates, covariance)
+-> map update -> keyframe decision (stereo + triangulation of the new keypoints).
 
 Frames: internally everything is in the RECTIFIED left camera (x_rect = R_left x_raw). The
 odometry world is the raw left camera optical frame at the first frame, and FrameResult's
 T_world_cam is the pose of the RAW left camera: T_world_raw = T_world_rect @ T_rect_raw.
-Landmarks are kept in the world frame and keep the 3D position triangulated at the keyframe
-where they were born, so per-frame errors do not accumulate between keyframes.
+Landmarks (core/landmarks.py) are kept in the world frame and keep the 3D position triangulated at
+the keyframe where they were born, so per-frame errors do not accumulate between keyframes.
 """
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ from fpc_ros.core.config import OdometryConfig, config_to_params, load_config  #
 from fpc_ros.core.frontends import Features, HeatmapFrontend, make_frontend
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.heatmap import check_gray
-from fpc_ros.core.pose import (estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
+from fpc_ros.core.landmarks import LandmarkMap
+from fpc_ros.core.pose import (PoseEstimate, estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
                                reprojection_residuals)
 from fpc_ros.core.stereo import StereoMatches, match_descriptors, match_epipolar, match_keypoints
 from fpc_ros.core.tracking import associate_descriptors, associate_proximity, project, refine_klt
@@ -128,6 +130,111 @@ def _scale_motion(delta: np.ndarray, s: float) -> np.ndarray:
     return out
 
 
+@dataclass
+class _Frame:
+    """One step's working state, filled in by the stages; FrameResult is made from it.
+
+    left (H, W) uint8 rectified; right: the rectified right image, computed on first use (keyframes);
+    keypoint_state (N,) uint8 over feats; the counts and arrays are those of FrameResult."""
+
+    stamp_ns: int
+    dt_ns: int | None
+    left: np.ndarray
+    right: _Lazy
+    feats: Features
+    timings: dict
+    keypoint_state: np.ndarray
+    n_stereo: int = 0
+    n_candidates: int = 0
+    n_inliers: int = 0
+    reproj_error_px: float = float("nan")
+    cov: np.ndarray = field(default_factory=lambda: np.full((6, 6), np.nan))
+    matches_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2), np.float32))
+    landmarks_cam: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    t_assoc_s: float = 0.0
+    t_pose_s: float = 0.0
+
+
+@dataclass
+class _Track:
+    """A pose and the association behind it: T_cam_world (4, 4) rectified; li (K,) map rows, kj (K,)
+    keypoint indices; inliers (K,) bool; xy (K, 2) float64 measured pixels (NaN: left out)."""
+
+    T_cam_world: np.ndarray
+    li: np.ndarray
+    kj: np.ndarray
+    inliers: np.ndarray
+    xy: np.ndarray
+
+
+class _ProximityAssociation:
+    """Front ends without descriptors: the nearest keypoint to each predicted landmark (predictions
+    LK-refined on request); stereo by the epipolar search or by right-image keypoints. Proximity is
+    biased towards its prediction, so ``rounds`` ICP-like re-associations follow the estimate."""
+
+    def __init__(self, frontend, cfg: OdometryConfig):
+        self.frontend, self.cfg = frontend, cfg
+        self.rounds = cfg.tracking.iterations - 1
+
+    def stereo(self, left, right, feats: Features, K, baseline_m, timings) -> StereoMatches:
+        t = time.perf_counter()
+        if self.cfg.stereo.mode == "keypoints":
+            rf = self.frontend(right)
+            timings["frontend_right"] = (time.perf_counter() - t) * 1e3
+            t = time.perf_counter()
+            m = match_keypoints(left, right, feats.xy, rf.xy, K, baseline_m, self.cfg.stereo)
+        else:
+            m = match_epipolar(left, right, feats.xy, K, baseline_m, self.cfg.stereo)
+        timings["stereo"] = (time.perf_counter() - t) * 1e3
+        return m
+
+    def temporal(self, pred, valid, feats: Features, radius, lm: LandmarkMap, prev_left, left, klt: bool):
+        """(map rows (K,), keypoint indices (K,)) around predictions pred (M, 2) of the map's landmarks."""
+        if klt and prev_left is not None:
+            tc = self.cfg.tracking
+            pred, _ok = refine_klt(prev_left, left, lm.last_xy, pred, tc.klt_window_px, tc.klt_levels,
+                                   tc.klt_max_shift_px)
+        return associate_proximity(pred, feats.xy, radius, valid)
+
+    def guided(self, pred, valid, feats: Features, radius, lm: LandmarkMap):
+        """As temporal(), around predictions from an estimated pose, within the small radius."""
+        return associate_proximity(pred, feats.xy, radius, valid)
+
+
+class _DescriptorAssociation:
+    """SIFT / ORB: descriptor matches gated by a disc around the prediction, in time and in stereo.
+    They do not depend on the prediction beyond the gate: no re-association rounds."""
+
+    rounds = 0
+
+    def __init__(self, frontend, cfg: OdometryConfig):
+        self.frontend, self.cfg = frontend, cfg
+
+    def stereo(self, left, right, feats: Features, K, baseline_m, timings) -> StereoMatches:
+        t = time.perf_counter()
+        rf = self.frontend(right)
+        timings["frontend_right"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        m = match_descriptors(feats.xy, feats.desc, rf.xy, rf.desc, self.frontend.norm, K, baseline_m,
+                              self.cfg.stereo, left=left, right=right)
+        timings["stereo"] = (time.perf_counter() - t) * 1e3
+        return m
+
+    def temporal(self, pred, valid, feats: Features, radius, lm: LandmarkMap, prev_left, left, klt: bool):
+        tc = self.cfg.tracking
+        return self.guided(pred, valid, feats, max(radius, tc.descriptor_radius_px), lm)
+
+    def guided(self, pred, valid, feats: Features, radius, lm: LandmarkMap):
+        tc = self.cfg.tracking
+        return associate_descriptors(pred, lm.desc, feats.xy, feats.desc, self.frontend.norm, radius,
+                                     tc.descriptor_ratio, valid)
+
+
+def _association(frontend, cfg: OdometryConfig):
+    """The association strategy of ``frontend``: by descriptor or by proximity."""
+    return (_DescriptorAssociation if frontend.uses_descriptors else _ProximityAssociation)(frontend, cfg)
+
+
 class StereoOdometry:
     """Stereo visual odometry over rectified (or raw, rectified here) image pairs."""
 
@@ -135,13 +242,12 @@ class StereoOdometry:
         _check_calibration(calib)
         if not isinstance(config, OdometryConfig):
             raise InputError(f"config: expected an OdometryConfig, got {type(config).__name__}")
-        from fpc_ros.core.calibration import Rectifier
-
-        self.calib, self.cfg = calib, config
-        self.rectifier = Rectifier(calib)
         self._use_calibration(calib)
+        self.cfg = config
         self.frontend = frontend if frontend is not None else make_frontend(config)
+        self._assoc = _association(self.frontend, config)
         cv2.setNumThreads(int(config.threads))
+        self.map = LandmarkMap()
         self._T_world_rect = self.T_raw_rect.copy()  # world = raw left camera at the first frame
         self._left_rect = None
         self._clear_state()
@@ -170,6 +276,7 @@ class StereoOdometry:
         if frontend is None:
             frontend = _frontend_for(self.frontend, self.cfg, config)
         self.cfg, self.frontend = config, frontend
+        self._assoc = _association(frontend, config)
         cv2.setNumThreads(int(config.threads))
         self._clear_state()
 
@@ -193,24 +300,12 @@ class StereoOdometry:
 
     # --- state ------------------------------------------------------------------------------
     def _clear_state(self) -> None:
-        d = 0
-        self._lm_world = np.zeros((0, 3))
-        self._lm_xy = np.zeros((0, 2))      # last observed pixel (rectified left)
-        self._lm_missed = np.zeros(0, np.int64)
-        self._lm_desc = None
-        self._lm_kf = np.zeros(0, np.int64)      # keyframe id where each landmark was triangulated
-        self._lm_kf_xy = np.zeros((0, 2))        # ... and its pixel there
-        self._lm_ray = np.zeros((0, 3))          # ... the unit ray it was triangulated along (world)
-        self._lm_sigma_z = np.zeros(0)           # ... and its depth standard deviation there, metres
-        self._kf_images: dict[int, np.ndarray] = {}
-        self._kf_id = 0
-        self._kf_ref = None
+        self.map.clear()
+        self._kf_ref = None                   # inliers of the first tracked frame after the last keyframe
         self._delta = None                    # T_prev_cur of the last tracked step (rectified frame)
         self._dt_prev_ns = None
         self._last_stamp = None
         self._prev_left = None
-        self._reset_reason = ""
-        del d
 
     def reset(self) -> None:
         """Forget landmarks and motion; the next step re-initialises from stereo at the current pose."""
@@ -225,7 +320,27 @@ class StereoOdometry:
     def step(self, stamp_ns: int, left: np.ndarray, right: np.ndarray, want_heatmap: bool = False) -> FrameResult:
         """One stereo pair (H, W) uint8 -> FrameResult. Raises InputError on unusable input."""
         t_start = time.perf_counter()
-        timings: dict[str, float] = {}
+        stamp_ns, left, right = self._check_input(stamp_ns, left, right)
+        # a stamp that does not advance: start over at the current pose
+        prefix = self._reset_on_stamp(stamp_ns)
+        # rectify the left image, run the front end on it (the right image waits for a keyframe)
+        frame = self._begin(stamp_ns, left, right)
+        if len(self.map) == 0:
+            # no map: initialise it from stereo at the current pose
+            status, reason, is_kf = self._initialise(frame)
+        else:
+            # estimate, guided refinement, map update, keyframe decision (or on-lost)
+            status, reason, is_kf = self._track(frame)
+        # state carried to the next frame
+        self._last_stamp = stamp_ns
+        if frame.dt_ns is not None and status == TrackingStatus.TRACKING:
+            self._dt_prev_ns = frame.dt_ns
+        self._prev_left = self._left_rect = frame.left
+        frame.timings["total"] = (time.perf_counter() - t_start) * 1e3
+        return self._result(frame, status, prefix + reason, is_kf, want_heatmap)
+
+    # --- stages -------------------------------------------------------------------------------
+    def _check_input(self, stamp_ns, left, right) -> tuple[int, np.ndarray, np.ndarray]:
         try:
             stamp_ns = int(stamp_ns)
         except (TypeError, ValueError):
@@ -236,58 +351,164 @@ class StereoOdometry:
         for name, img in (("left image", left), ("right image", right)):
             if img.shape != (h, w):
                 raise InputError(f"{name}: is {img.shape[1]}x{img.shape[0]}, the calibration says {w}x{h}")
-        reason_prefix = ""
-        if self._last_stamp is not None and stamp_ns <= self._last_stamp:
-            what = "went backwards" if stamp_ns < self._last_stamp else "did not advance"
-            reason_prefix = (f"stamp {what}: {stamp_ns} ns after {self._last_stamp} ns; "
-                             "odometry reset at the current pose; ")
-            self.reset()
-        dt_ns = None if self._last_stamp is None else stamp_ns - self._last_stamp
+        return stamp_ns, left, right
 
+    def _reset_on_stamp(self, stamp_ns: int) -> str:
+        """Reset when the stamp went backwards or did not advance; the reason's prefix, or ''."""
+        if self._last_stamp is None or stamp_ns > self._last_stamp:
+            return ""
+        what = "went backwards" if stamp_ns < self._last_stamp else "did not advance"
+        prefix = (f"stamp {what}: {stamp_ns} ns after {self._last_stamp} ns; "
+                  "odometry reset at the current pose; ")
+        self.reset()
+        return prefix
+
+    def _begin(self, stamp_ns: int, left: np.ndarray, right: np.ndarray) -> _Frame:
+        timings: dict[str, float] = {}
         t = time.perf_counter()
-        # the right image is only needed on keyframes: rectify it on first use
         lrect = self._rectify(left, 0)
         rrect = _Lazy(lambda: self._rectify(right, 1), timings, "rectify_right")
         timings["rectify"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         feats = self.frontend(lrect)
         timings["frontend"] = (time.perf_counter() - t) * 1e3
+        dt_ns = None if self._last_stamp is None else stamp_ns - self._last_stamp
+        return _Frame(stamp_ns, dt_ns, lrect, rrect, feats, timings, np.zeros(len(feats), np.uint8))
 
-        n_kp = len(feats)
-        state = np.zeros(n_kp, np.uint8)
-        out = dict(n_candidates=0, n_inliers=0, reproj=float("nan"), cov=np.full((6, 6), np.nan),
-                   matches=np.zeros((0, 2, 2), np.float32), lm_cam=np.zeros((0, 3), np.float32), n_stereo=0)
+    def _initialise(self, f: _Frame) -> tuple[TrackingStatus, str, bool]:
+        n_new = self._new_keyframe(f)
+        if n_new >= self.cfg.pose.min_inliers:
+            return TrackingStatus.INITIALIZING, f"initialised {n_new} landmarks from stereo", True
+        self.map.clear()
+        return TrackingStatus.LOST, (f"cannot initialise: {len(f.feats)} keypoints, {f.n_stereo} stereo matches "
+                                     f"(need {self.cfg.pose.min_inliers})"), True
 
-        if len(self._lm_world) == 0:
-            # (re-)initialise at the current pose
-            T_prev = self._T_world_rect
-            n_new = self._new_keyframe(lrect, rrect, feats, None, timings, out)
-            if n_new >= self.cfg.pose.min_inliers:
-                status, reason = TrackingStatus.INITIALIZING, f"initialised {n_new} landmarks from stereo"
-            else:
-                self._drop_map()
-                status = TrackingStatus.LOST
-                reason = (f"cannot initialise: {n_kp} keypoints, {out['n_stereo']} stereo matches "
-                          f"(need {self.cfg.pose.min_inliers})")
-            self._T_world_rect = T_prev
-            is_kf = True
-        else:
-            status, reason, is_kf = self._track(lrect, rrect, feats, dt_ns, timings, out, state)
+    def _track(self, f: _Frame) -> tuple[TrackingStatus, str, bool]:
+        T_prev, T_pred = self._T_world_rect, self._predict(f.dt_ns)
+        trk, why = self._estimate(f, T_pred)
+        if trk is None:
+            return self._on_lost(f, T_pred, why)
+        trk = self._refine_guided(f, trk)
+        self._report(f, trk)
+        self._T_world_rect = se3_inverse(trk.T_cam_world)
+        self._delta = se3_inverse(T_prev) @ self._T_world_rect
+        seen_ids = self._update_map(f, trk)
+        is_kf = self._keyframe_decision(f, trk, seen_ids)
+        return TrackingStatus.TRACKING, f"tracked {f.n_inliers} inliers of {len(trk.li)} candidates", is_kf
 
-        self._last_stamp = stamp_ns
-        if dt_ns is not None and status == TrackingStatus.TRACKING:
-            self._dt_prev_ns = dt_ns
-        self._prev_left = self._left_rect = lrect
-        timings["total"] = (time.perf_counter() - t_start) * 1e3
-        B = np.zeros((6, 6))
-        B[:3, :3] = B[3:, 3:] = self.calib.left.R.T
-        return FrameResult(
-            stamp_ns=stamp_ns, T_world_cam=self.T_world_cam, status=status, reason=reason_prefix + reason,
-            n_keypoints=n_kp, n_stereo=int(out["n_stereo"]), n_candidates=int(out["n_candidates"]),
-            n_inliers=int(out["n_inliers"]), reproj_error_px=float(out["reproj"]),
-            covariance=B @ out["cov"] @ B.T, timings_ms=timings, keypoints_xy=feats.xy.astype(np.float32),
-            keypoint_state=state, matches_xy=out["matches"], landmarks_cam=out["lm_cam"],
-            heatmap=feats.heatmap if want_heatmap else None, is_keyframe=is_kf)
+    def _estimate(self, f: _Frame, T_pred: np.ndarray) -> tuple[_Track | None, str]:
+        """Associate around the prediction (then, if that fails, the last pose) and solve; proximity
+        association is biased towards its guess, so re-associate around the new pose with the
+        normal radius until the pose stops moving (in pixels). (None, why) when no pose is trusted."""
+        tc = self.cfg.tracking
+        # Without a motion prior (first frame after (re-)initialisation) the zero-motion guess can
+        # be far off at speed, and nearest-neighbour association is biased towards its guess:
+        # bootstrap with LK-refined predictions unless switched off.
+        klt = tc.refine == "klt" or (self._delta is None and tc.bootstrap_klt)
+        tries = [(T_pred, tc.radius_px)]
+        if self._delta is not None or tc.fallback_radius_px > tc.radius_px:
+            tries.append((self._T_world_rect, tc.fallback_radius_px))
+        est, why = None, "no landmarks"
+        for T_guess, radius in tries:
+            e, li, kj = self._associate_and_solve(f, se3_inverse(T_guess), radius, klt)
+            f.n_candidates = max(f.n_candidates, len(li))
+            if not e.ok:
+                why = e.reason
+                continue
+            why = self._plausible(se3_inverse(e.T_cam_world), f.dt_ns)
+            if not why:
+                est = (e, li, kj)
+                break
+        if est is None:
+            return None, why
+        for _ in range(self._assoc.rounds):
+            e, li, kj = self._associate_and_solve(f, est[0].T_cam_world, tc.radius_px, False)
+            if not e.ok or self._plausible(se3_inverse(e.T_cam_world), f.dt_ns):
+                break
+            P = self.map.xyz_world[li]
+            shift = float(np.median(np.linalg.norm(project(P, e.T_cam_world, self.K)[0]
+                                                   - project(P, est[0].T_cam_world, self.K)[0], axis=1)))
+            est = (e, li, kj)
+            if shift < tc.converged_px:
+                break
+        e, li, kj = est
+        return _Track(e.T_cam_world, li, kj, e.inliers, f.feats.xy[kj].astype(np.float64)), ""
+
+    def _on_lost(self, f: _Frame, T_pred: np.ndarray, why: str) -> tuple[TrackingStatus, str, bool]:
+        """No pose: extrapolate (or hold), re-initialise from stereo there so tracking resumes next frame."""
+        f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3
+        if self.cfg.pose.lost_motion == "constant_velocity":
+            self._T_world_rect = T_pred
+        self.map.clear()
+        self._delta = None
+        n_new = self._new_keyframe(f)
+        if n_new < self.cfg.pose.min_inliers:
+            self.map.clear()
+        return TrackingStatus.LOST, f"{why}; re-initialised {n_new} landmarks", True
+
+    def _refine_guided(self, f: _Frame, trk: _Track) -> _Track:
+        """Re-associate within guided_radius_px around the estimated pose, measure (keyframe LK), and
+        refine by LM on everything that agrees; the estimate stands when too little does."""
+        pc = self.cfg.pose
+        t0 = time.perf_counter()
+        li, kj = self._associate(f, trk.T_cam_world, self.cfg.tracking.guided_radius_px, None)
+        meas = self._measure(li, kj, f.feats, f.left) if len(li) else np.zeros((0, 2))
+        t1 = time.perf_counter()
+        f.t_assoc_s += t1 - t0
+        out = trk
+        if len(li) >= pc.min_inliers:
+            P = self.map.xyz_world[li]
+            inl = np.linalg.norm(reprojection_residuals(P, meas, trk.T_cam_world, self.K), axis=1) <= pc.refine_inlier_px
+            if inl.sum() >= max(pc.min_inliers, trk.inliers.sum() // 2):
+                if pc.depth_weighting:
+                    T = refine_pose_depth_weighted(P[inl], meas[inl], self.K, trk.T_cam_world,
+                                                   self.map.birth_ray[li][inl], self.map.birth_sigma_z[li][inl],
+                                                   pc.measurement_sigma_px)
+                else:
+                    T = refine_pose(P[inl], meas[inl], self.K, trk.T_cam_world)
+                inl = np.linalg.norm(reprojection_residuals(P, meas, T, self.K), axis=1) <= pc.refine_inlier_px
+                if inl.sum() >= pc.min_inliers:
+                    out = _Track(T, li, kj, inl, meas)
+        f.t_pose_s += time.perf_counter() - t1
+        return out
+
+    def _report(self, f: _Frame, trk: _Track) -> None:
+        """Fill the frame's counts, errors, covariance, keypoint states, matches and landmarks."""
+        t = time.perf_counter()
+        T_cw, inl = trk.T_cam_world, trk.inliers
+        P, X = self.map.xyz_world[trk.li[inl]], trk.xy[inl]
+        res = np.linalg.norm(reprojection_residuals(P, X, T_cw, self.K), axis=1)
+        f.reproj_error_px = float(np.sqrt(np.mean(res ** 2)))
+        f.cov = pose_covariance(P, X, T_cw, self.K)
+        f.t_pose_s += time.perf_counter() - t
+        f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3
+        f.n_inliers = int(inl.sum())
+        f.n_candidates = max(f.n_candidates, len(trk.li))
+        f.keypoint_state[trk.kj] = KP_TRACKED
+        f.keypoint_state[trk.kj[inl]] = KP_INLIER
+        f.matches_xy = np.stack([self.map.last_xy[trk.li[inl]], X], axis=1).astype(np.float32)
+        pc_rect = P @ T_cw[:3, :3].T + T_cw[:3, 3]
+        f.landmarks_cam = (pc_rect @ self.calib.left.R).astype(np.float32)  # rect -> raw: R_left^T x
+
+    def _update_map(self, f: _Frame, trk: _Track) -> np.ndarray:
+        """Inliers observed now, the others missed once more; drop the long-missed. Returns the ids seen."""
+        rows = trk.li[trk.inliers]
+        seen_ids = self.map.ids[rows].copy()
+        desc = f.feats.desc[trk.kj[trk.inliers]] if f.feats.desc is not None else None
+        self.map.observe(rows, trk.xy[trk.inliers], desc)
+        self.map.prune(self.cfg.tracking.max_missed_frames)
+        return seen_ids
+
+    def _keyframe_decision(self, f: _Frame, trk: _Track, seen_ids: np.ndarray) -> bool:
+        """A keyframe when the inliers fall under keyframe_fraction of the first tracked frame's (or
+        keyframe_min_inliers): the keypoints not tracked are triangulated into new landmarks."""
+        tc = self.cfg.tracking
+        if self._kf_ref is None:
+            self._kf_ref = f.n_inliers
+        if f.n_inliers >= max(tc.keyframe_fraction * self._kf_ref, tc.keyframe_min_inliers):
+            return False
+        self._new_keyframe(f, trk.kj[trk.inliers], seen_ids, trk.xy[trk.inliers])
+        return True
 
     # --- pieces -------------------------------------------------------------------------------
     def _rectify(self, img: np.ndarray, side: int) -> np.ndarray:
@@ -296,60 +517,29 @@ class StereoOdometry:
             return img
         return cv2.remap(img, self._maps[2 * side], self._maps[2 * side + 1], cv2.INTER_LINEAR)
 
-    def _drop_map(self) -> None:
-        self._lm_world = np.zeros((0, 3))
-        self._lm_xy = np.zeros((0, 2))
-        self._lm_missed = np.zeros(0, np.int64)
-        self._lm_desc = None
-        self._lm_kf = np.zeros(0, np.int64)
-        self._lm_kf_xy = np.zeros((0, 2))
-        self._lm_ray = np.zeros((0, 3))
-        self._lm_sigma_z = np.zeros(0)
-        self._kf_images = {}
-
-    def _stereo(self, lrect, rrect, feats: Features, timings) -> StereoMatches:
-        right = rrect()  # timed as rectify_right
-        t = time.perf_counter()
-        cfg = self.cfg.stereo
-        if self.frontend.uses_descriptors:
-            rf = self.frontend(right)
-            timings["frontend_right"] = (time.perf_counter() - t) * 1e3
-            t = time.perf_counter()
-            m = match_descriptors(feats.xy, feats.desc, rf.xy, rf.desc, self.frontend.norm, self.K,
-                                  self.baseline_m, cfg, left=lrect, right=right)
-        elif cfg.mode == "keypoints":
-            rf = self.frontend(right)
-            timings["frontend_right"] = (time.perf_counter() - t) * 1e3
-            t = time.perf_counter()
-            m = match_keypoints(lrect, right, feats.xy, rf.xy, self.K, self.baseline_m, cfg)
-        else:
-            m = match_epipolar(lrect, right, feats.xy, self.K, self.baseline_m, cfg)
-        timings["stereo"] = (time.perf_counter() - t) * 1e3
-        return m
-
-    def _new_keyframe(self, lrect, rrect, feats: Features, used: np.ndarray | None, timings, out) -> int:
-        """Triangulate left keypoints not already tracked (``used`` mask) and add them as landmarks."""
-        m = self._stereo(lrect, rrect, feats, timings)
-        out["n_stereo"] = len(m)
-        sel = np.ones(len(m), bool) if used is None else ~used[m.index]
+    def _new_keyframe(self, f: _Frame, tracked_kp: np.ndarray | None = None, tracked_ids: np.ndarray | None = None,
+                      tracked_xy: np.ndarray | None = None) -> int:
+        """A keyframe at the current pose: stereo on this frame; left keypoints not tracked (indices
+        tracked_kp (K,), landmarks tracked_ids (K,) measured at tracked_xy (K, 2)) become landmarks."""
+        feats = f.feats
+        m = self._assoc.stereo(f.left, f.right(), feats, self.K, self.baseline_m, f.timings)
+        f.n_stereo = len(m)
+        x_right = np.full(len(feats), np.nan)  # right x of each stereo-matched left keypoint
+        x_right[m.index] = feats.xy[m.index, 0] - m.disparity_px
+        used = np.zeros(len(feats), bool)
+        if tracked_kp is not None:
+            used[tracked_kp] = True
+        sel = ~used[m.index]
         idx, pts = m.index[sel], m.points_cam[sel]
-        pw = pts @ self._T_world_rect[:3, :3].T + self._T_world_rect[:3, 3]
-        self._lm_world = np.vstack([self._lm_world, pw])
-        self._lm_xy = np.vstack([self._lm_xy, feats.xy[idx].astype(np.float64)])
-        self._lm_missed = np.concatenate([self._lm_missed, np.zeros(len(idx), np.int64)])
-        self._kf_id += 1
-        self._lm_kf = np.concatenate([self._lm_kf, np.full(len(idx), self._kf_id, np.int64)])
-        self._lm_kf_xy = np.vstack([self._lm_kf_xy, feats.xy[idx].astype(np.float64)])
-        ray = pw - self._T_world_rect[:3, 3]
-        self._lm_ray = np.vstack([self._lm_ray, ray / np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)])
+        T = self._T_world_rect
+        kf = self.map.add_keyframe(T, f.left if self.cfg.tracking.refine_measurements == "keyframe_lk" else None)
+        if tracked_kp is not None:
+            d = tracked_xy[:, 0] - feats.xy[tracked_kp, 0]  # right x moves with the measured left x
+            self.map.add_observations(kf, tracked_ids, tracked_xy, x_right[tracked_kp] + d)
         # stereo depth error: dZ = Z^2 / (f b) dd
         sz = pts[:, 2] ** 2 * self.cfg.pose.disparity_sigma_px / (self.K[0, 0] * self.baseline_m)
-        self._lm_sigma_z = np.concatenate([self._lm_sigma_z, sz])
-        if self.cfg.tracking.refine_measurements == "keyframe_lk":
-            self._kf_images[self._kf_id] = lrect
-        if feats.desc is not None:
-            self._lm_desc = feats.desc[idx] if self._lm_desc is None or len(self._lm_desc) == 0 \
-                else np.vstack([self._lm_desc, feats.desc[idx]])
+        self.map.add(kf, pts @ T[:3, :3].T + T[:3, 3], feats.xy[idx], sz,
+                     None if feats.desc is None else feats.desc[idx], x_right[idx])
         self._kf_ref = None  # set by the first tracked frame after this keyframe
         return int(len(idx))
 
@@ -360,21 +550,25 @@ class StereoOdometry:
         s = 1.0 if (dt_ns is None or not self._dt_prev_ns) else dt_ns / self._dt_prev_ns
         return self._T_world_rect @ _scale_motion(self._delta, s)
 
-    def _associate(self, T_cam_world, feats: Features, radius, lrect=None, klt=False):
-        pred, z = project(self._lm_world, T_cam_world, self.K)
+    def _associate(self, f: _Frame, T_cam_world, radius, klt: bool | None):
+        """(map rows (K,), keypoint indices (K,)): landmarks predicted at T_cam_world matched within
+        radius px; klt None: guided (around an estimated pose), else temporal (LK-refined if klt)."""
+        pred, z = project(self.map.xyz_world, T_cam_world, self.K)
         w, h = self.calib.image_size
         valid = (z > 1e-3) & (pred[:, 0] > -radius) & (pred[:, 0] < w + radius) \
             & (pred[:, 1] > -radius) & (pred[:, 1] < h + radius)
-        if self.frontend.uses_descriptors:
-            return associate_descriptors(pred, self._lm_desc, feats.xy, feats.desc, self.frontend.norm,
-                                         radius if klt is None  # guided: the small radius
-                                         else max(radius, self.cfg.tracking.descriptor_radius_px),
-                                         self.cfg.tracking.descriptor_ratio, valid)
-        if klt and self._prev_left is not None:
-            tc = self.cfg.tracking
-            pred, _ok = refine_klt(self._prev_left, lrect, self._lm_xy, pred, tc.klt_window_px, tc.klt_levels,
-                                   tc.klt_max_shift_px)
-        return associate_proximity(pred, feats.xy, radius, valid)
+        if klt is None:
+            return self._assoc.guided(pred, valid, f.feats, radius, self.map)
+        return self._assoc.temporal(pred, valid, f.feats, radius, self.map, self._prev_left, f.left, klt)
+
+    def _associate_and_solve(self, f: _Frame, T_cam_world, radius, klt: bool) -> tuple[PoseEstimate, np.ndarray, np.ndarray]:
+        t0 = time.perf_counter()
+        li, kj = self._associate(f, T_cam_world, radius, klt)
+        t1 = time.perf_counter()
+        e = estimate_pose(self.map.xyz_world[li], f.feats.xy[kj].astype(np.float64), self.K, self.cfg.pose)
+        f.t_assoc_s += t1 - t0
+        f.t_pose_s += time.perf_counter() - t1
+        return e, li, kj
 
     def _measure(self, li: np.ndarray, kj: np.ndarray, feats: Features, lrect: np.ndarray) -> np.ndarray:
         """Measured pixels (K, 2) of associated landmarks: the keypoints' positions, or with
@@ -388,12 +582,12 @@ class StereoOdometry:
             return xy
         out = xy.copy()
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
-        kf = self._lm_kf[li]
+        kf = self.map.birth_kf[li]
         for k in np.unique(kf):
             sel = np.nonzero(kf == k)[0]
-            p0 = self._lm_kf_xy[li[sel]].astype(np.float32).reshape(-1, 1, 2)
+            p0 = self.map.birth_xy[li[sel]].astype(np.float32).reshape(-1, 1, 2)
             p1 = xy[sel].astype(np.float32).reshape(-1, 1, 2).copy()
-            p1, st, _e = cv2.calcOpticalFlowPyrLK(self._kf_images[int(k)], lrect, p0, p1,
+            p1, st, _e = cv2.calcOpticalFlowPyrLK(self.map.keyframe(k).image, lrect, p0, p1,
                                                   winSize=(tc.lk_measure_window_px, tc.lk_measure_window_px),
                                                   maxLevel=0, criteria=crit, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
             p1 = p1.reshape(-1, 2).astype(np.float64)
@@ -404,10 +598,8 @@ class StereoOdometry:
                 out[sel[~ok]] = np.nan
         return out
 
-    def _solve(self, li, kj, feats):
-        return estimate_pose(self._lm_world[li], feats.xy[kj].astype(np.float64), self.K, self.cfg.pose)
-
     def _plausible(self, T_world_rect_new, dt_ns) -> str:
+        """'' when the motion from the current pose is within the speed gates, else why not."""
         d = se3_inverse(self._T_world_rect) @ T_world_rect_new
         dt = max((dt_ns or 0) * 1e-9, 1e-3)
         v = np.linalg.norm(d[:3, 3]) / dt
@@ -418,132 +610,13 @@ class StereoOdometry:
             return f"pose jump rejected: {wdeg:.0f} deg/s > pose.max_angular_deg_s {self.cfg.pose.max_angular_deg_s}"
         return ""
 
-    def _track(self, lrect, rrect, feats: Features, dt_ns, timings, out, state):
-        tc, pc = self.cfg.tracking, self.cfg.pose
-        T_pred = self._predict(dt_ns)
-        # Without a motion prior (first frame after (re-)initialisation) the zero-motion guess can
-        # be far off at speed, and nearest-neighbour association is biased towards its guess:
-        # bootstrap with LK-refined predictions unless switched off.
-        klt = tc.refine == "klt" or (self._delta is None and tc.bootstrap_klt)
-        tries = [(T_pred, tc.radius_px, klt)]
-        if self._delta is not None or tc.fallback_radius_px > tc.radius_px:
-            tries.append((self._T_world_rect, tc.fallback_radius_px, klt))
-        est, li, kj, why = None, None, None, "no landmarks"
-        t_assoc = t_pose = 0.0
-        for T_guess, radius, klt in tries:
-            t0 = time.perf_counter()
-            a, b = self._associate(se3_inverse(T_guess), feats, radius, lrect, klt)
-            t1 = time.perf_counter()
-            e = self._solve(a, b, feats)
-            t_pose += time.perf_counter() - t1
-            t_assoc += t1 - t0
-            out["n_candidates"] = max(out["n_candidates"], len(a))
-            if not e.ok:
-                why = e.reason
-                continue
-            bad = self._plausible(se3_inverse(e.T_cam_world), dt_ns)
-            if bad:
-                why = bad
-                continue
-            est, li, kj = e, a, b
-            break
-        # ICP-like: proximity association is biased towards its prediction, so re-associate
-        # around the new pose with the normal radius until the pose stops moving (in pixels)
-        # (descriptor matches do not depend on the prediction beyond the gate: no rounds for them)
-        rounds = 0 if est is None or self.frontend.uses_descriptors else tc.iterations - 1
-        for _ in range(rounds):
-            t0 = time.perf_counter()
-            a, b = self._associate(est.T_cam_world, feats, tc.radius_px, lrect, False)
-            t1 = time.perf_counter()
-            e = self._solve(a, b, feats)
-            t_pose += time.perf_counter() - t1
-            t_assoc += t1 - t0
-            if not e.ok or self._plausible(se3_inverse(e.T_cam_world), dt_ns):
-                break
-            p0, _ = project(self._lm_world[a], est.T_cam_world, self.K)
-            p1, _ = project(self._lm_world[a], e.T_cam_world, self.K)
-            shift = float(np.median(np.linalg.norm(p1 - p0, axis=1)))
-            est, li, kj = e, a, b
-            if shift < tc.converged_px:
-                break
-        T_prev = self._T_world_rect
-        if est is None:
-            timings["tracking"], timings["pose"] = t_assoc * 1e3, t_pose * 1e3
-            # LOST: extrapolate (or hold), re-initialise from stereo there so tracking resumes next frame
-            if pc.lost_motion == "constant_velocity":
-                self._T_world_rect = T_pred
-            self._drop_map()
-            self._delta = None
-            n_new = self._new_keyframe(lrect, rrect, feats, None, timings, out)
-            if n_new < pc.min_inliers:
-                self._drop_map()
-            return TrackingStatus.LOST, f"{why}; re-initialised {n_new} landmarks", True
-
-        # guided re-association around the estimated pose, then LM on everything that agrees
-        t0 = time.perf_counter()
-        a, b = self._associate(est.T_cam_world, feats, tc.guided_radius_px, lrect, None)
-        meas = self._measure(a, b, feats, lrect) if len(a) else np.zeros((0, 2))
-        t_assoc += time.perf_counter() - t0
-        t1 = time.perf_counter()
-        T_cw = est.T_cam_world
-        meas_ransac = feats.xy[kj].astype(np.float64)
-        inl = est.inliers
-        if len(a) >= pc.min_inliers:
-            P = self._lm_world[a]
-            res = np.linalg.norm(reprojection_residuals(P, meas, T_cw, self.K), axis=1)
-            m = res <= pc.refine_inlier_px
-            if m.sum() >= max(pc.min_inliers, est.inliers.sum() // 2):
-                if pc.depth_weighting:
-                    T_g = refine_pose_depth_weighted(P[m], meas[m], self.K, T_cw, self._lm_ray[a][m],
-                                                     self._lm_sigma_z[a][m], pc.measurement_sigma_px)
-                else:
-                    T_g = refine_pose(P[m], meas[m], self.K, T_cw)
-                res = np.linalg.norm(reprojection_residuals(P, meas, T_g, self.K), axis=1)
-                m = res <= pc.refine_inlier_px
-                if m.sum() >= pc.min_inliers:
-                    T_cw, li, kj, inl, meas_ransac = T_g, a, b, m, meas
-        X_all = meas_ransac
-        P, X = self._lm_world[li[inl]], X_all[inl]
-        res = np.linalg.norm(reprojection_residuals(P, X, T_cw, self.K), axis=1)
-        out["reproj"] = float(np.sqrt(np.mean(res ** 2)))
-        out["cov"] = pose_covariance(P, X, T_cw, self.K)
-        t_pose += time.perf_counter() - t1
-        timings["tracking"], timings["pose"] = t_assoc * 1e3, t_pose * 1e3
-
-        T_new = se3_inverse(T_cw)
-        self._delta = se3_inverse(T_prev) @ T_new
-        self._T_world_rect = T_new
-        n_inl = int(inl.sum())
-        out["n_inliers"] = n_inl
-        out["n_candidates"] = max(out["n_candidates"], len(li))
-        state[kj] = KP_TRACKED
-        state[kj[inl]] = KP_INLIER
-        prev_xy = self._lm_xy[li[inl]]
-        out["matches"] = np.stack([prev_xy, X], axis=1).astype(np.float32)
-        pc_rect = P @ T_cw[:3, :3].T + T_cw[:3, 3]
-        out["lm_cam"] = (pc_rect @ self.calib.left.R).astype(np.float32)  # rect -> raw: R_left^T x
-
-        # landmark bookkeeping: inliers observed now, others missed once more
-        seen = np.zeros(len(self._lm_world), bool)
-        seen[li[inl]] = True
-        self._lm_xy[li[inl]] = X
-        if self._lm_desc is not None and feats.desc is not None:
-            self._lm_desc[li[inl]] = feats.desc[kj[inl]]
-        self._lm_missed = np.where(seen, 0, self._lm_missed + 1)
-        keep = self._lm_missed <= tc.max_missed_frames
-        self._lm_world, self._lm_xy, self._lm_missed = self._lm_world[keep], self._lm_xy[keep], self._lm_missed[keep]
-        self._lm_kf, self._lm_kf_xy = self._lm_kf[keep], self._lm_kf_xy[keep]
-        self._lm_ray, self._lm_sigma_z = self._lm_ray[keep], self._lm_sigma_z[keep]
-        if self._lm_desc is not None:
-            self._lm_desc = self._lm_desc[keep]
-        for k in [k for k in self._kf_images if k not in set(self._lm_kf.tolist())]:
-            del self._kf_images[k]
-
-        if self._kf_ref is None:
-            self._kf_ref = n_inl
-        is_kf = n_inl < max(tc.keyframe_fraction * self._kf_ref, tc.keyframe_min_inliers)
-        if is_kf:
-            used = np.zeros(len(feats), bool)
-            used[kj[inl]] = True
-            self._new_keyframe(lrect, rrect, feats, used, timings, out)
-        return TrackingStatus.TRACKING, f"tracked {n_inl} inliers of {len(li)} candidates", is_kf
+    def _result(self, f: _Frame, status: TrackingStatus, reason: str, is_kf: bool, want_heatmap: bool) -> FrameResult:
+        B = np.zeros((6, 6))
+        B[:3, :3] = B[3:, 3:] = self.calib.left.R.T
+        return FrameResult(
+            stamp_ns=f.stamp_ns, T_world_cam=self.T_world_cam, status=status, reason=reason,
+            n_keypoints=len(f.feats), n_stereo=int(f.n_stereo), n_candidates=int(f.n_candidates),
+            n_inliers=int(f.n_inliers), reproj_error_px=float(f.reproj_error_px),
+            covariance=B @ f.cov @ B.T, timings_ms=f.timings, keypoint_state=f.keypoint_state,
+            keypoints_xy=f.feats.xy.astype(np.float32), matches_xy=f.matches_xy, landmarks_cam=f.landmarks_cam,
+            heatmap=f.feats.heatmap if want_heatmap else None, is_keyframe=is_kf)

@@ -169,8 +169,9 @@ def test_failed_keyframe_lk_measurement_is_dropped_or_kept_raw(box_run, mode):
     vo = StereoOdometry(cal, cfg)
     for k in range(2):
         vo.step(k * DT, *frames[k])
-    feats = vo.frontend(frames[1][0])
-    li, kj = vo._associate(se3_inverse(vo._T_world_rect), feats, 2.5)
+    f = vo._begin(2 * DT, *frames[1])
+    feats = f.feats
+    li, kj = vo._associate(f, se3_inverse(vo._T_world_rect), 2.5, False)
     assert len(li) > 20
     good = vo._measure(li, kj, feats, frames[1][0])
     flat = np.full((H, W), 128, np.uint8)  # nothing for LK to lock on
