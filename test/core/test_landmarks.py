@@ -121,3 +121,41 @@ def test_window_gives_the_last_keyframes_landmarks_and_observations():
         lm.window(0)
     empty = LandmarkMap().window(3)
     assert empty.kf_ids.shape == (0,) and empty.T_world_rect.shape == (0, 4, 4) and empty.obs_xy.shape == (0, 2)
+
+
+def test_the_odometry_map_stays_consistent_along_a_run():
+    """After each step of StereoOdometry on the box scene: every landmark is observed at its birth
+    keyframe, every keyframe observation names a landmark in the map, and window() agrees."""
+    from fpc_ros.core.calibration import StereoCalibration
+    from fpc_ros.core.config import OdometryConfig
+    from fpc_ros.core.odometry import StereoOdometry
+
+    import vo_scene as scene  # test/core is on sys.path (pytest prepend import mode)
+
+    W, H, FX, B = 480, 300, 340.0, 0.12
+    cal = StereoCalibration.rectified(W, H, FX, FX, W / 2, H / 2, B)
+    tex = scene.textures(0)
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    n_kf = 0
+    for k, T in enumerate(scene.trajectory(12, speed_m=0.25)):
+        r = vo.step(k * 50_000_000, *scene.stereo_pair(T, cal.K_rect, (W, H), B, tex))
+        n_kf += r.is_keyframe
+        lm = vo.map
+        assert len(lm) > 0 and np.all(np.diff(lm.ids) > 0)
+        live = set(lm.ids.tolist())
+        for kf_id in lm.keyframe_ids:
+            kf = lm.keyframe(kf_id)
+            assert set(kf.lm_ids.tolist()) <= live and len(kf.lm_ids) == len(set(kf.lm_ids.tolist()))
+            assert kf.xy.shape == (len(kf.lm_ids), 2) and kf.x_right.shape == (len(kf.lm_ids),)
+        for i in (0, len(lm) // 2, len(lm) - 1):
+            obs = lm.observations(int(lm.ids[i]))
+            birth = int(lm.birth_kf[i])
+            assert np.allclose(obs[birth][:2], lm.birth_xy[i])
+            assert obs[birth][2] < obs[birth][0]  # right x from a positive disparity
+        # the newest keyframe is the pose it was made at: the current one when this step made it
+        if r.is_keyframe:
+            assert np.allclose(lm.keyframe(lm.keyframe_ids[-1]).T_world_rect, vo._T_world_rect)
+        w = lm.window(3)
+        assert set(w.lm_ids.tolist()) <= live and len(w.obs_xy) == sum(
+            len(lm.keyframe(int(k)).lm_ids) for k in w.kf_ids)
+    assert n_kf >= 2  # the run made keyframes beyond the first
