@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from fpc_ros.core.bundle import BundleOptions, BundleProblem, StereoCamera, bundle_adjust
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.config import OdometryConfig, config_to_params, load_config  # noqa: F401 (re-exported)
 from fpc_ros.core.frontends import Features, HeatmapFrontend, make_frontend
@@ -508,7 +509,33 @@ class StereoOdometry:
         if f.n_inliers >= max(tc.keyframe_fraction * self._kf_ref, tc.keyframe_min_inliers):
             return False
         self._new_keyframe(f, trk.kj[trk.inliers], seen_ids, trk.xy[trk.inliers])
+        if self.cfg.bundle.enabled:
+            self._adjust_window(f)
         return True
+
+    def _adjust_window(self, f: _Frame) -> None:
+        """Bundle adjustment over the last bundle.window_keyframes keyframes (the oldest held: the gauge)
+        and the landmarks they observe, run at the keyframe just made. The keyframe poses and landmark
+        positions are written back into the map, which later frames track against; the current pose
+        (this keyframe's) becomes the adjusted one, and the motion prior follows it. Poses already
+        published for earlier frames are not revised: the trajectory stays causal."""
+        bc = self.cfg.bundle
+        t = time.perf_counter()
+        win = self.map.window(bc.window_keyframes)
+        if len(win.kf_ids) < 2 or len(win.lm_ids) == 0:
+            return
+        res = bundle_adjust(
+            BundleProblem(win.T_world_rect, win.xyz_world, win.obs_kf, win.obs_lm, win.obs_xy, win.obs_x_right),
+            StereoCamera.from_K(self.K, self.baseline_m),
+            BundleOptions(iterations=bc.iterations, loss=bc.loss, robust_scale_px=bc.robust_scale_px))
+        for i in range(1, len(win.kf_ids)):
+            self.map.set_keyframe_pose(int(win.kf_ids[i]), res.T_world_cam[i])
+        self.map.set_positions(win.lm_ids, res.points_world)
+        T_new = res.T_world_cam[-1]
+        if self._delta is not None:
+            self._delta = self._delta @ se3_inverse(self._T_world_rect) @ T_new
+        self._T_world_rect = T_new
+        f.timings["bundle"] = (time.perf_counter() - t) * 1e3
 
     # --- pieces -------------------------------------------------------------------------------
     def _rectify(self, img: np.ndarray, side: int) -> np.ndarray:

@@ -232,3 +232,50 @@ def test_points_seen_once_in_stereo_follow_their_adjusted_keyframe():
     assert np.allclose(res.points_world[n:], xc @ T1[:3, :3].T + T1[:3, 3], atol=1e-9)
     assert not np.allclose(T1, T)
     assert res.n_free_points == len(p.points_world)
+
+
+def _box_run(bundle_enabled: bool, n=14):
+    """StereoOdometry on the box scene (test/core/vo_scene.py) with or without BA: results and the VO."""
+    import dataclasses
+
+    import vo_scene as scene  # test/core is on sys.path (pytest prepend import mode)
+
+    from fpc_ros.core.calibration import StereoCalibration
+    from fpc_ros.core.config import BundleConfig, OdometryConfig
+    from fpc_ros.core.odometry import StereoOdometry
+
+    W, H, FX, B = 480, 300, 340.0, 0.12
+    cal = StereoCalibration.rectified(W, H, FX, FX, W / 2, H / 2, B)
+    tex = scene.textures(0)
+    base = OdometryConfig(frontend="classical")
+    # keyframes more often than the default (every few frames here), so that BA runs several times
+    cfg = dataclasses.replace(base, tracking=dataclasses.replace(base.tracking, keyframe_fraction=0.9),
+                              bundle=BundleConfig(enabled=bundle_enabled, window_keyframes=3))
+    vo = StereoOdometry(cal, cfg)
+    out, gt = [], []
+    for k, T in enumerate(scene.trajectory(n, speed_m=0.25)):
+        out.append(vo.step(k * 50_000_000, *scene.stereo_pair(T, cal.K_rect, (W, H), B, tex)))
+        gt.append(T)
+    return out, np.array(gt), vo
+
+
+def test_odometry_with_bundle_adjustment_tracks_and_writes_the_window_back():
+    res, gt, vo = _box_run(True)
+    assert all(r.status.name != "LOST" for r in res)
+    ran = [r for r in res if "bundle" in r.timings_ms]
+    # BA runs at tracking keyframes once the map holds two keyframes, never on other frames
+    assert len(ran) >= 2 and all(r.is_keyframe for r in ran)
+    # the current pose of a keyframe step is the adjusted newest keyframe's
+    lm = vo.map
+    last_kf = max(i for i, r in enumerate(res) if r.is_keyframe)
+    if last_kf == len(res) - 1:
+        assert np.allclose(lm.keyframe(lm.keyframe_ids[-1]).T_world_rect, vo._T_world_rect)
+    # and it stays on the track: end-point error within a few cm over 3 m
+    est = np.array([r.T_world_cam for r in res])
+    err = np.linalg.norm((se3_inverse(gt[0]) @ gt[-1])[:3, 3] - (se3_inverse(est[0]) @ est[-1])[:3, 3])
+    assert err < 0.05, err
+
+
+def test_odometry_without_bundle_adjustment_never_runs_it():
+    res, _gt, _vo = _box_run(False, n=8)
+    assert not any("bundle" in r.timings_ms for r in res)
