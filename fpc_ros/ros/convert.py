@@ -21,6 +21,7 @@ from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
+from fpc_ros.core.covariance import adjoint
 from fpc_ros.core.geometry import R_from_quat, make_T, quat_from_R, se3_inverse
 from fpc_ros.errors import CalibrationError, InputError
 
@@ -214,17 +215,6 @@ def T_to_pose(T: np.ndarray) -> Pose:
 def odom_from_camera(T_world_cam: np.ndarray, T_base_cam: np.ndarray) -> np.ndarray:
     """Camera pose in the odometry world (4, 4) -> T_odom_base (4, 4)."""
     return T_base_cam @ T_world_cam @ se3_inverse(T_base_cam)
-
-
-def adjoint(T: np.ndarray) -> np.ndarray:
-    """Adjoint (6, 6) of a rigid transform, for twists ordered (translation, rotation)."""
-    R, t = T[:3, :3], T[:3, 3]
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    A = np.zeros((6, 6))
-    A[:3, :3] = R
-    A[:3, 3:] = tx @ R
-    A[3:, 3:] = R
-    return A
 
 
 def covariance_to_base(cov_cam: np.ndarray, T_base_cam: np.ndarray, R_odom_base: np.ndarray | None = None) -> np.ndarray:
