@@ -39,16 +39,25 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py", "test/core/test_tracking_mutants.py")),
     "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py", "test/core/test_keypoint_selection.py",
                                                     "test/core/test_keypoints_mutants.py")),
-    "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py",)),
+    "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py", "test/core/test_heatmap_mutants.py")),
     "metrics": ("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py", "test/eval/test_metrics_mutants.py")),
     "repeatability": ("fpc_ros/eval/repeatability.py", ("test/eval/test_repeatability.py",)),
 }
 
-#: module key -> tests of its files left out of the benchmark (too slow to run once per mutant; the
-#: full suite still runs them): the KITTI 00 evo comparison takes 36 s, the generated-trajectory evo
-#: comparison (2 s) and test_metrics_mutants.py's hand-computed cases stay in
+#: module key -> tests of its files left out of the benchmark (the full suite still runs them).
+#: metrics: the KITTI 00 evo comparison takes 36 s a mutant (the generated-trajectory evo comparison,
+#: 2 s, and test_metrics_mutants.py's hand-computed cases stay in). heatmap: the tests that build and
+#: export a torch FPC-Net (20-40 s of torch in every fresh session, and torch is not fork-safe in
+#: mutmut's forked workers); test_heatmap_mutants.py checks the same functions on ONNX graphs with
+#: closed-form outputs, without torch.
+_TORCH_HEATMAP = ("test_wrapper_equals_torch_bicubic_sigmoid", "test_logits_stride", "test_model_errors",
+                  "test_wrong_io_names", "test_input_scale_runs_the_network_on_the_resized_image",
+                  "test_input_scale_one_is_the_plain_model", "test_input_scale_errors",
+                  "test_heatmap_with_a_real_dynamic_range_equals_torch",
+                  "test_input_scale_two_against_an_independent_reference")
 DESELECT: dict[str, tuple[str, ...]] = {
     "metrics": ("test/eval/test_metrics.py::test_kitti00_orbslam_matches_evo",),
+    "heatmap": tuple(f"test/core/test_heatmap.py::{t}" for t in _TORCH_HEATMAP),
 }
 
 #: mutant name -> why no input can tell it from the original (excluded from the counts). Names
