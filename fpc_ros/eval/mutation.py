@@ -185,26 +185,33 @@ def _config(path: str, tests: tuple[str, ...], strings: bool, deselect: tuple[st
     return "\n".join(lines) + "\n"
 
 
-def prepare(key: str, root: Path, strings: bool) -> Path:
-    """A private copy of fpc_ros/ and test/ under root/key with a mutmut config for one module."""
+def prepare(key: str, root: Path, strings: bool, resume: bool = False) -> Path:
+    """A private copy of fpc_ros/ and test/ under root/key with a mutmut config for one module.
+
+    With resume, an existing copy made with the same config is kept as it is: mutmut then runs only
+    the mutants it has no result for (a run cut by its budget goes on where it stopped)."""
     path, tests = MODULES[key]
     work = root / key
+    cfg = _config(path, tests, strings, DESELECT.get(key, ()))
+    if resume and (work / "mutants").is_dir() and (work / "setup.cfg").is_file() \
+            and (work / "setup.cfg").read_text() == cfg:
+        return work
     if work.exists():
         shutil.rmtree(work)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "mutants")
     shutil.copytree(REPO / "fpc_ros", work / "fpc_ros", ignore=ignore)
     shutil.copytree(REPO / "test", work / "test", ignore=ignore)
-    (work / "setup.cfg").write_text(_config(path, tests, strings, DESELECT.get(key, ())))
+    (work / "setup.cfg").write_text(cfg)
     return work
 
 
-def run_module(key: str, root: Path, jobs: int, budget_s: float, strings: bool) -> ModuleResult:
+def run_module(key: str, root: Path, jobs: int, budget_s: float, strings: bool, resume: bool = False) -> ModuleResult:
     """Mutate one module in its copy, at most budget_s seconds; unfinished mutants stay 'not checked'."""
-    work = prepare(key, root, strings)
+    work = prepare(key, root, strings, resume)
     env = dict(os.environ)
     env.setdefault("FPC_SHARED_DATA", str(REPO.parent / "shared" / "data"))
     t0 = time.monotonic()
-    with open(work / "mutmut_run.log", "w") as log:
+    with open(work / "mutmut_run.log", "a") as log:
         p = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work, env=env,
                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
         try:
@@ -242,6 +249,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--strings", action="store_true", help="also mutate the text of string literals")
     ap.add_argument("--workdir", help="where the copies go (default: a new temporary folder, kept)")
     ap.add_argument("--json", help="write the results as JSON here")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep a module's existing work copy (same config) and run only its unfinished mutants; "
+                         "wall s is then this run's only")
     a = ap.parse_args(argv)
     try:
         keys = [k.strip() for k in a.modules.split(",") if k.strip()]
@@ -261,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     for k in keys:
         print(f"[mutation] {k}: {MODULES[k][0]} against {' '.join(MODULES[k][1])} (work folder {root / k})",
               flush=True)
-        r = run_module(k, root, a.jobs, a.budget_s, a.strings)
+        r = run_module(k, root, a.jobs, a.budget_s, a.strings, a.resume)
         results.append(r)
         d = r.as_dict()
         print(f"[mutation] {k}: killed {r.killed}, survived {len(r.survivors)}, not run {r.unchecked}"

@@ -63,3 +63,15 @@ def test_deselected_slow_tests_exist_and_reach_the_config():
     text = mu._config("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py",), False, mu.DESELECT["metrics"])
     assert "\n    --deselect\n    test/eval/test_metrics.py::test_kitti00_orbslam_matches_evo" in text
     assert "--deselect" not in mu._config("fpc_ros/core/pose.py", ("test/core/test_pose.py",), False)
+
+
+def test_resume_keeps_a_work_copy_with_the_same_config(tmp_path):
+    work = mu.prepare("pose", tmp_path, strings=False)
+    assert (work / "fpc_ros/core/pose.py").is_file() and (work / "test/core/test_pose.py").is_file()
+    (work / "mutants").mkdir()
+    (work / "mutants" / "marker").write_text("results so far")
+    assert mu.prepare("pose", tmp_path, strings=False, resume=True) == work
+    assert (work / "mutants" / "marker").is_file()
+    # another config (string mutants on) is a new run: the copy is made again
+    mu.prepare("pose", tmp_path, strings=True, resume=True)
+    assert not (work / "mutants").exists()
