@@ -137,6 +137,7 @@ LK_FAILED_MODES = ("drop", "keypoint")
 LOST_MOTION = ("constant_velocity", "hold")
 PROVIDERS = ("cpu", "cuda")
 BUNDLE_LOSSES = ("huber", "cauchy")  # the same as fpc_ros.core.bundle.LOSSES (test_bundle checks)
+BUNDLE_RIGHT_X = ("birth", "all")
 
 
 @dataclass(frozen=True)
@@ -271,6 +272,9 @@ class BundleConfig:
     loss: str = setting("huber", "robust loss on each observation's pixel residual norm: 'huber' or 'cauchy'",
                         choices=BUNDLE_LOSSES)
     robust_scale_px: float = setting(1.0, "scale of the robust loss (Huber corner, Cauchy width), pixels", gt=0)
+    right_x: str = setting("birth", "right-image x residuals: only at each landmark's birth keyframe ('birth'; "
+                           "later keyframes' stereo matches of a tracked landmark left out) or at every keyframe "
+                           "('all'); KITTI 06 measured worse with 'all' (docs/vo.md)", choices=BUNDLE_RIGHT_X)
 
     def __post_init__(self):
         validate(self, "bundle")

@@ -524,8 +524,12 @@ class StereoOdometry:
         win = self.map.window(bc.window_keyframes)
         if len(win.kf_ids) < 2 or len(win.lm_ids) == 0:
             return
+        x_right = win.obs_x_right
+        if bc.right_x == "birth":
+            birth = self.map.birth_kf[self.map.rows(win.lm_ids)][win.obs_lm] == win.kf_ids[win.obs_kf]
+            x_right = np.where(birth, x_right, np.nan)
         res = bundle_adjust(
-            BundleProblem(win.T_world_rect, win.xyz_world, win.obs_kf, win.obs_lm, win.obs_xy, win.obs_x_right),
+            BundleProblem(win.T_world_rect, win.xyz_world, win.obs_kf, win.obs_lm, win.obs_xy, x_right),
             StereoCamera.from_K(self.K, self.baseline_m),
             BundleOptions(iterations=bc.iterations, loss=bc.loss, robust_scale_px=bc.robust_scale_px))
         for i in range(1, len(win.kf_ids)):

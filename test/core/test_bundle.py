@@ -207,6 +207,8 @@ def test_config_offers_the_losses_the_solver_knows():
     assert BUNDLE_LOSSES == LOSSES
     with pytest.raises(InputError, match=r"bundle.window_keyframes: must be in \[2, 50\], got 1"):
         BundleConfig(window_keyframes=1)
+    with pytest.raises(InputError, match=r"bundle.right_x: must be one of \('birth', 'all'\)"):
+        BundleConfig(right_x="none")
 
 
 def test_points_seen_once_in_stereo_follow_their_adjusted_keyframe():
