@@ -187,32 +187,43 @@ def image_from_msg(msg, topic: str) -> np.ndarray:
     return data[:h * step].reshape(h, step)[:, :w].copy()
 
 
-def _open(bag: Path) -> Reader:
-    if not bag.exists():
-        raise DatasetError(f"{bag}: bag not found")
-    if not bag.is_dir():
-        raise DatasetError(f"{bag}: not a rosbag2 bag (expected a folder holding metadata.yaml)")
-    if not (bag / "metadata.yaml").is_file() and any(bag.glob("*.mcap")):
-        raise DatasetError(f"{bag}: missing metadata.yaml; a recording cut off by a kill or power loss: "
-                           f"fpc_record --recover {bag}")
+def open_bag(path) -> Reader:
+    """Open a rosbag2 folder (or the .mcap/.db3 inside one) for reading; every failure is a DatasetError
+    naming the bag (fpc_replay, fpc_eval and read_bag_sequence all open bags here)."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: bag not found")
+    if path.is_file():
+        if path.suffix in (".mcap", ".db3") and (path.parent / "metadata.yaml").is_file():
+            path = path.parent
+        else:
+            raise DatasetError(f"{path}: a rosbag2 bag is a folder with metadata.yaml; give that folder "
+                               f"(a lone .mcap/.db3 without metadata.yaml cannot be played)")
+    if not (path / "metadata.yaml").is_file():
+        hint = (f"; a recording cut off by a kill or power loss: fpc_record --recover {path}"
+                if any(path.glob("*.mcap")) else " (not a rosbag2 bag folder)")
+        raise DatasetError(f"{path}: missing metadata.yaml{hint}")
     try:
-        reader = Reader(bag)
+        reader = Reader(path)
         reader.open()
-    except Exception as e:  # rosbags raises several unrelated types on a corrupt bag
-        raise DatasetError(f"{bag}: cannot open as a rosbag2 bag ({_problem(bag) or f'{type(e).__name__}: {e}'})") from None
+    except Exception as e:  # noqa: BLE001 - ReaderError, OSError, struct/zstd errors on a broken file
+        raise DatasetError(f"{path}: cannot open as a rosbag2 bag: "
+                           f"{bag_problem(path) or f'{type(e).__name__}: {e}'}") from None
     return reader
 
 
-def _problem(bag: Path) -> str:
+def bag_problem(path) -> str:
+    """The first torn or corrupt chunk of a bag's MCAP file, named ('' when none is found)."""
     try:
-        return check_bag(bag)
-    except Exception as e:  # noqa: BLE001 - the scan met a broken file itself
+        return check_bag(path)
+    except Exception as e:  # noqa: BLE001 - the scan itself met a broken file
         return f"{type(e).__name__}: {e}"
 
 
-def _messages(reader: Reader, bag: Path, conns):
-    """reader.messages(conns); a torn or corrupt chunk becomes a DatasetError naming it."""
-    it = reader.messages(connections=conns)
+def read_messages(reader: Reader, bag, conns, start: int | None = None, stop: int | None = None):
+    """reader.messages(conns, start, stop) as (connection, stamp_ns, raw bytes); a torn or corrupt
+    chunk becomes a DatasetError naming it."""
+    it = reader.messages(connections=conns, start=start, stop=stop)
     n = 0
     while True:
         try:
@@ -221,7 +232,7 @@ def _messages(reader: Reader, bag: Path, conns):
             return
         except Exception as e:  # noqa: BLE001 - CRC mismatch, zstd, struct errors on broken bytes
             raise DatasetError(f"{bag}: corrupt bag data after {n} messages: "
-                               f"{_problem(bag) or f'{type(e).__name__}: {e}'}") from None
+                               f"{bag_problem(bag) or f'{type(e).__name__}: {e}'}") from None
         n += 1
         yield item
 
@@ -276,13 +287,13 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
     camera_info of each side; ground truth is kept at frame stamps. Unpaired images are reported.
     """
     bag = Path(bag)
-    reader = _open(bag)
+    reader = open_bag(bag)
     try:
         cl, cr = _conns(reader, bag, TOPIC_LEFT), _conns(reader, bag, TOPIC_RIGHT)
         cli, cri = _conns(reader, bag, TOPIC_LEFT_INFO), _conns(reader, bag, TOPIC_RIGHT_INFO)
         cgt = _conns(reader, bag, TOPIC_GT, required=False)
         info, left_s, right_s, gt = {}, [], [], {}
-        for conn, _t, raw in _messages(reader, bag, cl + cr + cli + cri + cgt):
+        for conn, _t, raw in read_messages(reader, bag, cl + cr + cli + cri + cgt):
             if conn.topic in (TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO):
                 if conn.topic not in info:
                     info[conn.topic] = _deserialize(raw, conn)
@@ -335,9 +346,9 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
         want = {int(s): k for k, s in enumerate(stamps[start:stop], start)}
         ready: dict[int, list] = {}
         nxt = start
-        r = _open(bag)
+        r = open_bag(bag)
         try:
-            for conn, _t, raw in _messages(r, bag, [c for c in r.connections if c.topic in (TOPIC_LEFT, TOPIC_RIGHT)]):
+            for conn, _t, raw in read_messages(r, bag, [c for c in r.connections if c.topic in (TOPIC_LEFT, TOPIC_RIGHT)]):
                 msg = _deserialize(raw, conn)
                 k = want.get(_stamp_ns(msg.header))
                 if k is None:

@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fpc_ros.datasets.bag import open_bag, read_messages
 from fpc_ros.errors import DatasetError, InputError, number_arg, run_cli
 
 EXAMPLE = """example:
@@ -109,39 +110,6 @@ class ReplaySummary:
                         if self.acks or self.ack_timeouts else "")
                      + ("; INTERRUPTED" if self.interrupted else ""))
         return "\n".join(lines)
-
-
-def open_bag(path):
-    """Open a rosbag2 directory for reading; every failure becomes a DatasetError naming the bag."""
-    from rosbags.rosbag2 import Reader
-    path = Path(path)
-    if not path.exists():
-        raise DatasetError(f"{path}: bag not found")
-    if path.is_file():
-        if path.suffix in (".mcap", ".db3") and (path.parent / "metadata.yaml").is_file():
-            path = path.parent
-        else:
-            raise DatasetError(f"{path}: a rosbag2 bag is a folder with metadata.yaml; give that folder "
-                               f"(a lone .mcap/.db3 without metadata.yaml cannot be played)")
-    if not (path / "metadata.yaml").is_file():
-        hint = (f"; a recording cut off by a kill or power loss: fpc_record --recover {path}"
-                if any(path.glob("*.mcap")) else " (not a rosbag2 bag folder)")
-        raise DatasetError(f"{path}: missing metadata.yaml{hint}")
-    try:
-        reader = Reader(path)
-        reader.open()
-    except Exception as e:  # noqa: BLE001 - ReaderError, OSError, struct/zstd errors on a broken file
-        raise DatasetError(f"{path}: cannot open bag: {bag_problem(path) or f'{type(e).__name__}: {e}'}") from None
-    return reader
-
-
-def bag_problem(path) -> str:
-    """The first torn or corrupt chunk of a bag's MCAP file, named ('' when none is found)."""
-    from fpc_ros.datasets.mcap_safe import check_bag
-    try:
-        return check_bag(path)
-    except Exception as e:  # noqa: BLE001 - the scan itself met a broken file
-        return f"{type(e).__name__}: {e}"
 
 
 def message_class(msgtype: str, topic: str, bag):
@@ -282,18 +250,7 @@ class Player:
             self.stop.wait(step) if step > 0.05 else time.sleep(step)
 
     def _messages(self):
-        it = self.reader.messages(connections=self.connections, start=self.start_ns, stop=self.stop_ns)
-        n = 0
-        while True:
-            try:
-                item = next(it)
-            except StopIteration:
-                return
-            except Exception as e:  # noqa: BLE001 - the storage readers raise anything on broken bytes
-                raise DatasetError(f"{self.bag}: corrupt or unreadable bag data after {n} messages: "
-                                   f"{bag_problem(self.bag) or f'{type(e).__name__}: {e}'}") from None
-            n += 1
-            yield item
+        return read_messages(self.reader, self.bag, self.connections, self.start_ns, self.stop_ns)
 
     def run(self) -> ReplaySummary:
         from tqdm import tqdm

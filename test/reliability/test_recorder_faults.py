@@ -201,7 +201,7 @@ def test_corrupt_or_torn_chunk_is_named(tmp_path, damage):
         node = Node("faultplay", context=ctx)
         try:
             p = replay.Player(node, tmp_path / "c", replay.ReplayOptions(rate=1e6, progress=False))
-            with pytest.raises(DatasetError, match=r"corrupt or unreadable bag data after \d+ messages: c.mcap: "
+            with pytest.raises(DatasetError, match=r"corrupt bag data after \d+ messages: c.mcap: "
                                                    r"chunk \d+ at byte \d+ is corrupt: CRC32"):
                 p.run()
             p.close()
@@ -210,7 +210,7 @@ def test_corrupt_or_torn_chunk_is_named(tmp_path, damage):
             rclpy.shutdown(context=ctx)
     else:
         assert "torn record" in problem and "fpc_record --recover" in problem
-        with pytest.raises(DatasetError, match=r"cannot open bag: c.mcap: torn record"):
+        with pytest.raises(DatasetError, match=r"cannot open as a rosbag2 bag: c.mcap: torn record"):
             replay.open_bag(tmp_path / "c")
         s = repair_bag(tmp_path / "c")
         assert 0 < s.chunks < scan.chunks

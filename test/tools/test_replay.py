@@ -179,10 +179,10 @@ def test_corrupt_bags_are_reported_with_the_file(tmp_path, ros_ctx, damage):
     if damage == "chunk":  # random bytes over records inside the chunk: lengths and opcodes become garbage
         mid = len(data) // 3
         data[mid:mid + 4096] = np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()
-        message = r"b: corrupt or unreadable bag data after \d+ messages: b.mcap: chunk \d+ at byte \d+ is corrupt"
+        message = r"b: corrupt bag data after \d+ messages: b.mcap: chunk \d+ at byte \d+ is corrupt"
     else:
         data = data[:len(data) // 2]
-        message = r"b: cannot open bag: b.mcap: torn record at byte \d+ .*; fpc_record --recover .*/b closes it"
+        message = r"b: cannot open as a rosbag2 bag: b.mcap: torn record at byte \d+ .*; fpc_record --recover .*/b closes it"
     mcap.write_bytes(bytes(data))
     with pytest.raises(DatasetError, match=message):
         p = replay.Player(make("tx"), bag, replay.ReplayOptions(rate=1000.0, progress=False))
