@@ -267,14 +267,15 @@ class BundleConfig:
 
     enabled: bool = setting(False, "at each new keyframe, refine the last window_keyframes keyframe poses (the "
                             "oldest fixed) and the landmarks they see; later frames track against the result")
-    window_keyframes: int = setting(5, "keyframes in the window, the oldest one fixed (the gauge)", ge=2, le=50)
+    window_keyframes: int = setting(2, "keyframes in the window, the oldest one fixed (the gauge); 2: the "
+                                    "newest keyframe and its landmarks against the one before", ge=2, le=50)
     iterations: int = setting(5, "most Levenberg-Marquardt steps per adjustment", ge=1, le=100)
     loss: str = setting("huber", "robust loss on each observation's pixel residual norm: 'huber' or 'cauchy'",
                         choices=BUNDLE_LOSSES)
     robust_scale_px: float = setting(1.0, "scale of the robust loss (Huber corner, Cauchy width), pixels", gt=0)
-    right_x: str = setting("birth", "right-image x residuals: only at each landmark's birth keyframe ('birth'; "
-                           "later keyframes' stereo matches of a tracked landmark left out) or at every keyframe "
-                           "('all'); KITTI 06 measured worse with 'all' (docs/vo.md)", choices=BUNDLE_RIGHT_X)
+    right_x: str = setting("all", "right-image x residuals at every keyframe that observes a landmark ('all'; "
+                           "a tracked landmark's stereo match there) or only at its birth keyframe ('birth'); "
+                           "KITTI 06 ablation in docs/vo.md", choices=BUNDLE_RIGHT_X)
 
     def __post_init__(self):
         validate(self, "bundle")
