@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
 from fpc_ros.core.geometry import R_from_quat, Trajectory, make_T, quat_from_R
+from fpc_ros.core.stamps import ns_to_sec_nanosec, stamp_to_ns
 from fpc_ros.datasets.base import StereoSequence, log
 from fpc_ros.datasets.mcap_safe import SafeWriter as Writer
 from fpc_ros.datasets.mcap_safe import check_bag
@@ -54,12 +55,12 @@ def _header(stamp_ns: int, frame_id: str):
     if stamp_ns < 0:
         raise DatasetError(f"stamp {stamp_ns} ns is negative; ROS time needs stamps >= 0")
     return _T["std_msgs/msg/Header"](
-        stamp=_T["builtin_interfaces/msg/Time"](sec=int(stamp_ns // 1_000_000_000), nanosec=int(stamp_ns % 1_000_000_000)),
+        stamp=_T["builtin_interfaces/msg/Time"](*ns_to_sec_nanosec(stamp_ns)),
         frame_id=frame_id)
 
 
 def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+    return stamp_to_ns(header.stamp)
 
 
 def image_msg(stamp_ns: int, frame_id: str, img: np.ndarray):

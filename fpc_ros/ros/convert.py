@@ -23,6 +23,7 @@ from std_msgs.msg import Header
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
 from fpc_ros.core.covariance import adjoint
 from fpc_ros.core.geometry import R_from_quat, make_T, quat_from_R, se3_inverse
+from fpc_ros.core.stamps import ns_to_sec_nanosec
 from fpc_ros.errors import CalibrationError, InputError
 
 #: encoding -> (channels, bytes per channel, cv2 code to gray or None)
@@ -45,14 +46,9 @@ STATE_COLOURS = ((255, 128, 0), (0, 200, 255), (0, 255, 0))
 
 
 # --- stamps -----------------------------------------------------------------------------
-def stamp_to_ns(stamp) -> int:
-    """builtin_interfaces/Time -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def ns_to_stamp(stamp_ns: int) -> Time:
     """Integer nanoseconds (>= 0) -> builtin_interfaces/Time."""
-    s, ns = divmod(int(stamp_ns), 1_000_000_000)
+    s, ns = ns_to_sec_nanosec(stamp_ns)
     return Time(sec=s, nanosec=ns)
 
 

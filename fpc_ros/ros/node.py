@@ -35,6 +35,7 @@ from std_srvs.srv import Trigger
 
 from fpc_ros.core import config as cfgmod
 from fpc_ros.core.covariance import DriftCovariance
+from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.errors import FpcError, InputError, run_cli
 from fpc_ros.ros import convert as cv
 from fpc_ros.ros import diagnostics as dg
@@ -238,7 +239,7 @@ class FpcVoNode(Node):
     def _on_image(self, side: str, msg: Image) -> None:
         self.rates[side].tick()
         self._last_image_t = time.monotonic()
-        pair = self._pairer.push(side, cv.stamp_to_ns(msg.header.stamp), msg)
+        pair = self._pairer.push(side, stamp_to_ns(msg.header.stamp), msg)
         c = self._pairer.counters
         self.counters["unpaired_left"], self.counters["unpaired_right"] = c.unpaired["left"], c.unpaired["right"]
         self.counters["duplicates"] = c.duplicates["left"] + c.duplicates["right"]

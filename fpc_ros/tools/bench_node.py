@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
+from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.errors import InputError, run_cli
 
 PRESETS = {"euroc": ("drone", 752, 480, 20.0), "kitti": ("car", 1241, 376, 10.0)}
@@ -135,7 +136,7 @@ def _run_node(calib, frames, rate_hz: float, seconds: float, frontend: str, thre
                  (CameraInfo, "right/camera_info"))]
         recv: list[tuple[int, int]] = []   # (stamp ns, receive wall ns)
         diags: list[dict] = []
-        node.create_subscription(Odometry, "odom", lambda m: recv.append((cv.stamp_to_ns(m.header.stamp),
+        node.create_subscription(Odometry, "odom", lambda m: recv.append((stamp_to_ns(m.header.stamp),
                                                                          time.time_ns())), 100)
         node.create_subscription(DiagnosticArray, "/diagnostics",
                                  lambda a: diags.append({kv.key: kv.value for kv in a.status[0].values}), 10)

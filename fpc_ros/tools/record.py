@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.geometry import Trajectory, make_T, R_from_quat, se3_inverse
+from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg, run_cli
 from fpc_ros.eval.metrics import write_kitti_poses, write_tum
 
@@ -84,7 +85,7 @@ class RecordSummary:
 def _T_from_msg(msg) -> tuple[int, np.ndarray]:
     pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
     q, p = pose.orientation, pose.position
-    stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    stamp_ns = stamp_to_ns(msg.header.stamp)
     return stamp_ns, make_T(R_from_quat(np.array([q.w, q.x, q.y, q.z])), [p.x, p.y, p.z])
 
 

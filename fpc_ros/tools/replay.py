@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fpc_ros.core.stamps import ns_to_sec_nanosec
 from fpc_ros.datasets.bag import open_bag, read_messages
 from fpc_ros.errors import DatasetError, InputError, number_arg, run_cli
 
@@ -233,7 +234,7 @@ class Player:
     def _publish_clock(self, bag_ns: int, summary: ReplaySummary):
         from rosgraph_msgs.msg import Clock
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(int(bag_ns), 10 ** 9)
+        msg.clock.sec, msg.clock.nanosec = ns_to_sec_nanosec(bag_ns)
         self.clock_pub.publish(msg)
         summary.clock_msgs += 1
 

@@ -15,6 +15,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from fpc_ros.core.geometry import se3_inverse
+from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.ros import convert as cv
 
 from node_helpers import DRONE, as_sequence, camera_infos, diag_values, domain_id, ros_context, spin_until
@@ -119,7 +120,7 @@ def test_two_processes_stamps_poses_overlays_reset(seq, tmp_path):
                         fut = cli.call_async(Trigger.Request())
                         assert f.spin_until(fut.done, 5) and fut.result().success, log.read_text()
                 assert len(missing) <= 2, missing
-                stamps = [cv.stamp_to_ns(m.header.stamp) for m in f.odom]
+                stamps = [stamp_to_ns(m.header.stamp) for m in f.odom]
                 sent = [int(s) for k, s in enumerate(seq.stamps_ns) if k not in missing]
                 assert stamps == sent
                 est = camera_poses(f.odom)
@@ -131,7 +132,7 @@ def test_two_processes_stamps_poses_overlays_reset(seq, tmp_path):
                 assert err.max() < 0.03 * length, (err.max(), length)
                 w, h = seq.calib.image_size
                 assert f.kp and all((m.encoding, m.width, m.height) == ("bgr8", w, h) for m in f.kp)
-                assert {cv.stamp_to_ns(m.header.stamp) for m in f.kp} <= set(stamps)
+                assert {stamp_to_ns(m.header.stamp) for m in f.kp} <= set(stamps)
                 assert f.spin_until(lambda: f.last_diag().get("resets") == "1"
                                     and f.last_diag().get("processed") == str(len(stamps)), 5), f.last_diag()
                 assert f.last_diag()["status"] == "TRACKING"

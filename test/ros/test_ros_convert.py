@@ -5,6 +5,7 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.geometry import make_T, se3_inverse
+from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.errors import CalibrationError, InputError
 from fpc_ros.ros import convert as cv
 
@@ -80,7 +81,7 @@ def test_stamps_round_trip():
     ns = 1_403_636_579_763_555_584
     st = cv.ns_to_stamp(ns)
     assert (st.sec, st.nanosec) == (1_403_636_579, 763_555_584)
-    assert cv.stamp_to_ns(st) == ns
+    assert stamp_to_ns(st) == ns
 
 
 def _raw_calib():
