@@ -24,14 +24,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from fpc_ros.core.config import OdometryConfig, StereoConfig, load_config
+from fpc_ros.core.config import FRONTENDS, OdometryConfig, StereoConfig, load_config
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.geometry import Trajectory
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 from fpc_ros.errors import InputError, ModelError, run_cli
 from fpc_ros.eval import metrics as M
 
-FRONTENDS = ("fpc_net", "classical", "sift", "orb")
 STAGES = ("rectify", "rectify_right", "frontend", "frontend_right", "stereo", "tracking", "pose", "total")
 MAX_DT_NS = 1_000_000  # EuRoC ground truth differs from image stamps by up to 256 ns
 

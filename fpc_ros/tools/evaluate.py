@@ -18,6 +18,7 @@ import threading
 import time
 from pathlib import Path
 
+from fpc_ros.core.config import FRONTENDS
 from fpc_ros.errors import InputError, number_arg, run_cli
 from fpc_ros.eval import vo_eval
 
@@ -26,7 +27,6 @@ EXAMPLE = """example:
   fpc_eval live out/kitti06_bag --out out/eval_kitti_live --frontend fpc_net
   fpc_eval both out/demo/bag --out out/demo/eval --config config/fpc_vo.yaml
 """
-FRONTENDS = ("fpc_net", "classical", "sift", "orb")
 IMAGE_TOPICS = ("/stereo/left/image_raw", "/stereo/right/image_raw")
 INFO_TOPICS = ("/stereo/left/camera_info", "/stereo/right/camera_info")
 

@@ -18,8 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.errors import FpcError, run_cli
-from fpc_ros.eval.metrics import write_text_atomic
 
 DATASETS = (
     # name, fpc_convert arguments relative to the data folder, the config preset, what it is
