@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.config import OdometryConfig, load_config
+from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.geometry import Trajectory, rotation_angle, se3_inverse
 from fpc_ros.errors import FpcError, InputError
 from fpc_ros.eval import metrics as M
-from fpc_ros.core.fileio import write_text_atomic
 
 #: stamps of estimate and ground truth match within this (EuRoC GT differs by 256 ns on some frames)
 MAX_DT_NS = 1_000_000
