@@ -66,6 +66,7 @@ _R = "fpc_ros.eval.repeatability."
 _DTYPE = "dtype dropped on np.asarray/np.array: every caller's values become float64 in the next operation"
 _ERRSTATE = "np.errstate argument changed: only silences or shows a warning, never a result"
 _P = "fpc_ros.core.pose."
+_S = "fpc_ros.core.stereo."
 _CVDTYPE = ("dtype dropped before OpenCV, which converts the points to double itself (float32 input measured: "
             "the identical pose)")
 _CVSHAPE = "(N, 3) / (N, 2) instead of (N, 1, 3) / (N, 1, 2): OpenCV reads both layouts"
@@ -105,6 +106,21 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_P}x_refine_pose_depth_weighted__mutmut_{k}": "points dtype: used only in products with the float64 "
        "pose" for k in (10, 12)},
     **{f"{_P}x_reprojection_residuals__mutmut_{k}": _ERRSTATE for k in (9, 10, 11, 12)},
+    # stereo.py
+    **{f"{_S}x__scan__mutmut_{k}": "sign <= 0 / sign < 1 for sign < 0: the scan direction is -1 or +1"
+       for k in (16, 17, 123, 124)},
+    **{f"{_S}x_descriptor_match__mutmut_{k}": "an all-False mask: the matcher finds nothing and the same "
+       "empty int64 / int64 / float64 arrays come back" for k in (14, 15)},
+    **{f"{_S}x_descriptor_match__mutmut_{k}": "np.full with an int fill and no dtype is int64"
+       for k in (34, 37, 70, 73)},
+    f"{_S}x_descriptor_match__mutmut_39": "best -2 instead of -1 for 'none': only best >= 0 is read",
+    f"{_S}x_descriptor_match__mutmut_54": "k=3 in knnMatch: only the first two neighbours are read",
+    **{f"{_S}x_descriptor_match__mutmut_{k}": "back's fill is read only for trains of allowed pairs, which "
+       "bf.match always sets" for k in (72, 74, 75)},
+    f"{_S}x_match_descriptors__mutmut_1": "one side empty: descriptor_match returns no pairs and the gates "
+                                          "an empty result, as the early return does",
+    **{f"{_S}x_match_descriptors__mutmut_{k}": "astype(None) is float64" for k in (24, 44)},
+    **{f"{_S}x_match_keypoints__mutmut_{k}": "astype(None) is float64" for k in (115, 134)},
 }
 
 #: message-text mutants, not generated unless --strings

@@ -348,3 +348,124 @@ def test_match_descriptors_on_rows_with_and_without_lk():
     np.testing.assert_allclose(lk.disparity_px, 5.0, atol=0.05)
     assert len(match_descriptors(xy[:0], desc[:0], rxy, rdesc, cv2.NORM_L2, K, B, cfg)) == 0
     assert len(match_descriptors(xy, desc, rxy[:0], rdesc[:0], cv2.NORM_L2, K, B, cfg)) == 0
+
+
+def _exact_descriptor_case():
+    """Queries and trains built so that each rule of descriptor_match decides one query:
+    0..5 true partners; 6 its nearest train (8) not allowed: it takes the allowed train 9, the next
+    nearest; 7 no allowed train at all; 8 one allowed train (no ratio test: kept); 9 the best for
+    train 5 overall but not allowed there (5 keeps its partner); 10 ambiguous between trains 6 and 7
+    and the best allowed query of train 6 (refused by the ratio test, and not revived by a default)."""
+    rng = np.random.default_rng(11)
+    d2 = rng.normal(0, 1, (10, 12)).astype(np.float32)
+    d2[7] = d2[6] + 0.01
+    d2[9] = d2[8] + 0.5
+    d1 = np.zeros((11, 12), np.float32)
+    d1[:6] = d2[:6] + rng.normal(0, 0.1, (6, 12))
+    d1[6] = d2[8] + 0.05
+    d1[7] = rng.normal(0, 1, 12)
+    d1[8] = d2[8] - 0.3
+    d1[9] = d2[5] + 0.001
+    d1[10] = d2[6] + 0.005
+    allowed = np.ones((11, 10), bool)
+    allowed[6, 8] = False
+    allowed[7] = False
+    allowed[8] = False
+    allowed[8, 8] = True
+    allowed[9, 5] = False
+    allowed[:, 6] = False
+    allowed[10, 6] = allowed[10, 7] = True
+    return d1, d2, allowed
+
+
+def test_descriptor_match_rules_one_query_each():
+    d1, d2, allowed = _exact_descriptor_case()
+    i, j, dist = descriptor_match(d1, d2, cv2.NORM_L2, allowed, 0.8)
+    ref = _brute_descriptor_match(d1, d2, allowed, 0.8)
+    assert list(zip(i.tolist(), j.tolist())) == [(a, b) for a, b, _ in ref]
+    assert i.tolist() == [0, 1, 2, 3, 4, 5, 6, 8]
+    assert j.tolist() == [0, 1, 2, 3, 4, 5, 9, 8]
+    # one query, or one train: still matched
+    i, j, _ = descriptor_match(d1[:1], d2, cv2.NORM_L2, allowed[:1], 0.8)
+    assert i.tolist() == [0] and j.tolist() == [0]
+    i, j, _ = descriptor_match(d1, d2[:1], cv2.NORM_L2, allowed[:, :1], 0.8)
+    assert i.tolist() == [0] and j.tolist() == [0]
+
+
+def test_descriptor_ratio_is_strict():
+    """Distances exactly 3 and 4 (float32-exact): ratio 0.75 refuses (3 < 3 is false), 0.76 accepts."""
+    d2 = np.zeros((2, 4), np.float32)
+    d2[0, 0], d2[1, 1] = 3.0, 4.0
+    d1 = np.zeros((1, 4), np.float32)
+    allowed = np.ones((1, 2), bool)
+    assert len(descriptor_match(d1, d2, cv2.NORM_L2, allowed, 0.75)[0]) == 0
+    i, j, dist = descriptor_match(d1, d2, cv2.NORM_L2, allowed, 0.76)
+    assert i.tolist() == [0] and j.tolist() == [0] and dist.tolist() == [3.0]
+
+
+def test_descriptor_match_with_hamming():
+    rng = np.random.default_rng(12)
+    d2 = rng.integers(0, 256, (20, 32), dtype=np.uint8)
+    d1 = d2[::-1].copy()
+    flip = rng.integers(0, 32, (20, 3))
+    for k in range(20):
+        d1[k, flip[k]] ^= 0x11  # a few bits off each
+    allowed = np.ones((20, 20), bool)
+    i, j, dist = descriptor_match(d1, d2, cv2.NORM_HAMMING, allowed, 0.8)
+    assert i.tolist() == list(range(20)) and j.tolist() == list(range(19, -1, -1))
+    ham = [int(np.unpackbits(np.bitwise_xor(d1[a], d2[b])).sum()) for a, b in zip(i, j)]
+    assert dist.tolist() == ham
+    # match_descriptors passes its norm through
+    xy = np.stack([np.arange(20) * 5.0 + 20, np.full(20, 20.0)], axis=1)
+    m = match_descriptors(xy, d1, xy[::-1] - [3.0, 0.0], d2, cv2.NORM_HAMMING, K, B,
+                          StereoConfig(subpixel="parabola", min_depth_m=0.01, max_disparity_px=200.0))
+    assert m.index.tolist() == list(range(20)) and np.allclose(m.disparity_px, 3.0)
+    np.testing.assert_array_equal(m.score, -np.array(ham, float))
+
+
+def _bump_pair(pairs, bump=2):
+    """Flat 90-gray images with one pixel raised by ``bump`` at each left / right position: patch norms
+    sqrt(bump^2 48 / 49), just above 1 for bump 2; identical patches (ZNCC 1) at the given pairs."""
+    left = np.full((H, W), 90, np.uint8)
+    right = left.copy()
+    for (xl, yl), (xr, yr) in pairs:
+        left[yl, xl] += bump
+        right[yr, xr] += bump
+    return left, right
+
+
+def test_keypoint_mode_exact_boundaries():
+    r = 3
+    # (left, right) pairs: right at x = r; both at y = r; disparity exactly min (1) and max (20);
+    # rows exactly row_tolerance apart (the right keypoint's position is off, the patch is not)
+    pairs = [((r + 7, 20), (r, 22)), ((40, r), (33, r)), ((60, 12), (59, 12)), ((90, 30), (70, 30))]
+    left, right = _bump_pair(pairs)
+    xy = np.array([p[0] for p in pairs], float)
+    rxy = np.array([p[1] for p in pairs], float)
+    rxy[0, 1] = 21.5  # 1.5 rows from its left keypoint, exactly the tolerance (its patch: rint(21.5) = 22)
+    cfg = StereoConfig(subpixel="parabola", min_disparity_px=1.0, max_disparity_px=20.0, min_depth_m=0.01,
+                       row_tolerance_px=1.5, uniqueness=0.0)
+    m = match_keypoints(left, right, xy, rxy, K, B, cfg)
+    assert m.index.tolist() == [0, 1, 2, 3]
+    np.testing.assert_array_equal(m.disparity_px, [7.0, 7.0, 1.0, 20.0])
+    m = match_keypoints(left, right, xy, rxy, K, B, StereoConfig(**{**cfg.__dict__, "row_tolerance_px": 1.4}))
+    assert m.index.tolist() == [1, 2, 3]
+    # a single left and right keypoint
+    m = match_keypoints(left, right, xy[2:3], rxy[2:3], K, B, cfg)
+    assert m.index.tolist() == [0] and m.disparity_px.tolist() == [1.0]
+    # min_zncc exactly the score is enough
+    s = float(m.score[0])
+    assert len(match_keypoints(left, right, xy[2:3], rxy[2:3], K, B, StereoConfig(**{**cfg.__dict__,
+                                                                                    "min_zncc": s}))) == 1
+
+
+def test_descriptor_mode_single_keypoints_and_boundaries():
+    desc = np.eye(4, dtype=np.float32)
+    xy = np.array([[50.0, 20.0], [70.0, 10.0], [90.0, 30.0], [30.0, 25.0]])
+    rxy = xy - [[1.0, 0.0], [20.0, 0.0], [5.0, 1.5], [5.0, 1.6]]  # min and max disparity; row 1.5 in, 1.6 out
+    cfg = StereoConfig(subpixel="parabola", min_disparity_px=1.0, max_disparity_px=20.0, min_depth_m=0.01,
+                       row_tolerance_px=1.5)
+    m = match_descriptors(xy, desc, rxy, desc, cv2.NORM_L2, K, B, cfg)
+    assert m.index.tolist() == [0, 1, 2] and m.disparity_px.tolist() == [1.0, 20.0, 5.0]
+    m = match_descriptors(xy[:1], desc[:1], rxy[:1], desc[:1], cv2.NORM_L2, K, B, cfg)
+    assert m.index.tolist() == [0]
