@@ -17,7 +17,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseStamped, TransformStamped, Twist
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import CameraInfo, Image, PointCloud2, PointField
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image, PointCloud2, PointField
 from std_msgs.msg import Header
 
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
@@ -109,6 +109,34 @@ def compressed_to_gray(msg, topic: str, mono16_shift: int = 8) -> np.ndarray:
     if img.ndim == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY)
     return np.ascontiguousarray(img)
+
+
+class FrameProblem(InputError):
+    """An input pair the node skips: ``counter`` names the diagnostics counter it counts in;
+    ``status`` ('WAITING', 'ERROR') is the node's status while it lasts, None to keep it."""
+
+    def __init__(self, counter: str, text: str, status: str | None = None):
+        super().__init__(text)
+        self.counter, self.status = counter, status
+
+
+def pair_to_gray(lmsg, rmsg, topics: tuple[str, str], mono16_shift: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """A stereo pair of Image or CompressedImage messages -> two gray (H, W) uint8 of one size;
+    FrameProblem 'bad_encoding', 'bad_image' or 'size_mismatch' naming the topic otherwise."""
+    out = []
+    for msg, topic in zip((lmsg, rmsg), topics):
+        if not isinstance(msg, CompressedImage) and msg.encoding not in ENCODINGS:
+            raise FrameProblem("bad_encoding", f"{topic}: encoding '{msg.encoding}' is not supported "
+                                               f"({', '.join(ENCODINGS)})")
+        try:
+            out.append(compressed_to_gray(msg, topic, mono16_shift) if isinstance(msg, CompressedImage)
+                       else image_to_gray(msg, topic, mono16_shift))
+        except InputError as e:
+            raise FrameProblem("bad_image", str(e)) from None
+    (hl, wl), (hr, wr) = out[0].shape, out[1].shape
+    if (hl, wl) != (hr, wr):
+        raise FrameProblem("size_mismatch", f"left image {wl}x{hl} and right image {wr}x{hr} differ")
+    return out[0], out[1]
 
 
 def array_to_image(arr: np.ndarray, encoding: str, stamp=0, frame_id: str = "",

@@ -2,6 +2,8 @@
 the last FrameResult become one diagnostic_msgs/DiagnosticStatus."""
 from __future__ import annotations
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 #: counters reported in diagnostics, in this order
@@ -50,3 +52,28 @@ def result_values(res) -> dict:
 def make_status(name: str, hardware_id: str, level, message: str, values: dict) -> DiagnosticStatus:
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+
+
+def node_status(node) -> DiagnosticStatus:
+    """The fpc_vo node's one DiagnosticStatus: rates, latencies, counts, status and reason. WARN when
+    lost, waiting (also when no image came for two periods), or when input problems were counted
+    since the previous call; ERROR on a bad calibration or a failed step."""
+    c = dict(node.counters)
+    new = {k: c[k] - node.diag_prev.get(k, 0) for k in PROBLEM_COUNTERS if c[k] > node.diag_prev.get(k, 0)}
+    node.diag_prev = c
+    status, reason = node.status_text, node.reason
+    last = node.inputs.last_image_t
+    idle = None if last is None else time.monotonic() - last
+    if idle is not None and idle > max(2.0, 2 * float(node.params["node.diagnostics_period_s"])):
+        status, reason = "WAITING", f"no images for {idle:.1f} s (last status {node.status_text}: {node.reason})"
+    level, msg = level_and_message(status, reason, new)
+    pc = node.inputs.pairer.counters
+    vals = {"status": status, "reason": reason, "last_problem": node.last_problem}
+    vals.update(timing_values({**node.inputs.rates, "processed": node.rate_processed}, {
+        "processing_ms": node.t_process_ms, "step_ms": node.t_step_ms,
+        "latency_stamp_to_publish_ms": node.t_stamp_latency_ms, "latency_receive_to_publish_ms": node.t_recv_latency_ms}))
+    vals.update(received_left=pc.received["left"], received_right=pc.received["right"], paired=pc.paired)
+    vals.update({k: c[k] for k in COUNTERS})
+    vals.update(result_values(node.last_result))
+    vals["frontend"] = node.config.frontend
+    return make_status(f"{node.get_name()}: stereo odometry", node.get_fully_qualified_name(), level, msg, vals)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 
 from fpc_ros.core import config as cfgmod
 from fpc_ros.errors import InputError
@@ -128,6 +129,49 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
         elif isinstance(spec.default, int):
             d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=0)]
     return d
+
+
+#: dotted names of the core settings, in declaration order
+CORE_NAMES: tuple[str, ...] = tuple(name for name, _, _ in cfgmod.settings(cfgmod.OdometryConfig))
+
+
+def declare_all(node) -> dict[str, Any]:
+    """Declare node.* and every core setting on the rclpy ``node``; their values (overrides and params
+    files applied). A wrong type, an out-of-range or a refused value raises InputError with the reason."""
+    values = {}
+    for spec in node_param_specs() + core_param_specs():
+        try:
+            p = node.declare_parameter(spec.name, spec.default, descriptor(spec))
+        except InvalidParameterTypeException as e:
+            raise InputError(f"parameter '{spec.name}': wrong type ({e}); expected "
+                             f"{type(spec.default).__name__} like the default {spec.default!r}") from None
+        except (InvalidParameterValueException, ParameterException) as e:
+            bounds = f" (must be {spec.bounds})" if spec.bounds else ""
+            raise InputError(f"parameter '{spec.name}': value refused{bounds}: {e}") from None
+        values[spec.name] = p.value
+        if spec.name.startswith("node."):
+            check_node_value(spec.name, p.value)
+    return values
+
+
+def core_config(values: dict[str, Any], where: str) -> cfgmod.OdometryConfig:
+    """The OdometryConfig the core settings among ``values`` make (the core's validation runs)."""
+    return cfgmod.params_to_config({n: values[n] for n in CORE_NAMES}, where)
+
+
+def updated(values: dict[str, Any], params) -> tuple[dict[str, Any], cfgmod.OdometryConfig]:
+    """``values`` after the rclpy Parameters ``params``, and the core config they make; InputError
+    (its text is the refusal reason) for an unknown name or a refused value."""
+    new = dict(values)
+    for prm in params:
+        if prm.name == "use_sim_time":
+            continue
+        if prm.name not in new:
+            raise InputError(f"unknown parameter '{prm.name}'")
+        if prm.name.startswith("node."):
+            check_node_value(prm.name, prm.value)
+        new[prm.name] = prm.value
+    return new, core_config(new, "parameter update")
 
 
 def check_base_T_camera(values) -> None:

@@ -6,11 +6,13 @@ tf2_msgs comes from a full ROS install or, in the pip venv, from launch_scripts/
 """
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from fpc_ros.core.calibration import StereoCalibration
-from fpc_ros.core.geometry import R_from_quat, make_T
+from fpc_ros.core.geometry import R_from_quat, make_T, quat_from_R
 
 try:
     from tf2_msgs.msg import TFMessage
@@ -79,3 +81,63 @@ class StaticTree:
                 return None
             frame, T = edge[0], edge[1] @ T
         return None
+
+
+class CameraMount:
+    """Where the left camera sits on the base, and what the node puts on /tf_static.
+
+    The mount is ``T_base_cam`` (node.base_T_camera) until /tf_static from another node (a URDF)
+    holds a chain base -> left camera, which then replaces it. ``static_transforms`` gives what to
+    send: base -> left camera (unless others publish it) and left -> right camera (from camera_info,
+    unless already there), only when it changed since the last send. Thread-safe."""
+
+    def __init__(self, base_frame: str, T_base_cam: np.ndarray, log):
+        self.base, self.T_base_cam, self.source = base_frame, T_base_cam, "parameter node.base_T_camera"
+        self.tree = StaticTree()
+        self.cam_frames: tuple[str, str] | None = None   # (left, right) optical frame ids, from the first pair
+        self._sent = None                                # {child: (parent, T)} last sent on /tf_static
+        self._log = log
+        self._lock = threading.Lock()
+
+    def on_tf_static(self, msg) -> None:
+        """Static transforms of other nodes: a base -> left camera chain replaces the parameter."""
+        with self._lock:
+            if self.tree.add(msg) and self.cam_frames is not None:
+                self._resolve()
+
+    def _resolve(self) -> bool:
+        """Take the mount from /tf_static when it holds base -> left camera (lock held); True if so."""
+        left = self.cam_frames[0]
+        T = self.tree.lookup(self.base, left)
+        if T is None:
+            return False
+        if self.source != "/tf_static" or not np.allclose(T, self.T_base_cam, atol=1e-9):
+            self.T_base_cam, self.source = T, "/tf_static"
+            q = quat_from_R(T[:3, :3])  # w, x, y, z
+            self._log(f"camera mount {self.base} -> {left} taken from /tf_static (xyz {np.round(T[:3, 3], 4).tolist()}, "
+                      f"quat xyzw {[round(float(v), 4) for v in (q[1], q[2], q[3], q[0])]}); node.base_T_camera is not used")
+        return True
+
+    def static_transforms(self, frames: tuple[str, str], calib: StereoCalibration | None):
+        """{child: (parent, T)} to send on /tf_static for the camera ``frames`` (left, right), or None
+        when nothing changed since the last send."""
+        with self._lock:
+            if self.cam_frames is None:
+                self.cam_frames = frames
+            left, right = self.cam_frames
+            want = {}
+            if not self._resolve():
+                want[left] = (self.base, self.T_base_cam)
+            if right != left and calib is not None and self.tree.lookup(left, right) is None \
+                    and right not in self.tree.edges:
+                want[right] = (left, T_left_right(calib))
+            sent = self._sent
+            if sent is not None and sent.keys() == want.keys() and all(
+                    sent[k][0] == want[k][0] and np.allclose(sent[k][1], want[k][1]) for k in want):
+                return None
+            self.tree.ours.update(want)
+            self._sent = want
+        if sent is None:
+            self._log(f"/tf_static: {', '.join(f'{p} -> {c}' for c, (p, _T) in want.items()) or 'nothing'}"
+                      f" (camera mount from {self.source})")
+        return want

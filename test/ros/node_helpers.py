@@ -149,7 +149,7 @@ class Harness:
         self.ex.add_node(self.node)
         self.ex.add_node(t)
         ok = spin_until(self.ex, lambda: all(p.get_subscription_count() > 0 for p in self.pub.values())
-                        and self.node.pub_odom.get_subscription_count() > 0, 10)
+                        and self.node._out.odom.get_subscription_count() > 0, 10)
         assert ok, "discovery between the tester and fpc_vo did not complete"
 
     def publish_infos(self, calib, stamp_ns: int, left=None, right=None):

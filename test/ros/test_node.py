@@ -12,6 +12,7 @@ from std_srvs.srv import Trigger
 from fpc_ros.core.config import OdometryConfig
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.odometry import StereoOdometry
+from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.errors import InputError, ModelError
 from fpc_ros.ros import convert as cv
 from fpc_ros.ros import params as pm
@@ -53,9 +54,9 @@ def run(seq):
 
 def test_poses_carry_input_stamps_and_follow_ground_truth(run, seq):
     odoms = run.got["odom"]
-    assert [cv.stamp_to_ns(m.header.stamp) for m in odoms] == [int(s) for s in seq.stamps_ns]
+    assert [stamp_to_ns(m.header.stamp) for m in odoms] == [int(s) for s in seq.stamps_ns]
     assert {(m.header.frame_id, m.child_frame_id) for m in odoms} == {("odom", "base_link")}
-    poses = [cv.stamp_to_ns(m.header.stamp) for m in run.got["pose"]]
+    poses = [stamp_to_ns(m.header.stamp) for m in run.got["pose"]]
     assert poses == [int(s) for s in seq.stamps_ns]
     est = camera_poses(odoms)
     gt = se3_inverse(seq.T_world_cam[0]) @ seq.T_world_cam
@@ -100,13 +101,13 @@ def test_images_path_and_landmarks(run, seq):
         stamps = {int(s) for s in seq.stamps_ns}
         for im in imgs:
             assert (im.encoding, im.width, im.height, im.step) == ("bgr8", w, h, 3 * w)
-            assert cv.stamp_to_ns(im.header.stamp) in stamps
+            assert stamp_to_ns(im.header.stamp) in stamps
             assert im.header.frame_id == "camera_left_optical"
     kp = np.frombuffer(run.got["keypoints/image"][-1].data, np.uint8).reshape(h, w, 3)
     assert ((kp == cv.STATE_COLOURS[2]).all(axis=2)).sum() > 100  # inlier circles are drawn
     paths = run.got["path"]
     assert len(paths[-1].poses) == 10 and paths[-1].header.frame_id == "odom"
-    assert cv.stamp_to_ns(paths[-1].poses[-1].header.stamp) == int(seq.stamps_ns[-1])
+    assert stamp_to_ns(paths[-1].poses[-1].header.stamp) == int(seq.stamps_ns[-1])
     cloud = run.got["landmarks"][-1]
     pts = cv.cloud_to_xyz(cloud)
     assert cloud.header.frame_id == "camera_left_optical" and len(pts) > 50 and np.all(pts[:, 2] > 0)
@@ -169,7 +170,7 @@ def test_bad_input_is_counted_and_reported_without_a_crash(seq):
             d = h.node.diagnostics()
             assert d.level == DiagnosticStatus.WARN and "no camera_info yet on stereo/left/camera_info" in d.message
             h.publish_infos(seq.calib, st[1])
-            h.spin_until(lambda: h.node._infos["right"] is not None, 5)
+            h.spin_until(lambda: h.node.inputs.infos["right"] is not None, 5)
             msg = cv.array_to_image(lf, "mono8", st[1], "l")
             msg.encoding = "yuv422"
             h.publish_pair(st[1], msg, rf)
@@ -190,7 +191,7 @@ def test_bad_input_is_counted_and_reported_without_a_crash(seq):
             bad = cv.calibration_to_camera_info(seq.calib.left, st[8])
             bad.k = np.zeros(9)
             h.publish_infos(seq.calib, st[8], left=bad)
-            h.spin_until(lambda: h.node._infos["left"].k[0] == 0, 5)
+            h.spin_until(lambda: h.node.inputs.infos["left"].k[0] == 0, 5)
             h.publish_pair(st[8], lf, rf)
             assert h.wait_counter("bad_calibration", 1)
             d = h.node.diagnostics()
@@ -260,8 +261,11 @@ class GatedPipeline:
     """Blocks in step() until released: the node's input keeps arriving meanwhile."""
 
     def __init__(self, inner, gate):
-        self.inner, self.gate, self.frontend = inner, gate, inner.frontend
+        self.inner, self.gate = inner, gate
         self.stamps = []
+
+    def __getattr__(self, name):  # reconfigure, set_calibration, left_rect...: the inner pipeline's
+        return getattr(self.inner, name)
 
     def step(self, stamp_ns, left, right, want_heatmap=False):
         self.gate.wait(20)
@@ -286,16 +290,16 @@ def test_flood_keeps_the_newest_pair_and_drops_the_rest(seq):
         h = Harness(ctx, subscribe=("odom",), pipeline_factory=factory)
         try:
             h.publish_infos(seq.calib, stamps[0])
-            h.spin_until(lambda: h.node._infos["right"] is not None, 5)
+            h.spin_until(lambda: h.node.inputs.infos["right"] is not None, 5)
             for k, s in enumerate(stamps):
                 h.publish_pair(s, *seq.frames[k % 5])
                 h.ex.spin_once(timeout_sec=0)
-            h.spin_until(lambda: h.node._pairer.counters.paired >= n, 10)
-            paired = h.node._pairer.counters.paired
-            assert paired == n, h.node._pairer.counters
-            assert h.node._slot.full and h.node._pairer.pending("left") == 0
+            h.spin_until(lambda: h.node.inputs.pairer.counters.paired >= n, 10)
+            paired = h.node.inputs.pairer.counters.paired
+            assert paired == n, h.node.inputs.pairer.counters
+            assert h.node.inputs.slot.full and h.node.inputs.pairer.pending("left") == 0
             gate.set()
-            h.spin_until(lambda: not h.node._slot.full and h.node.counters["processed"] == len(made[0].stamps)
+            h.spin_until(lambda: not h.node.inputs.slot.full and h.node.counters["processed"] == len(made[0].stamps)
                          and len(h.got["odom"]) >= len(made[0].stamps), 10)
             processed = h.node.counters["processed"]
             assert processed <= 2 and made[0].stamps[-1] == stamps[-1]  # only the newest survives
@@ -324,14 +328,14 @@ def test_queue_all_processes_every_pair_in_order(seq):
                     pipeline_factory=factory)
         try:
             h.publish_infos(seq.calib, stamps[0])
-            h.spin_until(lambda: h.node._infos["right"] is not None, 5)
+            h.spin_until(lambda: h.node.inputs.infos["right"] is not None, 5)
             for k, s in enumerate(stamps):
                 h.publish_pair(s, *seq.frames[k])
                 h.ex.spin_once(timeout_sec=0)
-            assert h.spin_until(lambda: h.node._pairer.counters.paired >= n, 10), h.node._pairer.counters
+            assert h.spin_until(lambda: h.node.inputs.pairer.counters.paired >= n, 10), h.node.inputs.pairer.counters
             gate.set()
             assert h.spin_until(lambda: len(h.got["odom"]) >= n - h.node.counters["dropped"], 20)
-            got = [cv.stamp_to_ns(m.header.stamp) for m in h.got["odom"]]
+            got = [stamp_to_ns(m.header.stamp) for m in h.got["odom"]]
             dropped = h.node.counters["dropped"]
             # `size` wait behind the blocked step and the oldest of the rest were dropped; whether the
             # first pair had reached the step before the flood depends on thread timing (one more drop if not)
@@ -380,8 +384,8 @@ def test_parameters_are_declared_with_descriptions_and_ranges():
             assert not r.successful
             r = node.set_parameters([Parameter("keypoints.top_k", value=400), Parameter("node.pair_tolerance_ms", value=2.0)])
             assert all(x.successful for x in r)
-            assert node._config.keypoints.top_k == 400 and node._config_dirty
-            assert node._pairer.tolerance_ns == 2_000_000
+            assert node.config.keypoints.top_k == 400 and node._config_dirty
+            assert node.inputs.pairer.tolerance_ns == 2_000_000
         finally:
             node.close()
             node.destroy_node()
@@ -460,7 +464,7 @@ def test_params_file_and_rectified_input_topics(seq, tmp_path):
         h = Harness(ctx, subscribe=("odom",), input_ns="cam", image="image_rect",
                     cli_args=["--ros-args", "--params-file", str(yaml)])
         try:
-            assert h.node._config.keypoints.top_k == 600
+            assert h.node.config.keypoints.top_k == 600
             assert h.node.topics["left_image"] == "cam/left/image_rect"
             for k in range(5):
                 n = len(h.got["odom"])
@@ -488,7 +492,7 @@ def test_shipped_fpc_net_model_runs_in_the_node(seq):
         h = Harness(ctx, {"frontend": "fpc_net"}, subscribe=("odom", "heatmap/image"))
         try:
             h.run(seq, range(0, 4))
-            assert h.node._config.frontend == "fpc_net" and h.node.counters["processed"] == 4
+            assert h.node.config.frontend == "fpc_net" and h.node.counters["processed"] == 4
             assert h.node.last_result.n_keypoints > 0
             assert h.spin_until(lambda: len(h.got["heatmap/image"]) >= 2, 5)
             im = h.got["heatmap/image"][-1]
@@ -538,7 +542,7 @@ def test_compressed_input_tracks_like_raw(seq):
                 poses = []
                 for k in range(n):
                     s = int(seq.stamps_ns[k])
-                    node._infos["left"], node._infos["right"] = camera_infos(seq.calib, s)
+                    node.inputs.infos["left"], node.inputs.infos["right"] = camera_infos(seq.calib, s)
                     msgs = []
                     for img, frame in zip(seq.frames[k], ("camera_left_optical", "camera_right_optical")):
                         if fmt is None:

@@ -8,6 +8,7 @@ from geometry_msgs.msg import TransformStamped
 
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.geometry import R_from_quat, make_T, se3_inverse
+from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.ros import convert as cv
 from fpc_ros.ros import tf as tfm
 
@@ -89,12 +90,12 @@ def test_second_process_sees_tf_and_tf_static_by_default(seq, tmp_path):
         stop_node(proc)
     # /tf: one odom -> base_link per odometry message, same stamp and pose
     assert all(len(m.transforms) == 1 for m in tf)
-    odom_by_stamp = {cv.stamp_to_ns(m.header.stamp): m for m in f.odom}
-    assert [cv.stamp_to_ns(m.transforms[0].header.stamp) for m in tf] == list(odom_by_stamp)
+    odom_by_stamp = {stamp_to_ns(m.header.stamp): m for m in f.odom}
+    assert [stamp_to_ns(m.transforms[0].header.stamp) for m in tf] == list(odom_by_stamp)
     for m in tf:
         t = m.transforms[0]
         assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link")
-        p = odom_by_stamp[cv.stamp_to_ns(t.header.stamp)].pose.pose
+        p = odom_by_stamp[stamp_to_ns(t.header.stamp)].pose.pose
         np.testing.assert_allclose(tfm.transform_to_T(t.transform),
                                    cv.pose_to_T([p.position.x, p.position.y, p.position.z],
                                                 [p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]),
@@ -123,12 +124,12 @@ def test_urdf_mount_on_tf_static_replaces_the_parameter(seq):
                                               _tf("camera_link", "camera_left_optical", B)]))
         h.tester.create_subscription(tfm.TFMessage, "/tf_static", static.append, tfm.TF_STATIC_QOS)
         try:
-            assert h.spin_until(lambda: "camera_link" in h.node._static_tree.edges, 5.0)
+            assert h.spin_until(lambda: "camera_link" in h.node._mount.tree.edges, 5.0)
             h.run(seq, frames=range(8))
             assert h.spin_until(lambda: any(t.child_frame_id == "camera_right_optical"
                                             for m in static for t in m.transforms), 5.0)
-            assert h.node._mount_source == "/tf_static"
-            np.testing.assert_allclose(h.node._T_base_cam, A @ B, atol=1e-9)
+            assert h.node._mount.source == "/tf_static"
+            np.testing.assert_allclose(h.node._mount.T_base_cam, A @ B, atol=1e-9)
         finally:
             h.close()
     ours = [m for m in static if all(t.child_frame_id != "camera_link" for t in m.transforms)]
