@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from fpc_ros.errors import run_cli
+from fpc_ros.errors import cli_main
 
 EXAMPLE = """example:
   fpc_demo                                   # car sequence, FPC-Net, into ./out/demo
@@ -40,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from fpc_ros.datasets import convert, synthetic
     from fpc_ros.tools import evaluate
@@ -80,10 +81,6 @@ def _main(argv=None) -> int:
     print(f"results: {ev / 'results.md'}, {ev / 'results.json'}; plots: "
           + ", ".join(str(Path(f)) for f in doc["files"] if f.endswith(".png")))
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -56,3 +56,15 @@ def run_cli(body, argv=None) -> int:
     except FpcError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+
+
+def cli_main(body):
+    """``run_cli`` as a decorator: ``@cli_main`` over ``def main(argv=None) -> int`` makes it the
+    console script's entry point (FpcError -> one line on stderr, exit code 2)."""
+    import functools
+
+    @functools.wraps(body)
+    def main(argv=None) -> int:
+        return run_cli(body, argv)
+
+    return main

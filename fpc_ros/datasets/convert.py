@@ -16,7 +16,7 @@ from fpc_ros.datasets.bag import STORAGES, write_bag
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.euroc import read_euroc
 from fpc_ros.datasets.kitti import read_kitti, sequence_name
-from fpc_ros.errors import DatasetError, number_arg, run_cli
+from fpc_ros.errors import DatasetError, cli_main, number_arg
 
 #: how many skip reports the summary prints before it only counts
 SHOW_SKIPPED = 5
@@ -72,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     t0 = time.perf_counter()
     if (args.out.exists() or args.out.is_symlink()) and not args.overwrite:
@@ -98,10 +99,6 @@ def _main(argv=None) -> int:
         if len(seq.skipped) > SHOW_SKIPPED:
             print(f"  ... and {len(seq.skipped) - SHOW_SKIPPED} more")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ from fpc_ros.core.geometry import Trajectory, make_T, se3_inverse
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.scenes import HIGHWAY_SPEED_MPS, make_car_world, make_drone_world, make_highway_world
 from fpc_ros.datasets.raycast import RayGrid, render_view
-from fpc_ros.errors import DatasetError, InputError, number_arg, run_cli
+from fpc_ros.errors import DatasetError, InputError, cli_main, number_arg
 
 KINDS = ("car", "drone", "highway")
 #: fastest speed of each kind's path, m/s (sizes the road)
@@ -346,7 +346,8 @@ def write_sequence(seq_or_cfg: SyntheticSequence | SyntheticConfig, out_dir: str
 
 
 # --- command line -------------------------------------------------------------------------------
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     """fpc_render: render a generated stereo sequence to a KITTI or EuRoC folder."""
     ap = argparse.ArgumentParser(
         prog="fpc_render", description=__doc__.split("\n\n")[0],
@@ -382,10 +383,6 @@ def _main(argv=None) -> int:
     print(f"{out}: {len(seq)} frames {w}x{h} ({a.kind}, seed {a.seed}), {seq.ground_truth.path_length_m():.1f} m, "
           f"{dt / len(seq):.3f} s/frame including writing")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

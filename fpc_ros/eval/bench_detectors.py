@@ -29,7 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fpc_ros.core.config import KEYPOINT_SELECTIONS
-from fpc_ros.errors import InputError, run_cli
+from fpc_ros.errors import InputError, cli_main
 from fpc_ros.eval import detector_report as report
 from fpc_ros.eval.detectors import (ALL_METHODS, BENCH_KEYPOINTS, DESCRIPTOR_METHODS, FPC_SCALED_PREFIX,
                                     HEATMAP_METHODS, TOP_K, TeacherParams, available_methods, fpc_input_scale, make_method)
@@ -249,16 +249,13 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
     return result
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     raw = sys.argv[1:] if argv is None else list(argv)
     argv_text = "fpc_bench_detectors " + " ".join(shlex.quote(a) for a in raw)
     run(args, argv_text)
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

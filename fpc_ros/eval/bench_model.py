@@ -21,7 +21,7 @@ import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.heatmap import OnnxHeatmapModel, default_model_path, network_input, scale_for_network
-from fpc_ros.errors import InputError, number_arg, run_cli
+from fpc_ros.errors import InputError, cli_main, number_arg
 
 
 def _median_ms(fn, repeats: int, warmup: int) -> float:
@@ -82,7 +82,8 @@ def bench(models: list[Path], height: int = 480, width: int = 640, threads: int 
     return out
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="fpc_bench_model", description="Median inference latency of FPC-Net at 480x640 on the CPU.",
         epilog="example: fpc_bench_model --threads 2 --repeats 50 [--model a.onnx --model b_int8.onnx]")
@@ -111,10 +112,6 @@ def _main(argv: list[str] | None = None) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps(r, indent=1))
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

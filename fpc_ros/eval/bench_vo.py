@@ -28,7 +28,7 @@ from fpc_ros.core.config import FRONTENDS, OdometryConfig, StereoConfig, load_co
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.geometry import Trajectory
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
-from fpc_ros.errors import InputError, ModelError, run_cli
+from fpc_ros.errors import InputError, ModelError, cli_main
 from fpc_ros.eval import metrics as M
 
 STAGES = ("rectify", "rectify_right", "frontend", "frontend_right", "stereo", "tracking", "pose", "total")
@@ -111,7 +111,8 @@ def table(name: str, rows: list[tuple[str, dict]], base_ms: float | None) -> str
     return "\n".join(lines)
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     data = default_data()
     ap = argparse.ArgumentParser(
         prog="fpc_bench_vo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -173,10 +174,6 @@ def _main(argv=None) -> int:
     write_text_atomic(out / "bench_vo.md", text)
     print(f"wrote {out / 'bench_vo.json'}")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

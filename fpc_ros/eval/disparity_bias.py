@@ -22,7 +22,7 @@ from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.frontends import make_frontend
 from fpc_ros.core.stereo import match_descriptors, match_epipolar, match_keypoints
 from fpc_ros.datasets import synthetic
-from fpc_ros.errors import InputError, run_cli
+from fpc_ros.errors import InputError, cli_main
 
 #: disparity bins (px): lower edges, the last edge closes the range
 BINS = (1, 2, 3, 4, 5, 6, 7, 8, 10, 15, 20, 30, 40)
@@ -152,7 +152,8 @@ def summary(e: Errors, lo: float = 2.0, hi: float = 10.0) -> dict:
                 rms_in=float(np.sqrt(np.mean(xg * xg))) if len(xg) else np.nan)
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     from fpc_ros.eval.sequence_drift import apply_overrides
 
     ap = argparse.ArgumentParser(
@@ -186,10 +187,6 @@ def _main(argv: list[str] | None = None) -> int:
         write_text_atomic(a.json, json.dumps({"frontend": a.frontend, "mode": a.mode, "set": a.set,
                                               "rows": rows, "summary_2_10": s}, indent=1))
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

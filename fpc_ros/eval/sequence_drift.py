@@ -21,7 +21,7 @@ from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 from fpc_ros.datasets import synthetic
-from fpc_ros.errors import InputError, run_cli
+from fpc_ros.errors import InputError, cli_main
 
 N_FRAMES = 200
 #: image sizes of the acceptance sequences: the car at half KITTI resolution, the drone at EuRoC's
@@ -90,7 +90,8 @@ def apply_overrides(cfg: OdometryConfig, items: list[str]) -> OdometryConfig:
     return params_to_config(flat, "--set")
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m fpc_ros.eval.sequence_drift",
         description="Endpoint drift of the VO on generated sequences over several renderer seeds.",
@@ -141,10 +142,6 @@ def _main(argv: list[str] | None = None) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps({"config_overrides": args.set, "rows": rows}, indent=1))
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

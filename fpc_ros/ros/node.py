@@ -26,7 +26,7 @@ from std_srvs.srv import Trigger
 from fpc_ros.core.covariance import DriftCovariance
 from fpc_ros.core.frontends import make_frontend
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
-from fpc_ros.errors import FpcError, InputError, run_cli
+from fpc_ros.errors import FpcError, InputError, cli_main
 from fpc_ros.ros import convert as cv
 from fpc_ros.ros import diagnostics as dg
 from fpc_ros.ros import params as pm
@@ -280,7 +280,9 @@ def _parser() -> argparse.ArgumentParser:
                "  (or launch_scripts/fpc_vo.sh, which also sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)")
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
+    """Run the node until SIGINT / SIGTERM. Returns 0, or 2 with a one-line error."""
     from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
     from rclpy.utilities import remove_ros_args
 
@@ -312,11 +314,6 @@ def _main(argv=None) -> int:
             node.destroy_node()
         if ctx.ok():
             ctx.try_shutdown()
-
-
-def main(argv=None) -> int:
-    """Run the node until SIGINT / SIGTERM. Returns 0, or 2 with a one-line error."""
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.stamps import stamp_to_ns
-from fpc_ros.errors import InputError, run_cli
+from fpc_ros.errors import InputError, cli_main
 
 PRESETS = {"euroc": ("drone", 752, 480, 20.0), "kitti": ("car", 1241, 376, 10.0)}
 #: real sequences from --data (../shared/data by default): name -> (reader, sub-folder, camera Hz)
@@ -246,7 +246,8 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     a = _parser().parse_args(argv)
     if a.seconds <= 0 or (a.frames is not None and a.frames < 3) or a.threads < 1:
         raise InputError("--seconds must be > 0, --frames >= 3 and --threads >= 1")
@@ -309,10 +310,6 @@ def _main(argv=None) -> int:
     if a.json:
         write_text_atomic(a.json, json.dumps({"info": info, "results": rows}, indent=2))
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from fpc_ros.core.config import FRONTENDS
-from fpc_ros.errors import InputError, number_arg, run_cli
+from fpc_ros.errors import InputError, cli_main, number_arg
 from fpc_ros.eval import vo_eval
 
 EXAMPLE = """example:
@@ -259,7 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     cmd = "fpc_eval " + shlex.join(sys.argv[1:] if argv is None else list(argv))
     doc = evaluate(args.mode, args.bag, args.out, args.frontend, args.config, rate=args.rate,
@@ -268,10 +269,6 @@ def _main(argv=None) -> int:
     print(doc["markdown"])
     print(f"wrote {args.out}/results.md, results.json and {len(doc['files'])} files")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

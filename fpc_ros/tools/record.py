@@ -23,7 +23,7 @@ import numpy as np
 
 from fpc_ros.core.geometry import Trajectory, make_T, R_from_quat, se3_inverse
 from fpc_ros.core.stamps import stamp_to_ns
-from fpc_ros.errors import DatasetError, FpcError, InputError, number_arg, run_cli
+from fpc_ros.errors import DatasetError, FpcError, InputError, cli_main, number_arg
 from fpc_ros.eval.metrics import write_kitti_poses, write_tum
 
 EXAMPLE = """example:
@@ -308,7 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.recover:
         from fpc_ros.datasets.mcap_safe import repair_bag
@@ -372,10 +373,6 @@ def _main(argv=None) -> int:
         if rec is not None:
             rec.abort()
         raise
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from fpc_ros.core.stamps import ns_to_sec_nanosec
 from fpc_ros.datasets.bag import open_bag, read_messages
-from fpc_ros.errors import DatasetError, InputError, number_arg, run_cli
+from fpc_ros.errors import DatasetError, InputError, cli_main, number_arg
 
 EXAMPLE = """example:
   fpc_replay out/kitti06_bag --rate 0.5 --clock
@@ -359,7 +359,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     opts = ReplayOptions(rate=args.rate, loop=args.loop or args.loops is not None, max_loops=args.loops or 0,
                          start_s=args.start, duration_s=args.duration,
@@ -397,10 +398,6 @@ def _main(argv=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.shutdown(context=ctx)
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from fpc_ros.core.fileio import write_text_atomic
-from fpc_ros.errors import FpcError, run_cli
+from fpc_ros.errors import FpcError, cli_main
 
 DATASETS = (
     # name, fpc_convert arguments relative to the data folder, the config preset, what it is
@@ -116,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _main(argv=None) -> int:
+@cli_main
+def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from fpc_ros.datasets import convert
     from fpc_ros.tools import evaluate
@@ -189,10 +190,6 @@ def _main(argv=None) -> int:
     write_text_atomic(args.doc, "\n".join(body))
     print(f"wrote {args.doc}")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import DatasetError, InputError, run_cli
+from fpc_ros.errors import DatasetError, InputError, cli_main
 from fpc_ros.train.data import CropConfig, TeacherCrops
 from fpc_ros.train.train import load_checkpoint, model_from_checkpoint, read_photo, save_checkpoint
 
@@ -76,7 +76,8 @@ def crop_batches(photo_dir: Path, n_batches: int, batch: int, crop: CropConfig, 
         yield torch.stack([ds[(b * batch + i) % len(ds)][0] for i in range(batch)])
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m fpc_ros.train.average",
         description="Average the weights of fpc_train checkpoints (SWA) and recompute BatchNorm statistics.",
@@ -115,10 +116,6 @@ def _main(argv: list[str] | None = None) -> int:
     print(f"{args.out}: mean of {len(cks)} checkpoints (epochs {[c.get('epoch') for c in cks]}), "
           f"BatchNorm statistics from {n} batches of {args.batch} crops {ch}x{cw}")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from tqdm import tqdm
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.heatmap import OnnxHeatmapModel
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import DatasetError, run_cli
+from fpc_ros.errors import DatasetError, cli_main
 from fpc_ros.train.repeatability import (ValPair, classical_detectors, heatmap_detector, make_val_pairs,
                                          mean_repeatability)
 from fpc_ros.train.teacher import TeacherConfig, TeacherDetector
@@ -59,7 +59,8 @@ def _resize(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA), S
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m fpc_ros.train.evaluate",
         description="Repeatability of FPC-Net ONNX models vs the teacher, Shi-Tomasi, Harris and FAST.",
@@ -109,10 +110,6 @@ def _main(argv: list[str] | None = None) -> int:
     if args.json:
         write_text_atomic(args.json, json.dumps(table, indent=1))
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from fpc_ros.errors import ModelError, run_cli
+from fpc_ros.errors import ModelError, cli_main
 from fpc_ros.train.network import UPSAMPLE_MODES, FoldedFPCNet
 from fpc_ros.train.train import load_checkpoint, model_from_checkpoint
 
@@ -75,7 +75,8 @@ def sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="fpc_export_onnx", description="Export an fpc_train checkpoint to ONNX and check it with onnxruntime.",
         epilog="example: fpc_export_onnx runs/p2/best.ckpt fpc_ros/models/fpc_net.onnx")
@@ -100,10 +101,6 @@ def _main(argv: list[str] | None = None) -> int:
           f"val_rep {ck.get('val_rep', float('nan')):.4f} (as trained), "
           f"sha256 {sha256(args.out)}")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ import numpy as np
 
 from fpc_ros.core.heatmap import INPUT_NAME, OnnxHeatmapModel
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import ModelError, run_cli
+from fpc_ros.errors import ModelError, cli_main
 from fpc_ros.train.repeatability import VAL_SIZE, fit_landscape, heatmap_detector, make_val_pairs, mean_repeatability
 
 #: fraction of the fp32 repeatability the int8 model must keep (issue 3)
@@ -58,7 +58,8 @@ def quantize(fp32: Path, out: Path, images: list[np.ndarray]) -> None:
         raise ModelError(f"{fp32}: int8 quantisation failed: {e}") from e
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m fpc_ros.train.quantize",
                                  description="Static int8 FPC-Net, calibrated on training photos, with its repeatability.",
                                  epilog="example: python -m fpc_ros.train.quantize fpc_ros/models/fpc_net.onnx "
@@ -82,10 +83,6 @@ def _main(argv: list[str] | None = None) -> int:
           f"({100 * ratio:.1f} % of fp32; ship only if >= {100 * KEEP_FRACTION:.0f} %: "
           f"{'yes' if ratio >= KEEP_FRACTION else 'no'}); {Path(args.out).stat().st_size / 1e6:.2f} MB")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

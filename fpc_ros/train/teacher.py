@@ -26,7 +26,7 @@ from fpc_ros.core import homography as core_homography
 from fpc_ros.core.config import KeypointConfig
 from fpc_ros.core.keypoints import detect_keypoints
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import DatasetError, InputError, run_cli
+from fpc_ros.errors import DatasetError, InputError, cli_main
 from fpc_ros.train.homography import TEACHER_H
 
 
@@ -173,7 +173,8 @@ def load_soft_maps(path: Path) -> dict[str, np.ndarray]:
     return {n: z[f"map_{i}"] for i, n in enumerate(names)}
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="fpc_make_labels",
         description="Homographic-adaptation teacher labels for the training photos (train split only).",
@@ -208,10 +209,6 @@ def _main(argv: list[str] | None = None) -> int:
     print(f"{args.out}: {len(photos)} photos, {n} keypoints ({n / max(1, len(photos)):.0f}/photo), "
           f"{cfg.kind} x{cfg.n_homographies}, {time.time() - t0:.0f} s")
     return 0
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 if __name__ == "__main__":

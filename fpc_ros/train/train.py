@@ -29,7 +29,7 @@ from fpc_ros.core.fileio import write_bytes_atomic, write_text_atomic
 from fpc_ros.core.heatmap import PAD_MULTIPLE, network_input, resample_logits, scale_for_network, sigmoid
 from fpc_ros.core.keypoints import detect_keypoints
 from fpc_ros.datasets.photos import split_photos
-from fpc_ros.errors import DatasetError, InputError, run_cli
+from fpc_ros.errors import DatasetError, InputError, cli_main
 from fpc_ros.eval.detectors import BENCH_KEYPOINTS
 from fpc_ros.eval.hpatches import read_benchmark
 from fpc_ros.eval.repeatability import mean_repeatability as pooled_repeatability
@@ -215,7 +215,8 @@ def load_training_set(data: Path, labels_path: Path, max_photos: int | None = No
     return images, kps, val, (maps if soft is not None else None)
 
 
-def _main(argv: list[str] | None = None) -> int:
+@cli_main
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="fpc_train", description="Train FPC-Net (phase 1: teacher focal loss; phase 2: + warp consistency).",
         epilog="example: fpc_train --data ../shared/data/train --labels cache/labels_harris24.npz "
@@ -283,10 +284,6 @@ def _main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     return _train(args)
-
-
-def main(argv=None) -> int:
-    return run_cli(_main, argv)
 
 
 def _train(args) -> int:

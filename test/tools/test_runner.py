@@ -1,7 +1,7 @@
-"""errors.run_cli: the one runner of every console program's main."""
+"""errors.run_cli / cli_main: the one runner of every console program's main."""
 import pytest
 
-from fpc_ros.errors import DatasetError, run_cli
+from fpc_ros.errors import DatasetError, cli_main, run_cli
 
 
 def test_fpc_error_is_one_line_and_exit_2(capsys):
@@ -17,9 +17,20 @@ def test_exit_code_of_the_body_and_bugs_pass_through():
         run_cli(lambda argv: 1 // 0, None)
 
 
+def test_decorator_form(capsys):
+    @cli_main
+    def main(argv=None) -> int:
+        """doc"""
+        if argv:
+            raise DatasetError("bad")
+        return 0
+    assert main() == 0 and main.__doc__ == "doc"
+    assert main(["x"]) == 2 and capsys.readouterr().err == "error: bad\n"
+
+
 def test_every_console_script_main_goes_through_the_runner():
-    """Each console script's main is the runner around its body (read from the source: no import, so
-    the torch-only mains are checked without torch)."""
+    """Each console script's main is decorated with cli_main (read from the source: no import, so the
+    torch-only mains are checked without torch), and no copy of the runner's except block is left."""
     import ast
     import re
     from pathlib import Path
@@ -29,8 +40,7 @@ def test_every_console_script_main_goes_through_the_runner():
     for script, module in targets:
         tree = ast.parse((root / (module.replace(".", "/") + ".py")).read_text())
         main = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "main")
-        calls = {n.func.id for n in ast.walk(main) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
-        assert "run_cli" in calls, script
+        assert [d.id for d in main.decorator_list if isinstance(d, ast.Name)] == ["cli_main"], script
         handlers = [h for h in ast.walk(tree) if isinstance(h, ast.ExceptHandler) and isinstance(h.type, ast.Name)
                     and h.type.id == "FpcError" and any(isinstance(x, ast.Return) and isinstance(x.value, ast.Constant)
                                                         and x.value.value == 2 for x in h.body)]
