@@ -67,6 +67,8 @@ _DTYPE = "dtype dropped on np.asarray/np.array: every caller's values become flo
 _ERRSTATE = "np.errstate argument changed: only silences or shows a warning, never a result"
 _P = "fpc_ros.core.pose."
 _S = "fpc_ros.core.stereo."
+_K = "fpc_ros.core.keypoints."
+_T = "fpc_ros.core.tracking."
 _CVDTYPE = ("dtype dropped before OpenCV, which converts the points to double itself (float32 input measured: "
             "the identical pose)")
 _CVSHAPE = "(N, 3) / (N, 2) instead of (N, 1, 3) / (N, 1, 2): OpenCV reads both layouts"
@@ -121,6 +123,55 @@ EQUIVALENT: dict[str, str] = {
                                           "an empty result, as the early return does",
     **{f"{_S}x_match_descriptors__mutmut_{k}": "astype(None) is float64" for k in (24, 44)},
     **{f"{_S}x_match_keypoints__mutmut_{k}": "astype(None) is float64" for k in (115, 134)},
+    # keypoints.py
+    **{f"{_K}x__quadratic_offsets__mutmut_{k}": "a clip bound never reached: xs - 1 <= w - 2 and xs + 1 >= 1 "
+       "(same for y)" for k in (5, 12, 13, 15, 22, 28, 35, 36, 38, 45)},
+    **{f"{_K}x__quadratic_offsets__mutmut_{k}": _ERRSTATE for k in (63, 64, 65, 66)},
+    **{f"{_K}x__greedy_top__mutmut_{k}": "another candidate pool size: greedy over the strongest m takes the same "
+       "first points for any m once it takes k (the function's invariant), and the caller keeps the k strongest"
+       for k in (6, 9, 18, 42, 44, 51)},
+    **{f"{_K}x__greedy_top__mutmut_{k}": "the visiting order as float64: only compared" for k in (22, 24)},
+    f"{_K}x_detect_keypoints__mutmut_13": "np.all(None) is False: nan_to_num then always runs, the identity on "
+                                          "finite maps",
+    f"{_K}x_detect_keypoints__mutmut_21": "nan_to_num's default nan is 0.0",
+    f"{_K}x_detect_keypoints__mutmut_79": "getStructuringElement(None): OpenCV reads it as 0, MORPH_RECT",
+    **{f"{_K}x_detect_keypoints__mutmut_{k}": "None written into a bool array is False" for k in (89, 91, 94, 96)},
+    **{f"{_K}x_detect_keypoints__mutmut_{k}": "greedy at radius 0 or 1 blocks nothing between distinct pixels: "
+       "running it or not keeps the same points" for k in (101, 102)},
+    f"{_K}x_detect_keypoints__mutmut_118": "argpartition of exactly k candidates selects them all",
+    **{f"{_K}x_greedy_select__mutmut_{k}": "another grid (bigger cells, shifted or / instead of // on pixel "
+       "coordinates >= 0, bigger table, another cell key or slot numbering, mirrored neighbour offsets): every "
+       "point within the radius is still among the 3x3 cells, and d2 decides" for k in
+       (15, 17, 19, 20, 24, 25, 29, 32, 34, 35, 38, 40, 48, 55, 60, 77, 78)},
+    **{f"{_K}x_greedy_select__mutmut_{k}": "empty table slots as -2, +1 or int64 by default: masked by nb >= 0, "
+       "or a duplicate of a real point that d2 filters" for k in (64, 67, 68, 69)},
+    f"{_K}x_greedy_select__mutmut_74": "concatenate(axis=None): every point becomes everyone's candidate, d2 "
+                                       "still decides",
+    f"{_K}x_greedy_select__mutmut_98": "masked slots pointing at point 1 instead of 0: the ok mask drops them",
+    **{f"{_K}x_greedy_select__mutmut_{k}": "astype(None) is float64" for k in (102, 106)},
+    f"{_K}x_greedy_select__mutmut_118": "order <= instead of <: orders are distinct (documented) and self is "
+                                        "excluded",
+    # tracking.py
+    **{f"{_T}x_associate_descriptors__mutmut_{k}": "M == 0 and N == 0: one side empty finds no pair and returns "
+       "the same empty int64 arrays" for k in (2,)},
+    **{f"{_T}x_associate_proximity__mutmut_{k}": "M == 0 and N == 0: one side empty finds no pair and returns "
+       "the same empty int64 arrays" for k in (3,)},
+    **{f"{_T}x_{fn}__mutmut_{k}": "ok = valid without the finite test: pairs_within drops non-finite queries "
+       "itself" for fn, k in (("associate_descriptors", 22), ("associate_proximity", 23))},
+    **{f"{_T}x_{fn}__mutmut_{k}": "astype(None) is float64" for fn, k in (
+        ("associate_descriptors", 34), ("associate_descriptors", 35), ("associate_proximity", 47),
+        ("associate_proximity", 48), ("pair_distances", 11), ("pair_distances", 26), ("refine_klt", 3),
+        ("refine_klt", 69))},
+    f"{_T}x_associate_descriptors__mutmut_90": "kbest = None: a dead store, assigned again on the next lines",
+    **{f"{_T}x_associate_descriptors__mutmut_{k}": "kbest's fill is read only for keypoints of pairs, which are "
+       "all set; np.full with an int fill is int64" for k in (100, 102, 103, 104, 105)},
+    f"{_T}x_associate_proximity__mutmut_77": "return instead of break when no pair is mutual: unreachable, the "
+                                             "closest remaining pair is always mutual",
+    **{f"{_T}x_nearest_within__mutmut_{k}": "np.full with an int fill is int64" for k in (4, 7)},
+    **{f"{_T}x_pair_distances__mutmut_{k}": "astype's copy flag: the same values" for k in (17, 19, 20, 22, 24, 25)},
+    **{f"{_T}x_project__mutmut_{k}": _ERRSTATE for k in (9, 10, 11, 12)},
+    **{f"{_T}x_refine_klt__mutmut_{k}": "(N, 2) instead of (N, 1, 2), or reshape(-2, ...): OpenCV and numpy read "
+       "both" for k in (28, 32, 40, 44, 75, 82)},
 }
 
 #: message-text mutants, not generated unless --strings

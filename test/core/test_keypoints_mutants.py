@@ -39,7 +39,7 @@ def _reference(hm, cfg, k):
             nb = hm[max(y - win, 0):y + win + 1, max(x - win, 0):x + win + 1]
             if v > thr and (r == 0 or v >= nb.max()):
                 cand.append((-float(v), x, y))
-    cand.sort()
+    cand.sort(key=lambda c: (c[0], c[2], c[1]))  # strongest first, ties in raster order
     if cfg.selection == "greedy" and r > 0:
         kept = []
         for c in cand:
@@ -166,20 +166,129 @@ def test_greedy_select_edge_cases():
 
 
 def test_greedy_top_doubles_until_it_has_k():
-    """Many strong candidates blocked by one stronger neighbour each: the first 2 k candidates give
-    fewer than k points, so the candidate set must grow."""
+    """Every strong peak has three weaker 3x3 maxima within the radius: the strongest 2 k candidates
+    hold only k / 2 points greedy takes, so the candidate set must grow (and stay exact)."""
     hm = np.zeros((40, 80), np.float32)
-    rng = np.random.default_rng(6)
     v = 1.0
-    for x in range(4, 76, 4):
-        for y in (6, 18, 30):
+    for y in (6, 18, 30):
+        for x in range(4, 70, 6):
             hm[y, x] = v
-            hm[y + 1, x + 2] = v - 1e-4   # a 3x3 maximum too, 2.2 px away: blocked at radius 3
-            v -= 0.001
-    hm += rng.uniform(0, 1e-6, hm.shape).astype(np.float32) * (hm > 0)
+            hm[y + 1, x + 2], hm[y - 1, x + 2], hm[y + 2, x - 1] = v - 1e-4, v - 2e-4, v - 3e-4
+            v -= 1e-3
     cfg = KeypointConfig(quantile=0.0, min_score=0.0, nms_radius_px=3, border_px=2, subpixel=False,
                          selection="greedy", top_k=30)
     kp = detect_keypoints(hm, cfg)
     xy, s = _reference(hm, cfg, 30)
-    assert len(kp) == 30
+    assert len(kp) == 30 and np.all(kp.score > 0.9)
     np.testing.assert_array_equal(kp.xy, xy)
+    np.testing.assert_array_equal(kp.score, s.astype(np.float32))
+
+
+def test_ties_keep_raster_order_and_plateaus_count_once_in_greedy():
+    """Pairs of equal peaks 2 px apart, each pair its own random value (so a sort must move them):
+    the stable order keeps the first in raster order before the second; greedy (radius 3) takes the
+    first of each pair, the window maximum (radius 1) both."""
+    hm = np.zeros((60, 90), np.float32)
+    rng = np.random.default_rng(13)
+    pairs = []
+    for y in range(5, 55, 6):
+        for x in range(5, 80, 6):
+            v = np.float32(rng.uniform(0.2, 1.0))
+            hm[y, x] = hm[y, x + 2] = v
+            pairs.append((-float(v), y, x))
+    pairs.sort()
+    cfg = dict(quantile=0.0, min_score=0.0, border_px=2, subpixel=False, top_k=10000)
+    g = detect_keypoints(hm, KeypointConfig(nms_radius_px=3, selection="greedy", **cfg))
+    assert g.xy.astype(int).tolist() == [[x, y] for _, y, x in pairs]
+    n = detect_keypoints(hm, KeypointConfig(nms_radius_px=1, **cfg))
+    assert n.xy.astype(int).tolist() == [p for _, y, x in pairs for p in ([x, y], [x + 2, y])]
+    # max-filter NMS with radius 3: equal values in one window are all maxima (no greedy step)
+    assert len(detect_keypoints(hm, KeypointConfig(nms_radius_px=3, **cfg))) == 2 * len(pairs)
+
+
+def test_thresholds_are_strict_and_quantile_zero_means_no_quantile():
+    hm = np.full((30, 30), 0.5, np.float32)
+    hm[10, 10], hm[20, 20] = 0.75, 0.25
+    # a plateau above min_score: every usable pixel is a maximum of its window and above 0 ...
+    kp = detect_keypoints(hm, KeypointConfig(quantile=0.0, min_score=0.0, border_px=2, nms_radius_px=1,
+                                             subpixel=False, top_k=10000))
+    assert len(kp) == 26 * 26 - 8 - 1  # ... except the 8 neighbours of the 0.75 peak, and the 0.25 pit
+    # quantile 0 is no quantile: the plateau at the heatmap's minimum is still above min_score 0
+    hm2 = np.full((30, 30), 0.5, np.float32)
+    hm2[10, 10] = 0.75
+    assert len(detect_keypoints(hm2, KeypointConfig(quantile=0.0, min_score=0.0, border_px=2, nms_radius_px=1,
+                                                    subpixel=False, top_k=10000))) == 26 * 26 - 8
+    # min_score exactly a value: strictly above it only (with and without the window maximum)
+    for r in (0, 1):
+        kp = detect_keypoints(hm, KeypointConfig(quantile=0.0, min_score=0.5, border_px=2, nms_radius_px=r,
+                                                 subpixel=False))
+        assert kp.xy.tolist() == [[10.0, 10.0]]
+
+
+def test_greedy_with_radius_zero_takes_every_pixel_above_the_threshold():
+    hm = _heatmap(20, 24, seed=9)
+    cfg = KeypointConfig(quantile=0.5, border_px=1, nms_radius_px=0, selection="greedy", subpixel=False,
+                         top_k=10000)
+    kp = detect_keypoints(hm, cfg)
+    inner = hm[1:-1, 1:-1]
+    thr = max(float(np.quantile(inner[::2, ::2].ravel(), 0.5)), cfg.min_score)
+    assert len(kp) == int((inner > thr).sum()) > 100
+    assert detect_keypoints(np.zeros((20, 20), np.float32), KeypointConfig(selection="greedy")).xy.shape == (0, 2)
+
+
+@pytest.mark.parametrize("k", [13, 50, 97, 200, 333])
+def test_top_k_of_many_candidates(k):
+    hm = _heatmap(seed=12 + k)
+    cfg = KeypointConfig(nms_radius_px=0, quantile=0.0, min_score=0.0, top_k=k, border_px=1)
+    kp = detect_keypoints(hm, cfg)
+    xy, s = _reference(hm, cfg, k)
+    np.testing.assert_array_equal(kp.score, s.astype(np.float32))
+    # equal scores (blurred float32 maps have a few) may come in either order: compare position sets
+    a, b = np.lexsort((kp.xy[:, 0], kp.xy[:, 1], -kp.score)), np.lexsort((xy[:, 0], xy[:, 1], -s))
+    np.testing.assert_allclose(kp.xy[a], xy[b], atol=2e-6)
+
+
+def test_float64_heatmaps_are_compared_in_float32_and_neg_inf_counts_as_zero():
+    hm = np.zeros((30, 30))
+    hm[10, 10], hm[10, 11] = 0.5, 0.5 + 1e-12  # equal in float32: both maxima
+    kp = detect_keypoints(hm, KeypointConfig(quantile=0.0, min_score=0.1, nms_radius_px=1, subpixel=False))
+    assert sorted(kp.xy.tolist()) == [[10.0, 10.0], [11.0, 10.0]]
+    hm = np.zeros((30, 30), np.float32)
+    hm[15, 14:17] = [0.2, 0.9, 0.6]
+    bad = hm.copy()
+    bad[15, 13] = -np.inf   # beside the peak's left neighbour
+    bad[14, 15] = -np.inf   # the peak's upper neighbour: read by the sub-pixel parabola
+    ref = hm.copy()
+    ref[14, 15] = ref[15, 13] = 0.0
+    cfg = KeypointConfig(quantile=0.0, min_score=0.1, nms_radius_px=1, border_px=2)
+    np.testing.assert_array_equal(detect_keypoints(bad, cfg).xy, detect_keypoints(ref, cfg).xy)
+
+
+def test_margin_edges_on_every_side():
+    cfg = KeypointConfig(quantile=0.0, min_score=0.0, border_px=4, nms_radius_px=1)
+    hm = np.zeros((20, 24), np.float32)
+    hm[15, 19] = 1.0                 # the last usable row and column (h - 1 - 4, w - 1 - 4)
+    hm[15, 20] = hm[16, 19] = 0.9    # vertex leaning outwards
+    kp = detect_keypoints(hm, cfg)
+    np.testing.assert_array_equal(kp.xy, [[19.0, 15.0]])
+    # too narrow for a 5 px margin on one axis only
+    hm = np.zeros((30, 11), np.float32)
+    hm[15, 5] = 1.0
+    assert len(detect_keypoints(hm, KeypointConfig(border_px=5, quantile=0.5, min_score=0.0))) == 1
+    for shape in ((30, 10), (10, 30)):
+        assert len(detect_keypoints(np.ones(shape, np.float32), KeypointConfig(border_px=5, quantile=0.5))) == 0
+
+
+def test_offsets_at_the_last_row_and_column_and_on_a_slope():
+    hm = np.zeros((6, 7), np.float32)
+    hm[5, 5:7] = [0.5, 1.0]    # x = w - 1: the right neighbour clips to the point itself
+    hm[4, 6] = 0.25            # y = h - 1: the lower neighbour clips to the point itself
+    off = _quadratic_offsets(hm, np.array([6]), np.array([5]))
+    # x: f(-1) = 0.5, f(0) = f(1) = 1 -> +0.5; y: f(-1) = 0.25, f(0) = f(1) = 1 -> +0.5
+    np.testing.assert_allclose(off, [[0.5, 0.5]])
+    hm = np.zeros((5, 5), np.float32)
+    hm[2, 1:4] = [0.2, 0.5, 0.8]   # a linear slope in x (no curvature): no offset, not an infinite one
+    hm[1, 2], hm[3, 2] = 0.1, 0.3
+    np.testing.assert_allclose(_quadratic_offsets(hm, np.array([2]), np.array([2])), [[0.0, -0.5 * 0.2 / -0.6]],
+                               rtol=1e-6)
+    assert greedy_select(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), 3.0).dtype == bool

@@ -225,3 +225,50 @@ def test_pairs_within_handles_non_finite_queries_and_far_points():
     assert i.dtype == np.int64 and j.dtype == np.int64
     i, j, d = pairs_within(q, p[:0], 5.0)
     assert i.shape == j.shape == d.shape == (0,)
+
+
+def test_proximity_default_is_two_rounds():
+    pred = np.c_[[2.71, 3.78, 6.24, 7.59, 10.32, 12.4], np.zeros(6)]
+    kp = np.c_[[1.6, 3.44, 4.5, 5.75, 8.09, 10.39], np.zeros(6)]
+    two = {(0, 0), (1, 1), (2, 3), (3, 4), (4, 5)}
+    assert set(zip(*[a.tolist() for a in associate_proximity(pred, kp, 10.0)])) == two
+    assert _reference_proximity(pred, kp, 10.0, None, 2) == two
+    assert set(zip(*[a.tolist() for a in associate_proximity(pred, kp, 10.0, rounds=3)])) == two | {(5, 2)}
+    # no pair at all: typed empty results
+    li, kj = associate_proximity(pred, kp + 100.0, 3.0)
+    assert li.dtype == kj.dtype == np.int64 and li.shape == kj.shape == (0,)
+
+
+def test_descriptors_use_the_given_norm():
+    """Hamming and L2 disagree here: 0b10000000 is 1 bit but 128 levels from 0, 0b00000111 3 bits but 7."""
+    lm = np.array([[0]], np.uint8)
+    kd = np.array([[0b10000000], [0b00000111]], np.uint8)
+    kp = np.array([[10.0, 10.0], [11.0, 10.0]])
+    li, kj = associate_descriptors(np.array([[10.5, 10.0]]), lm, kp, kd, cv2.NORM_HAMMING, 3.0, 0.8)
+    assert li.tolist() == [0] and kj.tolist() == [0]
+    li, kj = associate_descriptors(np.array([[10.5, 10.0]]), lm, kp, kd, cv2.NORM_L2, 3.0, 0.8)
+    assert li.tolist() == [0] and kj.tolist() == [1]
+
+
+def test_nearest_within_reports_inf_for_no_neighbour():
+    from fpc_ros.core.tracking import nearest_within
+    idx, dist = nearest_within(np.array([[0.0, 0.0], [50.0, 50.0]]), np.array([[1.0, 0.0]]), 2.0)
+    assert idx.tolist() == [0, -1] and idx.dtype == np.int64
+    assert dist.dtype == np.float64 and dist.tolist() == [1.0, np.inf]
+
+
+def test_klt_status_single_points_and_types():
+    img0, img1, p0, pred = _klt_pair()
+    # LK's own failure (status 0) with a finite position: a prediction far outside the image
+    pr = pred.copy()
+    pr[0] = [-30.0, 50.0]
+    xy, ok = refine_klt(img0, img1, p0, pr, 21, 2, 1000.0)
+    assert not ok[0] and np.array_equal(xy[0], pr[0]) and ok[1:].sum() > 20
+    # one prediction alone is tracked
+    xy1, ok1 = refine_klt(img0, img1, p0[1:2], pred[1:2], 21, 2, 50.0)
+    assert ok1.tolist() == [ok[1]] == [True] and np.array_equal(xy1[0], xy[1])
+    # float32 predictions: the result is float64 all the same; nothing usable: bool flags
+    xy2, _ = refine_klt(img0, img1, p0, pred.astype(np.float32), 21, 2, 50.0)
+    assert xy2.dtype == np.float64
+    _, ok3 = refine_klt(img0, img1, p0[:2] * np.nan, pred[:2], 21, 2, 50.0)
+    assert ok3.dtype == bool
