@@ -69,6 +69,7 @@ _P = "fpc_ros.core.pose."
 _S = "fpc_ros.core.stereo."
 _K = "fpc_ros.core.keypoints."
 _T = "fpc_ros.core.tracking."
+_H = "fpc_ros.core.heatmap."
 _CVDTYPE = ("dtype dropped before OpenCV, which converts the points to double itself (float32 input measured: "
             "the identical pose)")
 _CVSHAPE = "(N, 3) / (N, 2) instead of (N, 1, 3) / (N, 1, 2): OpenCV reads both layouts"
@@ -172,6 +173,12 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_T}x_project__mutmut_{k}": _ERRSTATE for k in (9, 10, 11, 12)},
     **{f"{_T}x_refine_klt__mutmut_{k}": "(N, 2) instead of (N, 1, 2), or reshape(-2, ...): OpenCV and numpy read "
        "both" for k in (28, 32, 40, 44, 75, 82)},
+    # heatmap.py
+    **{f"{_H}x_network_input__mutmut_{k}": "copyMakeBorder reads a None border as 0" for k in (10, 12)},
+    f"{_H}x_scale_for_network__mutmut_4": "shape[:3] of a 2-D image is its shape",
+    f"{_H}x_scale_for_network__mutmut_26": "input_scale >= 1 instead of > 1: 1.0 has returned before",
+    f"{_H}xǁOnnxHeatmapModelǁlogits__mutmut_5": "session.run(None): all outputs, and the constructor checked that "
+                                              "the first is 'heatmap'",
 }
 
 #: message-text mutants, not generated unless --strings

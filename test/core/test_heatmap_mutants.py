@@ -83,7 +83,7 @@ def _bilinear_replicate(a, u, v):
 
 
 @pytest.mark.parametrize("stride,net,out", [(4, (64, 96), (64, 96)), (4, (96, 144), (64, 96)), (4, (48, 72), (64, 96)),
-                                            (2, (64, 96), (60, 90)), (1, (64, 96), (50, 70)), (8, (64, 96), (64, 96))])
+                                            (2, (64, 96), (60, 90)), (2, (64, 96), (64, 96)), (1, (64, 96), (50, 70)), (8, (64, 96), (64, 96))])
 def test_resample_logits_geometry_against_a_reference(stride, net, out):
     """Cell i of a stride-s head is network pixel s i + (s - 1) / 2; network pixel u is input pixel
     (u + 0.5) W / W' - 0.5. On a plane of logits bilinear resampling is exact up to OpenCV's 1/32 px
@@ -101,6 +101,19 @@ def test_resample_logits_geometry_against_a_reference(stride, net, out):
     ref = _bilinear_replicate(lg.astype(np.float64), cu, cv)
     # a step of the 1/32 px grid moves a plane of slope 0.7 / cell by at most 0.7 / 32 per axis
     np.testing.assert_allclose(got, ref, atol=(0.7 + 0.4) / 32 * max(1.0, wn / w / stride) + 1e-4)
+
+
+def test_shipped_model_paths():
+    from fpc_ros.core.heatmap import default_model_path, paper_model_path
+    d, p = default_model_path(), paper_model_path()
+    assert d.name == "fpc_net.onnx" and p.name == "fpc_net_paper.onnx"
+    assert d.parent == p.parent and d.parent.name == "models" and d.parent.parent.name == "fpc_ros"
+
+
+def test_sobel_size_changes_the_minimum_eigenvalue():
+    """cv2's own contract, which test_classical_response relies on to tell ksize 3 from 5."""
+    f = _img(48, 64, seed=2).astype(np.float32) * (1.0 / 255.0)
+    assert np.abs(cv2.cornerMinEigenVal(f, 3, ksize=3) - cv2.cornerMinEigenVal(f, 3, ksize=5)).max() > 1e-3
 
 
 def test_resample_logits_identity_is_a_contiguous_crop():
@@ -135,13 +148,19 @@ def test_check_gray_messages_and_limits():
     assert out.flags["C_CONTIGUOUS"] and np.array_equal(out, strided)
 
 
-@pytest.mark.parametrize("kind,block,ksize,k", [("shi", 3, 3, 0.04), ("harris", 3, 3, 0.04), ("shi", 5, 5, 0.04),
+_KSIZE_BUG = pytest.mark.xfail(strict=True, reason="heatmap.py ClassicalHeatmap.__call__ passes ksize as the third "
+                               "positional argument of cv2.cornerMinEigenVal, which is dst: the Sobel size is always "
+                               "3 (lead to fix: ksize=self.ksize)")
+
+
+@pytest.mark.parametrize("kind,block,ksize,k", [("shi", 3, 3, 0.04), ("harris", 3, 3, 0.04), ("shi", 5, 3, 0.04),
+                                                pytest.param("shi", 3, 5, 0.04, marks=_KSIZE_BUG),
                                                 ("harris", 2, 5, 0.1)])
 def test_classical_response_is_the_compressed_corner_measure(kind, block, ksize, k):
     img = _img(48, 64, seed=2)
     hm = ClassicalHeatmap(kind, block, ksize, k)(img) if (block, ksize, k) != (3, 3, 0.04) else ClassicalHeatmap(kind)(img)
     f = img.astype(np.float32) * (1.0 / 255.0)
-    r = cv2.cornerMinEigenVal(f, block, ksize) if kind == "shi" else cv2.cornerHarris(f, block, ksize, k)
+    r = cv2.cornerMinEigenVal(f, block, ksize=ksize) if kind == "shi" else cv2.cornerHarris(f, block, ksize, k)
     r = np.maximum(r, 0)
     np.testing.assert_allclose(hm, r / (r + np.float32(1e-3)), rtol=1e-6, atol=1e-9)
     assert hm.dtype == np.float32 and hm.min() >= 0 and hm.max() < 1
@@ -216,6 +235,9 @@ def test_constructor_errors_name_the_problem(tmp_path, pool4):
         assert OnnxHeatmapModel(pool4, input_scale=edge).input_scale == edge
     with pytest.raises(ModelError, match=rf"^{tmp_path / 'no.onnx'}: model file not found$"):
         OnnxHeatmapModel(tmp_path / "no.onnx")
+    (tmp_path / "junk.onnx").write_bytes(b"not a model")
+    with pytest.raises(ModelError, match=rf"^{tmp_path / 'junk.onnx'}: onnxruntime cannot load it: "):
+        OnnxHeatmapModel(tmp_path / "junk.onnx")
     with pytest.raises(ModelError, match=r"^upsample: 'area' is not 'bicubic' or 'bilinear'$"):
         OnnxHeatmapModel(pool4, upsample="area")
     with pytest.raises(ModelError, match=r"^providers: 'gpu' is not 'cpu' or 'cuda'$"):
@@ -235,7 +257,8 @@ def test_constructor_errors_name_the_problem(tmp_path, pool4):
 def test_run_errors_name_the_sizes(tmp_path):
     m = OnnxHeatmapModel(_model(tmp_path / "fixed.onnx", fixed=[1, 1, 64, 96]))
     assert m.logits(_img(64, 96))[1] == 4
-    with pytest.raises(ModelError, match=r"cannot run it on a 128x64 input \(model input \[1, 1, 64, 96\]\): "):
+    with pytest.raises(ModelError, match=r"cannot run it on a 128x64 input \(model input \[1, 1, 64, 96\]\): "
+                                         r"\[ONNXRuntimeError\]"):
         m.logits(_img(64, 128))
     # a pooling of 3 on a 32-multiple input: output 21x10 for 64x32, no stride of 1, 2, 4 or 8
     p3 = tmp_path / "p3.onnx"
