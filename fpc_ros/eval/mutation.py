@@ -70,6 +70,7 @@ _S = "fpc_ros.core.stereo."
 _K = "fpc_ros.core.keypoints."
 _T = "fpc_ros.core.tracking."
 _H = "fpc_ros.core.heatmap."
+_M = "fpc_ros.eval.metrics."
 _CVDTYPE = ("dtype dropped before OpenCV, which converts the points to double itself (float32 input measured: "
             "the identical pose)")
 _CVSHAPE = "(N, 3) / (N, 2) instead of (N, 1, 3) / (N, 1, 2): OpenCV reads both layouts"
@@ -179,6 +180,30 @@ EQUIVALENT: dict[str, str] = {
     f"{_H}x_scale_for_network__mutmut_26": "input_scale >= 1 instead of > 1: 1.0 has returned before",
     f"{_H}xǁOnnxHeatmapModelǁlogits__mutmut_5": "session.run(None): all outputs, and the constructor checked that "
                                               "the first is 'heatmap'",
+    # metrics.py
+    **{f"{_M}x__relative__mutmut_{k}": "out[3, 3] is never read (only the rotation and translation blocks)"
+       for k in (33, 36)},
+    **{f"{_M}x_{fn}__mutmut_{k}": "dtype None: float64 (or int64 for integer stamps) all the same, and Trajectory "
+       "converts" for fn, k in (("align_umeyama", 4), ("align_umeyama", 6), ("align_umeyama", 9),
+                                ("align_umeyama", 11), ("read_kitti_poses", 36), ("read_kitti_poses", 38),
+                                ("read_kitti_poses", 41), ("read_kitti_poses", 43), ("read_tum", 58),
+                                ("read_tum", 60), ("rotation_angle_rad", 3), ("rotation_angle_rad", 5))},
+    f"{_M}x_align_umeyama__mutmut_29": "yc = y + my: yc enters only yc^T xc, and sum(xc) = 0 cancels the 2 my",
+    f"{_M}x_align_umeyama__mutmut_42": "finfo(None) is float64's, d's dtype",
+    **{f"{_M}x_align_umeyama__mutmut_{k}": "the determinants of u and vt are +-1: / has the sign of *, and the "
+       "product is never 0" for k in (49, 52)},
+    **{f"{_M}x_associate__mutmut_{k}": "one ground-truth stamp: clip(k, 1, 0) and the left-neighbour test both "
+       "land on index 0 (or -1, the same pose)" for k in (12, 26, 32)},
+    f"{_M}x_associate__mutmut_14": "k = 0 before the first stamp: its left neighbour (the last stamp) is never "
+                                   "closer",
+    **{f"{_M}x_{fn}__mutmut_{k}": "[:4] or [:5] past the end of a 4x4 / 3x4 slice is the same slice" for fn, k in
+       (("kitti_devkit", 20), ("rpe_pairs", 37), ("read_kitti_poses", 23), ("write_kitti_poses", 5),
+        ("write_tum", 8), ("write_tum", 9), ("write_tum", 11))},
+    **{f"{_M}x_{fn}__mutmut_{k}": _NEG for fn, k in (("rotation_angle_rad", 14), ("write_kitti_poses", 7))},
+    f"{_M}x_rotation_angle_rad__mutmut_23": "dividing by d = +-1 is multiplying by it",
+    **{f"{_M}x_rotation_angle_rad__mutmut_{k}": "the 'large' formula is used only where tr <= 0, where 3 - tr >= 3: "
+       "its clip bound is never reached" for k in (79, 85)},
+    f"{_M}x_rotation_angle_rad__mutmut_102": "at tr = 0 both formulas give 2 pi / 3",
 }
 
 #: message-text mutants, not generated unless --strings

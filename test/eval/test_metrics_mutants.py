@@ -343,3 +343,33 @@ def test_rotation_angle_of_off_orthonormal_and_stacked_matrices():
     # a matrix with det -1 (a text-file rotation with a flipped axis) is read as its nearest rotation
     F = _rz(30.0) @ np.diag([1.0, 1.0, -1.0])
     assert np.isfinite(m.rotation_angle_rad(F))
+
+
+def test_more_exact_cases(tmp_path):
+    # stamp 0 has no sign
+    p = m.write_tum(tmp_path / "z.tum", Trajectory(np.array([0]), np.eye(4)[None]))
+    assert p.read_text().split("\n")[1].startswith("0.000000000 ")
+    # the association error quotes the first and last stamps
+    with pytest.raises(InputError, match=r"\(estimate 0\.\.2 ns, ground truth 10\.\.30 ns\)$"):
+        m.associate(_traj([0, 1, 2]), _traj([10, 20, 30]), 2)
+    # RPE pairs in metres below 1 m, and all pairs exactly at the tolerance
+    T = _line([0, 1, 3, 4, 7, 8, 12])
+    assert m.rpe_pairs(T, 0.5, "m") == [(i, i + 1) for i in range(6)]
+    assert m.rpe_pairs(T, 4.0, "m", all_pairs=True, rel_tol=0.25) == [(0, 3), (1, 3), (2, 4), (3, 5), (4, 6), (5, 6)]
+
+
+def test_devkit_segment_starts_unsorted_lengths_and_per_length_rotation():
+    n = 301
+    gt = Trajectory(np.arange(n), _line(np.arange(n, dtype=float)))
+    xs = np.arange(n, dtype=float)
+    xs[1:] += 0.5  # only the first step is wrong (1.5 m instead of 1)
+    k = m.kitti_devkit(Trajectory(np.arange(n), _line(xs)), gt, lengths_m=(100.0,), step_frames=50)
+    # segments start at frames 0, 50, ..., 150 (those with 101 frames after them): only the first sees the step
+    assert k["n_segments"] == 4 and k["per_length"]["100"]["trans_pct"] == pytest.approx(100 * 0.5 / 100 / 4)
+    # lengths need not be sorted: a start too late for 250 m still gets its 100 m segment
+    k = m.kitti_devkit(Trajectory(np.arange(n), _line(xs)), gt, lengths_m=(250.0, 100.0), step_frames=50)
+    assert k["per_length"]["100"]["n"] == 4 and k["per_length"]["250"]["n"] == 1
+    T = _line(np.arange(n, dtype=float))
+    T[:, :3, :3] = [_rz(0.02 * i) for i in range(n)]
+    k = m.kitti_devkit(Trajectory(np.arange(n), T), gt, lengths_m=(100.0,), step_frames=100)
+    assert k["per_length"]["100"]["rot_deg_per_100m"] == pytest.approx(100 * 0.02 * 101 / 100, rel=1e-6)
