@@ -1,6 +1,6 @@
 """Odometry evaluation without middleware: run StereoOdometry over a sequence, score trajectories
 (ATE, RPE per frame and per distance, KITTI devkit), compare two runs frame by frame, and write
-the Markdown table, JSON and plots. ``fpc_eval`` (fpc_ros/ros/evaluate.py) adds the live mode.
+the Markdown table, JSON and plots. ``fpc_eval`` (fpc_ros/tools/evaluate.py) adds the live mode.
 """
 from __future__ import annotations
 
