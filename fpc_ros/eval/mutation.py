@@ -125,6 +125,8 @@ EQUIVALENT: dict[str, str] = {
                                           "an empty result, as the early return does",
     **{f"{_S}x_match_descriptors__mutmut_{k}": "astype(None) is float64" for k in (24, 44)},
     **{f"{_S}x_match_keypoints__mutmut_{k}": "astype(None) is float64" for k in (115, 134)},
+    f"{_S}x_match_epipolar__mutmut_17": "a left keypoint at x = r has no right window inside the image at any "
+                                        "disparity >= 1, so it never matched",
     # keypoints.py
     **{f"{_K}x__quadratic_offsets__mutmut_{k}": "a clip bound never reached: xs - 1 <= w - 2 and xs + 1 >= 1 "
        "(same for y)" for k in (5, 12, 13, 15, 22, 28, 35, 36, 38, 45)},

@@ -469,3 +469,20 @@ def test_descriptor_mode_single_keypoints_and_boundaries():
     assert m.index.tolist() == [0, 1, 2] and m.disparity_px.tolist() == [1.0, 20.0, 5.0]
     m = match_descriptors(xy[:1], desc[:1], rxy[:1], desc[:1], cv2.NORM_L2, K, B, cfg)
     assert m.index.tolist() == [0]
+
+
+def test_epipolar_uniqueness_refuses_a_periodic_texture_and_one_keypoint_is_enough():
+    """A texture repeating every 6 px along the row: the best match has an equal twin 6 px away, so
+    the uniqueness gap (0.02) refuses every keypoint; with no gap required they match."""
+    y, x = np.mgrid[0:H, 0:W].astype(np.float64)
+    t = lambda xx: 120 + 60 * np.sin(2 * np.pi * xx / 6.0) + 40 * np.sin(2 * np.pi * y / 7.3)
+    left, right = (np.clip(np.rint(t(x)), 0, 255).astype(np.uint8), np.clip(np.rint(t(x + 4.0)), 0, 255).astype(np.uint8))
+    xy = np.array([[xx, 20.0] for xx in range(30, 100, 5)])
+    cfg = StereoConfig(subpixel="parabola", max_disparity_px=14.0, min_depth_m=0.01)
+    assert len(match_epipolar(left, right, xy, K, B, cfg)) == 0
+    loose = match_epipolar(left, right, xy, K, B, StereoConfig(**{**cfg.__dict__, "uniqueness": 0.0}))
+    assert len(loose) > 5
+    # a single keypoint
+    lt, rt = _pair(5.4)
+    one = match_epipolar(lt, rt, np.array([[60.0, 20.0]]), K, B, StereoConfig(max_disparity_px=14.0))
+    assert one.index.tolist() == [0] and abs(one.disparity_px[0] - 5.4) < 0.05
