@@ -176,6 +176,15 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_T}x_project__mutmut_{k}": _ERRSTATE for k in (9, 10, 11, 12)},
     **{f"{_T}x_refine_klt__mutmut_{k}": "(N, 2) instead of (N, 1, 2), or reshape(-2, ...): OpenCV and numpy read "
        "both" for k in (28, 32, 40, 44, 75, 82)},
+    f"{_T}x_pairs_within__mutmut_14": "M = None: M only guards the empty case, which then finds no pair and "
+                                      "returns the same empty arrays",
+    **{f"{_T}x_pairs_within__mutmut_{k}": "another grid (bigger, mirrored offsets, no bincount minlength, one "
+       "start fewer for the always-empty last cell): every point within the radius is still in the 3x3 cells"
+       for k in (43, 46, 60, 67, 120, 121)},
+    **{f"{_T}x_pairs_within__mutmut_{k}": "cell column / row 0 is always empty (lo = min - r): excluding it "
+       "changes nothing" for k in (127, 128, 130, 131)},
+    **{f"{_T}x_pairs_within__mutmut_{k}": "masked slots (-2, key 1, int64 default) or a non-finite query's "
+       "placeholder position: dropped by the ok / hit masks" for k in (71, 74, 78, 93, 94, 95, 142, 146)},
     # heatmap.py
     **{f"{_H}x_network_input__mutmut_{k}": "copyMakeBorder reads a None border as 0" for k in (10, 12)},
     f"{_H}x_scale_for_network__mutmut_4": "shape[:3] of a 2-D image is its shape",
