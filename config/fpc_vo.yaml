@@ -16,6 +16,7 @@ fpc_vo:
       top_k: 1000
       border_px: 8
       subpixel: true
+      selection: nms           # nms (window maximum) | greedy (goodFeaturesToTrack's strongest-first selection)
     stereo:
       mode: epipolar           # epipolar (network on the left only) | keypoints (network on both)
       min_disparity_px: 1.0
@@ -28,6 +29,9 @@ fpc_vo:
       min_depth_m: 0.3
       max_depth_m: 200.0
       descriptor_ratio: 0.8
+      subpixel: lk             # lk (Gauss-Newton on the right patch: unbiased) | parabola | equiangular
+      lk_iterations: 6
+      lk_max_shift_px: 1.0
     tracking:
       radius_px: 8.0
       fallback_radius_px: 30.0
@@ -56,6 +60,16 @@ fpc_vo:
       max_speed_mps: 40.0
       max_angular_deg_s: 360.0
       lost_motion: constant_velocity   # constant_velocity | hold
+      depth_weighting: false   # final refinement weighted by each landmark's stereo depth uncertainty
+      disparity_sigma_px: 0.2
+      measurement_sigma_px: 0.5
+    bundle:                    # windowed bundle adjustment at keyframes (docs/vo.md: off, measured mixed)
+      enabled: false
+      window_keyframes: 2
+      iterations: 5
+      loss: huber              # huber | cauchy
+      robust_scale_px: 1.0
+      right_x: all             # birth | all: which keyframes' right-image x enter
     # --- the ROS node (fpc_ros/ros/node.py; docs/node.md); the core ignores this block ---
     node:
       input_namespace: stereo      # inputs <ns>/{left,right}/{image_raw,camera_info}: fpc_convert's topics

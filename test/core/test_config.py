@@ -14,6 +14,21 @@ def test_shipped_yaml_equals_dataclass_defaults():
     assert load_config(REPO / "config" / "fpc_vo.yaml") == OdometryConfig()
 
 
+def test_shipped_yaml_lists_every_core_setting():
+    """config/fpc_vo.yaml is the user's list of knobs: every declared core setting is written in it (a new
+    setting that is only a default in config.py would be invisible to a user reading the file)."""
+    import yaml
+
+    params = yaml.safe_load((REPO / "config" / "fpc_vo.yaml").read_text())["fpc_vo"]["ros__parameters"]
+
+    def flat(d, pre=""):
+        for k, v in d.items():
+            yield from flat(v, f"{pre}{k}.") if isinstance(v, dict) else [f"{pre}{k}"]
+
+    missing = sorted(set(config_to_params(OdometryConfig())) - set(flat(params)))
+    assert not missing, f"config/fpc_vo.yaml does not list {missing}"
+
+
 @pytest.mark.parametrize("preset", ["kitti.yaml", "euroc.yaml"])
 def test_presets_load(preset):
     p = REPO / "config" / preset
