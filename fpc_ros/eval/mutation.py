@@ -127,6 +127,33 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_S}x_match_keypoints__mutmut_{k}": "astype(None) is float64" for k in (115, 134)},
     f"{_S}x_match_epipolar__mutmut_17": "a left keypoint at x = r has no right window inside the image at any "
                                         "disparity >= 1, so it never matched",
+    **{f"{_S}x_{fn}__mutmut_{k}": "astype / asarray dtype None is float64 (every caller passes float64)"
+       for fn, k in (("refine_disparity", 5), ("refine_disparity", 7), ("refine_disparity", 56),
+                     ("refine_disparity", 148), ("refine_disparity", 149), ("match_epipolar", 314),
+                     ("match_epipolar", 315), ("triangulate", 14), ("triangulate", 16), ("triangulate", 21),
+                     ("triangulate", 27))},
+    **{f"{_S}x_refine_disparity__mutmut_{k}": _NEG for k in (70, 163, 171)},
+    **{f"{_S}x_{fn}__mutmut_{k}": "the squared norm of an integer P x P patch minus its mean is (sum of squared "
+       "pairwise differences) / P^2: 48/49 or >= 94/49 near 1, never in [1, 1.000001]"
+       for fn, k in (("refine_disparity", 86), ("refine_disparity", 94), ("_zscore", 21))},
+    f"{_S}x_refine_disparity__mutmut_113": "the start of a non-finite initial disparity: that row is not ok and "
+                                           "its disparity is not used",
+    f"{_S}x_refine_disparity__mutmut_211": "den is (integer gradient differences) / P^2: 0 or >= 48/49, never "
+                                           "exactly 1e-9",
+    **{f"{_S}x_match_epipolar__mutmut_{k}": _ERRSTATE for k in (159, 160, 161, 162)},
+    **{f"{_S}x_match_epipolar__mutmut_{k}": "s0 is the maximum: the parabola and equiangular vertices lie in "
+       "[-0.5, 0.5] already, the clip never acts" for k in (216, 217, 222, 223)},
+    **{f"{_S}x_match_epipolar__mutmut_{k}": "a neighbour index clip that never acts on a kept row (1 <= best <= "
+       "D - 2), or reads the same score" for k in (137, 138, 145, 146, 149, 156)},
+    **{f"{_S}x_match_epipolar__mutmut_{k}": "the left image's bottom padding, border type and fill: only windows "
+       "masked as outside the image read the padding" for k in (234, 237, 238, 245, 246)},
+    **{f"{_S}x_match_epipolar__mutmut_{k}": "the right image's bottom padding, border type and fill: only windows "
+       "masked as outside the image read the padding" for k in (55, 58, 59, 66, 67)},
+    **{f"{_S}x_match_epipolar__mutmut_{k}": "xr of a kept match is in [r, w - r - 2] (the forward scan masked "
+       "windows outside the image, the disparity is >= 1): the test and the clip never act"
+       for k in (248, 250, 251, 272, 273, 277, 278, 279)},
+    f"{_S}x_match_epipolar__mutmut_293": "None written into a bool array is False",
+    f"{_S}x__refined__mutmut_1": "no matches to refine: refine_disparity returns none either",
     # keypoints.py
     **{f"{_K}x__quadratic_offsets__mutmut_{k}": "a clip bound never reached: xs - 1 <= w - 2 and xs + 1 >= 1 "
        "(same for y)" for k in (5, 12, 13, 15, 22, 28, 35, 36, 38, 45)},
