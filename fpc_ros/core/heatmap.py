@@ -187,7 +187,7 @@ class ClassicalHeatmap:
     def __call__(self, image: np.ndarray) -> np.ndarray:
         img = check_gray(image).astype(np.float32) * (1.0 / 255.0)
         if self.kind == "shi":
-            r = cv2.cornerMinEigenVal(img, self.block_size, self.ksize)
+            r = cv2.cornerMinEigenVal(img, self.block_size, ksize=self.ksize)  # 3rd positional is dst
         else:
             r = cv2.cornerHarris(img, self.block_size, self.ksize, self.harris_k)
         r = np.maximum(r, 0)

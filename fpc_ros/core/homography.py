@@ -72,7 +72,7 @@ def corner_response(gray01: np.ndarray, kind: str, block_size: int = 3, ksize: i
                     harris_k: float = 0.04) -> np.ndarray:
     """Raw corner response (H, W) float32 of a [0, 1] float image, negatives clipped; kind 'shi'|'harris'."""
     if kind == "shi":
-        r = cv2.cornerMinEigenVal(gray01, block_size, ksize)
+        r = cv2.cornerMinEigenVal(gray01, block_size, ksize=ksize)  # 3rd positional is dst
     else:
         r = cv2.cornerHarris(gray01, block_size, ksize, harris_k)
     return np.maximum(r, 0)

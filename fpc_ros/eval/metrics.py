@@ -83,7 +83,9 @@ def align_umeyama(est_xyz: np.ndarray, gt_xyz: np.ndarray, with_scale: bool = Fa
     sigma_x = float(np.sum(xc ** 2)) / n
     cov = yc.T @ xc / n
     u, d, vt = np.linalg.svd(cov)
-    if np.count_nonzero(d > np.finfo(d.dtype).eps) < 2:
+    # Rank test relative to the largest singular value (evo's absolute eps lets the rounding residue of a
+    # straight line off the axes, ~1e-15, pass as a second direction: an arbitrary rotation about the line).
+    if np.count_nonzero(d > max(float(d[0]) * 1e-12, np.finfo(d.dtype).eps)) < 2:
         raise InputError(f"align_umeyama: the {n} positions are (nearly) collinear or identical; "
                          f"alignment is not defined (use align='none')")
     S = np.eye(3)

@@ -148,13 +148,8 @@ def test_check_gray_messages_and_limits():
     assert out.flags["C_CONTIGUOUS"] and np.array_equal(out, strided)
 
 
-_KSIZE_BUG = pytest.mark.xfail(strict=True, reason="heatmap.py ClassicalHeatmap.__call__ passes ksize as the third "
-                               "positional argument of cv2.cornerMinEigenVal, which is dst: the Sobel size is always "
-                               "3 (lead to fix: ksize=self.ksize)")
-
-
 @pytest.mark.parametrize("kind,block,ksize,k", [("shi", 3, 3, 0.04), ("harris", 3, 3, 0.04), ("shi", 5, 3, 0.04),
-                                                pytest.param("shi", 3, 5, 0.04, marks=_KSIZE_BUG),
+                                                ("shi", 3, 5, 0.04),
                                                 ("harris", 2, 5, 0.1)])
 def test_classical_response_is_the_compressed_corner_measure(kind, block, ksize, k):
     img = _img(48, 64, seed=2)

@@ -282,9 +282,6 @@ def test_umeyama_input_checks_and_the_smallest_valid_set():
         m.align_umeyama(np.outer(np.arange(5.0), [1, 0, 0]), np.outer(np.arange(5.0), [0, 0, 2]))
 
 
-@pytest.mark.xfail(strict=True, reason="metrics.align_umeyama compares the singular values with an absolute "
-                   "eps (2.2e-16): a straight line off the axes leaves a rounding singular value of ~2e-15 and "
-                   "is aligned with an arbitrary rotation about the line instead of raising (lead to fix)")
 def test_umeyama_refuses_a_straight_line_in_any_direction():
     with pytest.raises(InputError, match="collinear"):
         m.align_umeyama(np.outer(np.arange(5.0), [1, 2, 3]), np.outer(np.arange(5.0), [3, 2, 1]))
