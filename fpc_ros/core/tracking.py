@@ -23,6 +23,17 @@ def project(points_world: np.ndarray, T_cam_world: np.ndarray, K: np.ndarray) ->
     return np.stack([x, y], axis=1), z
 
 
+def _usable_predictions(pred_xy: np.ndarray, kp_xy: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
+    """Indices (K,) int64 of the finite predictions that ``valid`` (M,) bool allows; none when there are no
+    predictions or no keypoints (nothing to associate)."""
+    if len(pred_xy) == 0 or len(kp_xy) == 0:
+        return np.zeros(0, np.int64)
+    ok = np.isfinite(pred_xy).all(axis=1)
+    if valid is not None:
+        ok &= valid
+    return np.nonzero(ok)[0]
+
+
 def associate_proximity(pred_xy: np.ndarray, kp_xy: np.ndarray, radius_px: float,
                         valid: np.ndarray | None = None, rounds: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """One-to-one nearest neighbours within a radius.
@@ -31,13 +42,7 @@ def associate_proximity(pred_xy: np.ndarray, kp_xy: np.ndarray, radius_px: float
     predictions (behind the camera, outside the image). Mutual nearest pairs are taken, then the
     search repeats on the unmatched ones (``rounds`` times). Returns (landmark idx (K,), keypoint idx (K,)).
     """
-    M, N = len(pred_xy), len(kp_xy)
-    if M == 0 or N == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ok = np.isfinite(pred_xy).all(axis=1)
-    if valid is not None:
-        ok &= valid
-    li = np.nonzero(ok)[0]
+    li = _usable_predictions(pred_xy, kp_xy, valid)
     if len(li) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     qi, pj, d = pairs_within(pred_xy[li].astype(np.float64), kp_xy.astype(np.float64), radius_px)
@@ -165,13 +170,7 @@ def associate_descriptors(pred_xy: np.ndarray, lm_desc: np.ndarray, kp_xy: np.nd
     Distances are computed only for the (landmark, keypoint) pairs inside the disc.
     Returns (landmark idx (K,), keypoint idx (K,)).
     """
-    M, N = len(pred_xy), len(kp_xy)
-    if M == 0 or N == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ok = np.isfinite(pred_xy).all(axis=1)
-    if valid is not None:
-        ok &= valid
-    li = np.nonzero(ok)[0]
+    li = _usable_predictions(pred_xy, kp_xy, valid)
     qi, pj, _d = pairs_within(pred_xy[li].astype(np.float64), kp_xy.astype(np.float64), radius_px)
     if len(qi) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -187,9 +186,8 @@ def associate_descriptors(pred_xy: np.ndarray, lm_desc: np.ndarray, kp_xy: np.nd
     second[has2] = ds[fi[has2] + 1]
     good = ds[fi] < ratio * second
     o2 = np.lexsort((dist, pj))
-    kbest = {}
     first_p = o2[np.r_[True, pj[o2][1:] != pj[o2][:-1]]]
-    kbest = np.full(N, -1, np.int64)
+    kbest = np.full(len(kp_xy), -1, np.int64)
     kbest[pj[first_p]] = qi[first_p]
     L, K = qs[fi], ps[fi]
     mutual = kbest[K] == L
