@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from fpc_ros.core.config import INPUT_SCALE_RANGE
+from fpc_ros.core.homography import corner_response
 from fpc_ros.errors import InputError, ModelError
 
 INPUT_NAME = "image"
@@ -186,10 +187,6 @@ class ClassicalHeatmap:
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         img = check_gray(image).astype(np.float32) * (1.0 / 255.0)
-        if self.kind == "shi":
-            r = cv2.cornerMinEigenVal(img, self.block_size, ksize=self.ksize)  # 3rd positional is dst
-        else:
-            r = cv2.cornerHarris(img, self.block_size, self.ksize, self.harris_k)
-        r = np.maximum(r, 0)
+        r = corner_response(img, self.kind, self.block_size, self.ksize, self.harris_k)
         # A fixed compression keeps scores comparable across images (no per-image max).
         return (r / (r + np.float32(1e-3))).astype(np.float32)
