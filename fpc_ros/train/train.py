@@ -114,14 +114,24 @@ def baselines(pairs, out: Path, key: str, teacher: TeacherConfig) -> dict[str, f
 
 
 @torch.no_grad()
-def update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+def ema_pairs(ema: torch.nn.Module, model: torch.nn.Module) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """(average, model) tensor pairs for update_ema, built once per run: state_dict() values share
+    storage with the parameters and buffers, which the optimiser and BatchNorm update in place."""
+    return list(zip(ema.state_dict().values(), model.state_dict().values()))
+
+
+def update_ema(ema: torch.nn.Module | list, model: torch.nn.Module | None, decay: float) -> None:
     """ema <- decay * ema + (1 - decay) * model for every floating-point parameter and buffer (BatchNorm's
-    running statistics too, so the average is a usable model as it is); integer buffers are copied."""
-    for e, m in zip(ema.state_dict().values(), model.state_dict().values()):
-        if torch.is_floating_point(e):
-            e.mul_(decay).add_(m.detach(), alpha=1.0 - decay)
-        else:
-            e.copy_(m)
+    running statistics too, so the average is a usable model as it is); integer buffers are copied.
+    ``ema`` may be the pairs of ``ema_pairs`` (then ``model`` is unused), which saves building two
+    state_dicts per iteration."""
+    pairs = ema if isinstance(ema, list) else ema_pairs(ema, model)
+    with torch.no_grad():
+        for e, m in pairs:
+            if torch.is_floating_point(e):
+                e.mul_(decay).add_(m, alpha=1.0 - decay)
+            else:
+                e.copy_(m)
 
 
 def save_checkpoint(path: Path, model, opt, state: dict) -> None:
@@ -399,6 +409,7 @@ def _train(args) -> int:
             for g in opt.param_groups:
                 g["lr"] = args.lr * f
 
+    ema_tensors = ema_pairs(ema, model) if ema is not None else None
     t0 = time.time()
     deadline = t0 + args.max_minutes * 60 if args.max_minutes else math.inf
     stop = False
@@ -429,7 +440,7 @@ def _train(args) -> int:
             terms["loss"].backward()
             opt.step()
             if ema is not None:
-                update_ema(ema, model, args.ema)
+                update_ema(ema_tensors, None, args.ema)
             for k, v in terms.items():
                 sums[k] = sums.get(k, 0.0) + float(v.detach())
             n += 1
@@ -459,7 +470,7 @@ def _train(args) -> int:
         terms_txt = " ".join(f"{k} {v / max(n, 1):.4f}" for k, v in sums.items())
         log(f"epoch {epoch} iters {n} total {iters_done} lr {opt.param_groups[0]['lr']:.2e} {terms_txt} val_rep {rep:.4f}{f' real_rep {real:.4f}' if real is not None else ''} best {best:.4f}"
             f"{' *' if is_best else ''} wall {wall / 60:.1f} min")
-        if stop:
+        if stop or time.time() > deadline:  # also after the validation: no 1-iteration epoch next
             log(f"stopped: --max-minutes {args.max_minutes} reached")
             break
     return 0

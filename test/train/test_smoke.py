@@ -1,4 +1,6 @@
 """CI smoke test: labels -> phase 1 -> phase 2 -> export -> onnxruntime on tiny generated photos (< 60 s)."""
+import copy
+
 import numpy as np
 import pytest
 
@@ -239,3 +241,54 @@ def test_ema_weights_are_validated_kept_and_resumed(photo_dir, labels, tmp_path)
     ck2 = train.load_checkpoint(state)
     assert ck2["epoch"] == 1 and not torch.equal(ck2["ema_model"][w], avg[w])
     assert train.main(args + ["--epochs", "1", "--ema", "1.0"]) == 2     # a decay of 1 never moves: refused
+
+
+def test_update_ema_with_pairs_built_once_follows_the_model_through_optimiser_steps():
+    """The pairs of ema_pairs are built once per run: after optimiser steps and BatchNorm updates (both in
+    place), updating through them gives exactly the state_dict arithmetic, step by step."""
+    torch.manual_seed(0)
+    model = torch.nn.Sequential(torch.nn.Conv2d(1, 4, 3), torch.nn.BatchNorm2d(4), torch.nn.ReLU(),
+                                torch.nn.Conv2d(4, 1, 1))
+    ema = copy.deepcopy(model)
+    ref = {k: v.clone() for k, v in ema.state_dict().items()}
+    pairs = train.ema_pairs(ema, model)
+    opt = torch.optim.SGD(model.parameters(), lr=0.5)
+    for step in range(4):
+        loss = model(torch.randn(2, 1, 8, 8)).square().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        train.update_ema(pairs, None, 0.75)
+        for k, m in model.state_dict().items():
+            ref[k] = 0.75 * ref[k] + 0.25 * m if torch.is_floating_point(m) else m.clone()
+        for k, v in ema.state_dict().items():
+            torch.testing.assert_close(v, ref[k], rtol=0, atol=1e-6, msg=f"step {step} {k}")
+    assert int(ema.state_dict()["1.num_batches_tracked"]) == 4
+    # the module form is the same function
+    e2 = copy.deepcopy(ema)
+    train.update_ema(e2, model, 0.5)
+    for (k, v), m in zip(e2.state_dict().items(), model.state_dict().values()):
+        if torch.is_floating_point(v):
+            torch.testing.assert_close(v, 0.5 * ema.state_dict()[k] + 0.5 * m)
+
+
+def test_max_minutes_stops_after_the_epoch_it_ran_out_in(photo_dir, labels, tmp_path, monkeypatch):
+    """When the time runs out during an epoch's validation, the run stops there: no 1-iteration epoch
+    is started and saved after it."""
+    args = ["--data", str(photo_dir), "--labels", str(labels), "--phase", "1", "--variant", "plus",
+            "--crop", "64x96", "--batch", "2", "--iters-per-epoch", "3", "--val-pairs", "2", "--lr", "1e-2",
+            "--val-size", "64x96", "--threads", "1", "--target", "points", "--target-sigma", "1.5",
+            "--out", str(tmp_path / "a"), "--epochs", "5", "--max-minutes", "0.02"]
+    real_validate = train.validate
+
+    def slow_validate(*a, **k):   # the validation takes longer than the whole budget
+        import time as _t
+        _t.sleep(1.5)
+        return real_validate(*a, **k)
+
+    monkeypatch.setattr(train, "validate", slow_validate)
+    assert train.main(args) == 0
+    ck = train.load_checkpoint(tmp_path / "a" / "last.ckpt")
+    log = (tmp_path / "a" / "train.log").read_text()
+    assert "stopped: --max-minutes" in log
+    assert ck["epoch"] == 0 and ck["iters_total"] == 3, (ck["epoch"], ck["iters_total"])
