@@ -32,12 +32,13 @@ pytestmark = pytest.mark.slow
 
 #: the target (issue 5): rotation drift of the generated sequences, deg/m
 ROT_BOUND_DEG_M = 0.01
-#: measured with the shipped FPC-Net+ model (fifth session: crop-Harris targets, weight average; stereo.subpixel
-#: lk): drone rotation drift, mean over renderer seeds 3-5, clean and noisy (seed 3 clean, noisy, seed 4 ...:
-#: 0.0055 / 0.0093 / 0.0122 / 0.0057 / 0.0048 / 0.0037; the fourth session's model 0.0094, the paper model 0.0204)
-FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0069
-#: ... and seed 3 alone, the worse of clean / noisy (0.0093 noisy)
-FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0093
+#: measured with the shipped FPC-Net+ model (sixth session: the fifth session's run continued to epoch 153;
+#: crop-Harris targets, weight average; stereo.subpixel lk): drone rotation drift, mean over renderer seeds 3-5,
+#: clean and noisy (seed 3 clean, noisy, seed 4 ...: 0.0067 / 0.0055 / 0.0043 / 0.0093 / 0.0080 / 0.0105; the
+#: fifth session's epoch 120 0.0069, the fourth session's model 0.0094, the paper model 0.0204)
+FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0074
+#: ... and seed 3 alone, the worse of clean / noisy (0.0067 clean)
+FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0067
 #: regression ceilings: a model this much worse than the known figure fails outright
 FPC_NET_DRONE_ROT_MEAN_CEILING_DEG_M = 1.5 * FPC_NET_DRONE_ROT_MEAN_DEG_M
 FPC_NET_DRONE_ROT_SEED3_CEILING_DEG_M = 2.0 * FPC_NET_DRONE_ROT_SEED3_DEG_M

@@ -30,8 +30,9 @@ REPO_CONFIG = {"kitti": "config/kitti.yaml", "euroc": "config/euroc.yaml"}
 #: KITTI 06, 36 frames: ATE SE3 RMSE m, ATE origin-aligned RMSE m, RPE 1 frame trans m / rot deg, as measured
 #: (shipped model, stereo.subpixel 'lk' default of 01ecf64)
 KNOWN_KITTI = {
-    # FPC-Net+ of the fifth session (crop-Harris targets, weight average; 0.1323 / 0.3169 / 0.0265 / 0.0733 before)
-    "fpc_net": dict(ate_se3_m=0.1172, ate_origin_m=0.2859, rpe_trans_m=0.0243, rpe_rot_deg=0.0715),
+    # FPC-Net+ of the sixth session (the fifth session's run at epoch 153; its epoch 120: 0.1172 / 0.2859 /
+    # 0.0243 / 0.0715; the fourth session's model 0.1323 / 0.3169 / 0.0265 / 0.0733)
+    "fpc_net": dict(ate_se3_m=0.1161, ate_origin_m=0.2878, rpe_trans_m=0.0210, rpe_rot_deg=0.0694),
     "classical": dict(ate_se3_m=0.1059, ate_origin_m=0.2816, rpe_trans_m=0.0165, rpe_rot_deg=0.0705),
     "orb": dict(ate_se3_m=0.1133, ate_origin_m=0.3776, rpe_trans_m=0.0684, rpe_rot_deg=0.0806),
     "sift": dict(ate_se3_m=0.1193, ate_origin_m=0.3158, rpe_trans_m=0.0183, rpe_rot_deg=0.0710),
