@@ -61,7 +61,8 @@ fpc_vo:
       max_angular_deg_s: 360.0
       lost_motion: constant_velocity   # constant_velocity | hold
       depth_weighting: false   # final refinement weighted by each landmark's stereo depth uncertainty
-      disparity_sigma_px: 0.2
+      covariance: landmarks    # landmarks | residuals: per-frame pose covariance (core/pose.py)
+      disparity_sigma_px: 0.2  # depth_weighting, covariance landmarks
       measurement_sigma_px: 0.5
     bundle:                    # windowed bundle adjustment at keyframes (docs/vo.md: off, measured mixed)
       enabled: false

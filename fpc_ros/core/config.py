@@ -253,9 +253,17 @@ class PoseConfig:
                                "held ('hold')", choices=LOST_MOTION)
     depth_weighting: bool = setting(False, "final refinement weighted by each landmark's stereo depth "
                                     "uncertainty (pose.refine_pose_depth_weighted)")
-    disparity_sigma_px: float = setting(0.2, "depth_weighting: disparity error of a landmark, pixels (slides it "
-                                        "along its ray)", gt=0)
-    measurement_sigma_px: float = setting(0.5, "depth_weighting: pixel noise of a measurement, pixels", gt=0)
+    covariance: str = setting("landmarks", "per-frame pose covariance: 'landmarks' (each residual sigma_px^2 I "
+                              "+ s s^T, s a one-sigma slide of the landmark along its triangulation ray; "
+                              "pose.pose_covariance) or 'residuals' (sigma^2 from the residuals, landmarks "
+                              "exact; before the sixth session)", choices=("landmarks", "residuals"))
+    disparity_sigma_px: float = setting(0.2, "depth_weighting and covariance 'landmarks': disparity error of a "
+                                        "landmark, pixels (slides it along its ray; 0.2: the RMS of the tracked "
+                                        "landmarks' disparity errors under 1 px on the generated car, docs/vo.md)",
+                                        gt=0)
+    measurement_sigma_px: float = setting(0.5, "depth_weighting and covariance 'landmarks': pixel noise of a "
+                                          "measurement, pixels (0.5: the inlier reprojection RMS on the generated "
+                                          "sequences)", gt=0)
 
     def __post_init__(self):
         validate(self, "pose")

@@ -1,22 +1,27 @@
 """Pose covariance that grows with travelled distance, and the covariance of the motion between frames.
 
 The core's per-frame covariance (pose.pose_covariance) is the uncertainty of one frame's pose against
-the landmarks it tracks, which are taken as exact: it stays at millimetres however far the camera
-went. The odometry's real uncertainty accumulates: landmarks are born at keyframes from that
-keyframe's (uncertain) pose, so every keyframe passes its whole uncertainty on. ``DriftCovariance``
-keeps that chain with right perturbations T_true = T_est exp(delta), delta = (x, y, z, rx, ry, rz)
-in the camera frame:
+the landmarks it tracks: with the default ``pose.covariance: landmarks`` each residual has the
+covariance sigma_px^2 I + s s^T, s the pixel motion of a one-sigma slide of the landmark along its
+triangulation ray (stereo depth sigma Z^2 sigma_d / (f b) at its birth keyframe), so it is the
+frame's uncertainty against its anchor keyframe; it does not grow however far the camera went. The
+odometry's real uncertainty accumulates: landmarks are born at keyframes from that keyframe's
+(uncertain) pose, so every keyframe passes its whole uncertainty on. ``DriftCovariance`` keeps that
+chain with right perturbations T_true = T_est exp(delta), delta = (x, y, z, rx, ry, rz) in the
+camera frame:
 
     frame c tracked against anchor keyframe k:   S_c = Ad(T_kc^-1) S_k Ad(T_kc^-1)^T + s * C_c
     a keyframe at frame c becomes the anchor:    S_k <- S_c
     a frame without an estimate (lost, coasting on the motion model): S += Q_lost per frame
 
-where C_c is the frame's own covariance and s = ``frame_scale`` (the per-frame Gauss-Newton
-covariance assumes independent pixel errors and exact landmarks; stereo landmark errors are shared
-by every frame that sees them). The rotation part of S_k, carried through Ad over the lever arm,
-makes the position uncertainty grow with the distance travelled. The motion between consecutive
-frames b -> c (the twist) has covariance s * C_c + Ad(T_bc^-1) s * C_b Ad(T_bc^-1)^T: their
-anchor's uncertainty cancels in the difference.
+where C_c is the frame's own covariance and s = ``frame_scale`` = 2.5: what C_c leaves out (gross
+disparity errors at depth edges, errors shared by consecutive keyframes), fitted on the generated car
+and drone sequences, seeds 3 and 4, FPC-Net and classical (docs/vo.md, sixth session). With the
+older ``pose.covariance: residuals`` (sigma^2 from the residuals, landmarks exact) it was 10. The
+rotation part of S_k, carried through Ad over the lever arm, makes the position uncertainty grow
+with the distance travelled. The motion between consecutive frames b -> c (the twist) has
+covariance s * C_c + Ad(T_bc^-1) s * C_b Ad(T_bc^-1)^T: their anchor's uncertainty cancels in the
+difference (the landmark errors b and c share are counted in both: an upper bound).
 
 Plain numpy; the node publishes S (pose) and the motion covariance / dt^2 (twist).
 """
@@ -34,8 +39,9 @@ from fpc_ros.errors import InputError
 class CovarianceConfig:
     """Knobs of DriftCovariance (defaults measured on the generated car and drone sequences, docs/vo.md)."""
 
-    #: multiplier on the per-frame covariance before it is accumulated
-    frame_scale: float = 10.0
+    #: multiplier on the per-frame covariance before it is accumulated (fitted with pose.covariance
+    #: 'landmarks' on car and drone, renderer seeds 3 and 4, FPC-Net and classical; 10 for 'residuals')
+    frame_scale: float = 2.5
     #: per frame without an estimate (lost, re-initialising): added position sigma, metres
     lost_sigma_m: float = 0.05
     #: per frame without an estimate: added rotation sigma, radians

@@ -480,7 +480,12 @@ class StereoOdometry:
         P, X = self.map.xyz_world[trk.li[inl]], trk.xy[inl]
         res = np.linalg.norm(reprojection_residuals(P, X, T_cw, self.K), axis=1)
         f.reproj_error_px = float(np.sqrt(np.mean(res ** 2)))
-        f.cov = pose_covariance(P, X, T_cw, self.K)
+        if self.cfg.pose.covariance == "landmarks":  # the landmarks' stereo depth uncertainty (core/pose.py)
+            rows = trk.li[inl]
+            f.cov = pose_covariance(P, X, T_cw, self.K, self.map.birth_ray[rows], self.map.birth_sigma_z[rows],
+                                    self.cfg.pose.measurement_sigma_px)
+        else:
+            f.cov = pose_covariance(P, X, T_cw, self.K)
         f.t_pose_s += time.perf_counter() - t
         f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3
         f.n_inliers = int(inl.sum())

@@ -75,6 +75,21 @@ def _pose_jacobian(pc: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return Jp, np.einsum("nij,njk->nik", Jp, Jd)
 
 
+def landmark_weights(Jp: np.ndarray, ray_cam: np.ndarray, sigma_depth_m: np.ndarray, sigma_px: float) -> np.ndarray:
+    """(N, 2, 2) inverse covariances of the reprojection residuals of landmarks with uncertain depth.
+
+    Jp (N, 2, 3) projection Jacobians d(u, v)/d(p_cam) (``_pose_jacobian``); ray_cam (N, 3) unit ray
+    each landmark was triangulated along, rotated into the current camera; sigma_depth_m (N,) its
+    depth standard deviation along that ray. A residual's covariance is sigma_px^2 I + s s^T with
+    s = Jp ray sigma_depth_m, the pixel motion of a one-sigma slide along the ray; its inverse, by
+    Sherman-Morrison: (I - s s^T / (sigma_px^2 + |s|^2)) / sigma_px^2.
+    """
+    s = np.einsum("nij,nj->ni", Jp, ray_cam) * np.asarray(sigma_depth_m, np.float64)[:, None]
+    s2 = sigma_px ** 2
+    ss = s[:, :, None] * s[:, None, :]
+    return (np.eye(2)[None] - ss / (s2 + np.sum(s * s, axis=1))[:, None, None]) / s2
+
+
 def refine_pose_depth_weighted(points_world: np.ndarray, xy: np.ndarray, K: np.ndarray, T_cam_world: np.ndarray,
                                ray_world: np.ndarray, sigma_depth_m: np.ndarray, sigma_px: float = 1.0,
                                iterations: int = 10) -> np.ndarray:
@@ -95,9 +110,7 @@ def refine_pose_depth_weighted(points_world: np.ndarray, xy: np.ndarray, K: np.n
             break
         Jp, J = _pose_jacobian(pc, K)
         r = reprojection_residuals(P, xy, T, K)
-        s = np.einsum("nij,nj->ni", Jp, ray_world @ T[:3, :3].T) * np.asarray(sigma_depth_m)[:, None]  # (N, 2)
-        C = sigma_px ** 2 * np.eye(2)[None] + s[:, :, None] * s[:, None, :]
-        W = np.linalg.inv(C)
+        W = landmark_weights(Jp, ray_world @ T[:3, :3].T, sigma_depth_m, sigma_px)
         H = np.einsum("nai,nab,nbj->ij", J, W, J)
         g = np.einsum("nai,nab,nb->i", J, W, r)
         try:
@@ -148,21 +161,32 @@ def estimate_pose(points_world: np.ndarray, xy: np.ndarray, K: np.ndarray,
     return PoseEstimate(T, mask, rms, True, "")
 
 
-def pose_covariance(points_world: np.ndarray, xy: np.ndarray, T_cam_world: np.ndarray, K: np.ndarray) -> np.ndarray:
+def pose_covariance(points_world: np.ndarray, xy: np.ndarray, T_cam_world: np.ndarray, K: np.ndarray,
+                    ray_world: np.ndarray | None = None, sigma_depth_m: np.ndarray | None = None,
+                    sigma_px: float = 1.0) -> np.ndarray:
     """(6, 6) covariance of the camera pose, (x, y, z, rx, ry, rz) in the camera frame.
 
-    Gauss-Newton approximation sigma^2 (J^T J)^-1 with the reprojection Jacobian for a
-    right perturbation T_world_cam * exp(delta); sigma^2 from the inlier residuals (2N - 6 dof).
+    Gauss-Newton approximation with the reprojection Jacobian J for a right perturbation
+    T_world_cam * exp(delta). Without ``ray_world``: sigma^2 (J^T J)^-1, sigma^2 from the residuals
+    (2N - 6 dof), the landmarks taken as exact. With ray_world (N, 3) and sigma_depth_m (N,) (as for
+    refine_pose_depth_weighted): (J^T W J)^-1 with W = landmark_weights, each residual's covariance
+    sigma_px^2 I + s s^T (s: a one-sigma slide of the landmark along its triangulation ray), so the
+    landmarks' stereo depth uncertainty enters; the residuals do not.
     """
     n = len(points_world)
     if n < 4:
         return np.full((6, 6), np.nan)
     pc = points_world @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-    J = _pose_jacobian(pc, K)[1].reshape(-1, 6)
-    r = reprojection_residuals(points_world, xy, T_cam_world, K).reshape(-1)
-    sigma2 = float(r @ r) / max(2 * n - 6, 1)
-    H = J.T @ J
+    Jp, J = _pose_jacobian(pc, K)
+    if ray_world is None:
+        J = J.reshape(-1, 6)
+        r = reprojection_residuals(points_world, xy, T_cam_world, K).reshape(-1)
+        sigma2 = float(r @ r) / max(2 * n - 6, 1)
+        H, scale = J.T @ J, sigma2
+    else:
+        W = landmark_weights(Jp, np.asarray(ray_world, np.float64) @ T_cam_world[:3, :3].T, sigma_depth_m, sigma_px)
+        H, scale = np.einsum("nai,nab,nbj->ij", J, W, J), 1.0
     try:
-        return np.linalg.inv(H) * sigma2
+        return np.linalg.inv(H) * scale
     except np.linalg.LinAlgError:
         return np.full((6, 6), np.nan)

@@ -81,16 +81,50 @@ def test_position_nees_of_a_known_error():
     assert position_nees(T, S, [1.0, -0.2, 0]) == pytest.approx(4.0)
 
 
+def test_the_odometry_reports_the_landmark_covariance_and_its_sigmas_scale_it(car_seq_small):
+    """pose.covariance 'landmarks' (default) against 'residuals' on the same frames: the tracking is the
+    same, the landmark model is larger (it carries the stereo depth uncertainty), and doubling both of
+    its sigmas (pixel and disparity) quadruples it exactly."""
+    import dataclasses
+
+    from fpc_ros.core.config import OdometryConfig, PoseConfig
+    from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
+
+    assert PoseConfig().covariance == "landmarks"
+    base = OdometryConfig(frontend="classical", threads=1)
+    cfgs = {"landmarks": base,
+            "residuals": dataclasses.replace(base, pose=dataclasses.replace(base.pose, covariance="residuals")),
+            "double": dataclasses.replace(base, pose=dataclasses.replace(
+                base.pose, disparity_sigma_px=2 * base.pose.disparity_sigma_px,
+                measurement_sigma_px=2 * base.pose.measurement_sigma_px))}
+    out = {}
+    for name, cfg in cfgs.items():
+        vo = StereoOdometry(car_seq_small.calib, cfg)
+        out[name] = [vo.step(int(s), lf, rf) for s, lf, rf in list(car_seq_small.frames())[:8]]
+    tracked = 0
+    for a, b, c in zip(out["landmarks"], out["residuals"], out["double"]):
+        np.testing.assert_array_equal(a.T_world_cam, b.T_world_cam)
+        np.testing.assert_array_equal(a.T_world_cam, c.T_world_cam)
+        if a.status != TrackingStatus.TRACKING:
+            continue
+        tracked += 1
+        assert np.all(np.linalg.eigvalsh(a.covariance) > 0) and np.all(np.linalg.eigvalsh(b.covariance) > 0)
+        assert np.trace(a.covariance[:3, :3]) > np.trace(b.covariance[:3, :3])
+        np.testing.assert_allclose(c.covariance, 4 * a.covariance, rtol=1e-9)
+    assert tracked >= 6
+
+
 # --- the generated sequences (slow) ---------------------------------------------------------------
-def nees_run(kind: str, frontend: str = "fpc_net"):
-    """Per-frame position NEES (frames 1..N-1) of one 200-frame seed-3 clean run with the defaults."""
+def nees_run(kind: str, frontend: str = "fpc_net", seed: int = 3, model_path: str = "",
+             cov: CovarianceConfig | None = None):
+    """Per-frame position NEES (frames 1..N-1) of one 200-frame clean run with the defaults."""
     from fpc_ros.core.config import OdometryConfig
     from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
     from test_odometry_sequences import sequence
 
-    calib, stamps, gt, frames = sequence(kind, "clean")
-    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend))
-    dc = DriftCovariance()
+    calib, stamps, gt, frames = sequence(kind, "clean", seed)
+    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, model_path=model_path))
+    dc = DriftCovariance(cov)
     g = se3_inverse(gt[0]) @ gt
     out = []
     for k, (s, (lf, rf)) in enumerate(zip(stamps, frames)):
@@ -105,38 +139,44 @@ class BoundMissed(AssertionError):
     """The NEES acceptance is missed (a known, written-down miss; anything else is a plain failure)."""
 
 
-def _nees_frontend() -> str:
+def _model_sha() -> str | None:
+    """First 8 hex digits of the shipped FPC-Net model's sha256 (None without one)."""
+    import hashlib
+
     from fpc_ros.core.heatmap import default_model_path
-    return "fpc_net" if default_model_path().is_file() else "classical"
+    p = default_model_path()
+    return hashlib.sha256(p.read_bytes()).hexdigest()[:8] if p.is_file() else None
 
 
-#: Known misses: (fraction of frames inside the band, median NEES) as measured. The fifth session's FPC-Net+
-#: tracks the car better than its per-frame covariance says (underconfident: median 0.49 against
-#: chi-square(3)'s 2.37; the classical front end on the same run: inside 100 %, median 5.24). One
-#: frame_scale cannot fit both front ends (a factor of about 10 apart): the per-frame covariance reflects
-#: the tracking residuals, while the drift comes mostly from the stereo landmarks both front ends share.
-KNOWN_NEES_MISSES = {("car", "fpc_net"): (0.678, 0.49)}
+#: Known misses: (kind, front end, model sha256 prefix or None) -> (fraction of frames inside the band, median
+#: NEES) as measured with the landmark covariance (pose.covariance 'landmarks', frame_scale 2.5). The fifth
+#: session's FPC-Net+ (a721ab19) tracks car seed 3 better than any per-frame covariance says (end error
+#: 0.19 m; its residual covariance gave 68 %, 0.49; the landmark one 64 %, 0.38; docs/vo.md, sixth session).
+KNOWN_NEES_MISSES = {("car", "fpc_net", "a721ab19"): (0.643, 0.38)}
+
+_NO_MODEL = pytest.mark.skipif(_model_sha() is None, reason="FPC-Net model not shipped")
 
 
-def _nees_param(kind: str):
-    known = KNOWN_NEES_MISSES.get((kind, _nees_frontend()))
-    if known is None:
-        return kind
-    return pytest.param(kind, marks=pytest.mark.xfail(
-        strict=True, raises=BoundMissed, reason=f"known miss: {kind} NEES inside the band on "
-        f"{100 * known[0]:.0f} % of frames, median {known[1]} (underconfident)"))
+def _nees_param(kind: str, frontend: str):
+    known = KNOWN_NEES_MISSES.get((kind, frontend, _model_sha() if frontend == "fpc_net" else None))
+    marks = [_NO_MODEL] if frontend == "fpc_net" else []
+    if known is not None:
+        marks.append(pytest.mark.xfail(
+            strict=True, raises=BoundMissed, reason=f"known miss: {kind}/{frontend} NEES inside the band on "
+            f"{100 * known[0]:.0f} % of frames, median {known[1]} (underconfident)"))
+    return pytest.param(kind, frontend, marks=marks, id=f"{kind}-{frontend}")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", [_nees_param("car"), _nees_param("drone")])
-def test_position_nees_in_the_chi_square_band_on_most_frames(kind):
-    frontend = _nees_frontend()
+@pytest.mark.parametrize("kind, frontend", [_nees_param(k, f) for k in ("car", "drone")
+                                            for f in ("fpc_net", "classical")])
+def test_position_nees_in_the_chi_square_band_on_most_frames(kind, frontend):
     ne = nees_run(kind, frontend)
     inside = float(np.mean((ne > CHI2_3_LO) & (ne < CHI2_3_HI)))
     med = float(np.median(ne))
     print(f"{kind}/{frontend}: position NEES inside the 95 % band on {100 * inside:.0f} % of {len(ne)} frames, "
           f"median {med:.2f}, mean {ne.mean():.2f} (3 for a consistent estimate)")
-    known = KNOWN_NEES_MISSES.get((kind, frontend))
+    known = KNOWN_NEES_MISSES.get((kind, frontend, _model_sha() if frontend == "fpc_net" else None))
     if known is not None:  # regression ceiling of the known miss, enforced
         assert inside >= known[0] - 0.1 and med > 0.5 * known[1], (inside, med, "known", known)
     # mostly inside the band, and neither over- nor under-confident overall: the median near chi-square(3)'s 2.37

@@ -145,3 +145,79 @@ def test_reported_error_is_the_rms_of_the_inlier_residuals_and_min_inliers_is_en
     assert e.ok and e.inliers.sum() == 12, e.reason
     e = estimate_pose(P, xy, K, PoseConfig(min_inliers=13))
     assert not e.ok and "inliers" in e.reason
+
+
+# --- the landmark-uncertainty covariance (sixth session) ---------------------------------------------
+def test_landmark_weights_hand_computed():
+    from fpc_ros.core.pose import landmark_weights
+    # a point on the optical axis at Z = 10 (fx 450, fy 450): Jp = [[45, 0, 0], [0, 45, 0]] (the z column is 0)
+    Jp = np.array([[[45.0, 0, 0], [0, 45.0, 0]]] * 3)
+    ray = np.array([[1.0, 0, 0], [0, 0, 1.0], [0.6, 0.8, 0]])
+    W = landmark_weights(Jp, ray, np.array([0.02, 5.0, 0.01]), 0.5)
+    # slide along x by 0.02 m: s = (0.9, 0) px -> C = diag(0.25 + 0.81, 0.25)
+    np.testing.assert_allclose(W[0], np.diag([1 / 1.06, 4.0]), rtol=1e-12)
+    # a slide along the line of sight does not move the pixel, however unsure the depth
+    np.testing.assert_allclose(W[1], 4.0 * np.eye(2), rtol=1e-12)
+    # s = (0.27, 0.36): C = 0.25 I + s s^T
+    s = np.array([0.27, 0.36])
+    np.testing.assert_allclose(W[2], np.linalg.inv(0.25 * np.eye(2) + np.outer(s, s)), rtol=1e-12)
+
+
+def _landmark_scene(n=150, seed=0):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform([-6, -3, 4], [6, 3, 40], (n, 3))
+    origin = np.array([0.3, -0.1, -2.0])  # the (birth) camera that triangulated them, 2 m behind
+    ray = (P - origin) / np.linalg.norm(P - origin, axis=1, keepdims=True)
+    sz = 0.002 * np.linalg.norm(P - origin, axis=1) ** 2  # stereo-like: grows with range squared
+    T = make_T(cv2.Rodrigues(np.array([0.01, -0.03, 0.02]))[0], [0.1, -0.05, -0.4])
+    return P, ray, sz, T, origin
+
+
+def test_landmark_covariance_without_depth_noise_is_sigma_px_squared_j_t_j_inverse():
+    P, ray, _, T, _ = _landmark_scene()
+    xy, _ = project(P, T, K)
+    c_res = pose_covariance(P, xy + np.random.default_rng(1).normal(0, 0.4, xy.shape), T, K)
+    c0 = pose_covariance(P, xy, T, K, ray, np.zeros(len(P)), 0.4)
+    # same Jacobian; the landmark model takes sigma_px as given, the residual one estimates it (0.4 drawn)
+    np.testing.assert_allclose(c0 / np.trace(c0), c_res / np.trace(c_res), rtol=1e-9, atol=1e-12)
+    assert 0.8 < np.trace(c_res) / np.trace(c0) < 1.25
+    # and it does not read the residuals: any measurements give the same covariance
+    np.testing.assert_allclose(pose_covariance(P, xy + 3.0, T, K, ray, np.zeros(len(P)), 0.4), c0, rtol=1e-12)
+    # variance ~ sigma_px^2
+    np.testing.assert_allclose(pose_covariance(P, xy, T, K, ray, np.zeros(len(P)), 0.8), 4 * c0, rtol=1e-9)
+
+
+def test_landmark_depth_uncertainty_adds_translation_uncertainty_but_not_at_the_birth_camera():
+    P, ray, sz, T, origin = _landmark_scene()
+    xy, _ = project(P, T, K)
+    c0 = pose_covariance(P, xy, T, K, ray, np.zeros(len(P)), 0.5)
+    c = pose_covariance(P, xy, T, K, ray, sz, 0.5)
+    assert np.all(np.linalg.eigvalsh(c - c0) > -1e-12) and np.trace(c[:3, :3]) > 2 * np.trace(c0[:3, :3])
+    # seen from the camera that triangulated them, every slide is along a line of sight: no effect
+    T_birth = make_T(np.eye(3), -origin)
+    xb, _ = project(P, T_birth, K)
+    np.testing.assert_allclose(pose_covariance(P, xb, T_birth, K, ray, sz, 0.5),
+                               pose_covariance(P, xb, T_birth, K, ray, np.zeros(len(P)), 0.5), rtol=1e-9)
+    assert np.all(np.isnan(pose_covariance(P[:3], xy[:3], T, K, ray[:3], sz[:3], 0.5)))
+
+
+def test_landmark_covariance_matches_monte_carlo_of_the_weighted_estimate():
+    """Landmarks slid along their rays by N(0, sz) and pixels by N(0, 0.5): the depth-weighted
+    estimate's spread is (J^T W J)^-1 (the plain residual model would say millimetres)."""
+    from fpc_ros.core.pose import refine_pose_depth_weighted
+    P, ray, sz, T, _ = _landmark_scene(seed=2)
+    xy0, _ = project(P, T, K)
+    rng = np.random.default_rng(4)
+    deltas = []
+    for _ in range(200):
+        P_est = P + ray * (sz * rng.standard_normal(len(P)))[:, None]
+        xy = xy0 + rng.normal(0, 0.5, xy0.shape)
+        T_est = refine_pose_depth_weighted(P_est, xy, K, T, ray, sz, 0.5)
+        d = T @ np.linalg.inv(T_est)
+        deltas.append(np.r_[d[:3, 3], cv2.Rodrigues(d[:3, :3])[0].ravel()])
+    emp = np.cov(np.array(deltas).T)
+    pred = pose_covariance(P, xy0, T, K, ray, sz, 0.5)
+    r = np.sqrt(np.diag(emp) / np.diag(pred))
+    assert np.all((r > 0.75) & (r < 1.33)), r
+    res = pose_covariance(P, xy0 + rng.normal(0, 0.5, xy0.shape), T, K)
+    assert np.trace(emp[:3, :3]) > 3 * np.trace(res[:3, :3])
