@@ -68,8 +68,16 @@ class HeatmapModel(Protocol):
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
-    """Logistic function, float32 (tanh form: no overflow for large negative logits)."""
-    return (0.5 * (np.tanh(0.5 * x) + 1.0)).astype(np.float32)
+    """Logistic function, float32 (tanh form: no overflow for large negative logits). A new array;
+    float32 input is computed in one buffer (the same operations, without four temporaries)."""
+    x = np.asarray(x)
+    if x.dtype != np.float32:
+        return (0.5 * (np.tanh(0.5 * x) + 1.0)).astype(np.float32)
+    y = np.multiply(x, np.float32(0.5))
+    np.tanh(y, out=y)
+    y += np.float32(1.0)
+    y *= np.float32(0.5)
+    return y
 
 
 def network_input(image: np.ndarray) -> np.ndarray:
@@ -79,7 +87,9 @@ def network_input(image: np.ndarray) -> np.ndarray:
     ph, pw = -h % PAD_MULTIPLE, -w % PAD_MULTIPLE
     if ph or pw:
         image = cv2.copyMakeBorder(image, 0, ph, 0, pw, cv2.BORDER_REFLECT_101)
-    return (image.astype(np.float32) * (1.0 / 255.0))[None, None]
+    x = image.astype(np.float32)
+    x *= np.float32(1.0 / 255.0)
+    return x[None, None]
 
 
 def scale_for_network(image: np.ndarray, input_scale: float) -> np.ndarray:
@@ -142,6 +152,10 @@ class OnnxHeatmapModel:
         so.intra_op_num_threads = int(threads)
         so.inter_op_num_threads = 1
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        # Idle intra-op workers block instead of spinning: the spin after each run cost ~70 ms of CPU
+        # per KITTI frame at 2 threads (measured: 117 vs 47 ms CPU per run, the same wall time or less)
+        # that the rest of the step, the replayer and the recorder need on a 2-core machine.
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(self.path), sess_options=so, providers=prov)
         except Exception as e:  # onnxruntime raises its own exception zoo
@@ -173,6 +187,8 @@ class OnnxHeatmapModel:
         img = check_gray(image)
         x = scale_for_network(img, self.input_scale)
         lg, stride = self.logits(x)
+        if stride == 1 and x.shape == img.shape:  # the identity resampling is a crop: no copy before the sigmoid
+            return sigmoid(lg[:img.shape[0], :img.shape[1]])
         return sigmoid(resample_logits(lg, stride, x.shape, img.shape, self._interp))
 
 

@@ -31,7 +31,7 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
     if heatmap.ndim != 2 or heatmap.size == 0:
         raise InputError(f"heatmap must be a non-empty (H, W) array, got shape {heatmap.shape}")
     hm = np.ascontiguousarray(heatmap, dtype=np.float32)
-    if not np.all(np.isfinite(hm)):
+    if not np.isfinite(hm).all():
         hm = np.nan_to_num(hm, nan=0.0, posinf=0.0, neginf=0.0)
     k = cfg.top_k if top_k is None else int(top_k)
     h, w = hm.shape
@@ -40,8 +40,9 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
         return Keypoints.empty()
     # The quantile is taken over the usable area only; a sampled estimate keeps it cheap.
     inner = hm[b:h - b, b:w - b]
-    sample = inner[::2, ::2].ravel()
-    thr = max(float(np.quantile(sample, cfg.quantile)) if cfg.quantile > 0 else -np.inf, cfg.min_score)
+    sample = inner[::2, ::2].flatten()  # a copy, so the quantile may partition it in place
+    thr = max(float(np.quantile(sample, cfg.quantile, overwrite_input=True)) if cfg.quantile > 0 else -np.inf,
+              cfg.min_score)
     r = cfg.nms_radius_px
     if r > 0:
         win = 3 if cfg.selection == "greedy" else 2 * r + 1
@@ -55,7 +56,7 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
     peak[:, w - b:] = False
     if cfg.selection == "greedy" and r > 0:
         peak = _greedy_top(hm, peak, float(r), k)
-    ys, xs = np.nonzero(peak)
+    ys, xs = nonzero_2d(peak)
     if len(xs) == 0:
         return Keypoints.empty()
     s = hm[ys, xs]
@@ -70,6 +71,12 @@ def detect_keypoints(heatmap: np.ndarray, cfg: KeypointConfig = KeypointConfig()
         # the offset (<= 0.5 px) must not carry a point on the margin's edge into the margin
         np.clip(xy, [b, b], [w - 1 - b, h - 1 - b], out=xy)
     return Keypoints(xy, s.astype(np.float32))
+
+
+def nonzero_2d(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.nonzero of an (H, W) bool mask, (rows, columns) in row-major order, through np.flatnonzero
+    (numpy's 2-D nonzero costs ~15x more on a mostly-False image mask)."""
+    return np.divmod(np.flatnonzero(mask), mask.shape[1])
 
 
 #: rounds of the parallel greedy selection before the rest is dropped (chains of ever stronger
@@ -125,7 +132,7 @@ def _greedy_top(hm: np.ndarray, peak: np.ndarray, min_dist_px: float, k: int) ->
     candidates only: whether a point is taken depends on stronger points alone, so greedy over the
     strongest m candidates takes the same first points as over all of them once it takes k (m doubles
     until it does)."""
-    ys, xs = np.nonzero(peak)
+    ys, xs = nonzero_2d(peak)
     s = hm[ys, xs]
     m = 2 * k
     while True:

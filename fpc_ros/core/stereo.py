@@ -82,7 +82,8 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, xy: np.ndarray, dispar
     ok &= ln > 1.0
     zl = L / np.maximum(ln, 1e-6)[:, None]
     o = np.arange(-r, r + 1)
-    rows = (yi[:, None] + o)[:, :, None]  # (N, P, 1)
+    flat = right.ravel()
+    rows = ((yi[:, None] + o) * w)[:, :, None]  # (N, P, 1) offsets of the patch rows in flat
     d = np.where(np.isfinite(d0), d0, 0.0)
     for _ in range(cfg.lk_iterations):
         xs = (xi - d)[:, None, None] + o[None, None, :]  # (N, 1, P) right columns of the patch
@@ -90,7 +91,8 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, xy: np.ndarray, dispar
         ok &= (x0.min(axis=(1, 2)) >= 0) & (x0.max(axis=(1, 2)) <= w - 2)
         x0 = np.clip(x0, 0, w - 2)
         a = xs - x0
-        i0, i1 = right[rows, x0].astype(np.float64), right[rows, x0 + 1].astype(np.float64)
+        at = rows + x0  # (N, P, P) flat indices: one take each, not two broadcast index arrays
+        i0, i1 = flat.take(at).astype(np.float64), flat.take(at + 1).astype(np.float64)
         # linear interpolation along the row (rows are integer) and its exact derivative: OpenCV's
         # remap quantises positions to 1/32 px, and a central-difference gradient leaves a
         # measured +-0.02 px bias by fraction; this leaves < 0.01 px (test_disparity_bias.py)
@@ -113,8 +115,14 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, xy: np.ndarray, dispar
 
 def _patches(img: np.ndarray, xi: np.ndarray, yi: np.ndarray, r: int) -> np.ndarray:
     """(N, P, P) float32 patches centred on integer pixels (caller guarantees they fit)."""
-    o = np.arange(-r, r + 1)
-    return img[(yi[:, None] + o)[:, :, None], (xi[:, None] + o)[:, None, :]].astype(np.float32)
+    return _windows(img, yi - r, xi - r, 2 * r + 1, 2 * r + 1).astype(np.float32)
+
+
+def _windows(img: np.ndarray, y0: np.ndarray, x0: np.ndarray, ph: int, pw: int) -> np.ndarray:
+    """(N, ph, pw) copies of the windows of img whose top-left pixels are (y0, x0) (N,) (caller
+    guarantees they fit): two index arrays into a strided view instead of (N, ph, pw) broadcast
+    index arrays, ~10x less work for the same values."""
+    return np.lib.stride_tricks.sliding_window_view(img, (ph, pw))[y0, x0]
 
 
 def _zscore(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,14 +145,18 @@ def _scan(src: np.ndarray, dst_pad: np.ndarray, pad: int, xi, yi, d0: int, D: in
         c0 = xi - (d0 + D - 1) - r
     else:
         c0 = xi + d0 - r
-    cols = (c0 + pad)[:, None] + np.arange(D + P - 1)
-    rows = (yi + r)[:, None] + np.arange(-r, r + 1)
-    strip = dst_pad[rows[:, :, None], cols[:, None, :]].astype(np.float32)  # (N, P, D+P-1)
-    cross = np.zeros((len(xi), D), np.float32)
+    L = D + P - 1
+    strip = _windows(dst_pad, yi, c0 + pad, P, L).astype(np.float32)  # (N, P, D+P-1)
+    n = len(xi)
+    cross = np.zeros((n, D), np.float32)
     for q in range(P):
         cross += np.einsum("np,npd->nd", lz[:, :, q], strip[:, :, q:q + D])
-    cs = np.cumsum(np.pad(strip.sum(axis=1), ((0, 0), (1, 0))), axis=1)
-    cq = np.cumsum(np.pad((strip * strip).sum(axis=1), ((0, 0), (1, 0))), axis=1)
+    # column sums of the window rows and of their squares: integers < 2^24, exact in float32 in any
+    # order; the running sums are the sequential float32 cumsum (a leading zero column)
+    cs = np.zeros((n, L + 1), np.float32)
+    cq = np.zeros((n, L + 1), np.float32)
+    np.cumsum(strip.sum(axis=1), axis=1, out=cs[:, 1:])
+    np.cumsum(np.einsum("npl,npl->nl", strip, strip), axis=1, out=cq[:, 1:])
     s1 = cs[:, P:] - cs[:, :-P]
     s2 = cq[:, P:] - cq[:, :-P]
     var = np.maximum(s2 - s1 * s1 / (P * P), 0)

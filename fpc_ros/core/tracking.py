@@ -47,32 +47,51 @@ def associate_proximity(pred_xy: np.ndarray, kp_xy: np.ndarray, radius_px: float
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     qi, pj, d = pairs_within(pred_xy[li].astype(np.float64), kp_xy.astype(np.float64), radius_px)
     out_l, out_k = [], []
+    used_q, used_p = np.zeros(len(li), bool), np.zeros(len(kp_xy), bool)
     for _ in range(rounds):
         if len(qi) == 0:
             break
         # nearest keypoint of each prediction and nearest prediction of each keypoint, on the pair list
-        o = np.lexsort((d, qi))
-        first_q = o[np.r_[True, qi[o][1:] != qi[o][:-1]]]
-        o = np.lexsort((d, pj))
-        first_p = o[np.r_[True, pj[o][1:] != pj[o][:-1]]]
-        mutual = np.intersect1d(first_q, first_p)
+        # (boolean masks over the pair list: the sorted, unique intersection without a sort)
+        near_q, near_p = _nearest_pairs(qi, d), _nearest_pairs(pj, d)
+        mutual = np.nonzero(near_q & near_p)[0]
         if len(mutual) == 0:
             break
         a, b = qi[mutual], pj[mutual]
         out_l.append(li[a])
         out_k.append(b)
-        keep = ~(np.isin(qi, a) | np.isin(pj, b))
+        used_q[a] = True
+        used_p[b] = True
+        keep = ~(used_q[qi] | used_p[pj])
         qi, pj, d = qi[keep], pj[keep], d[keep]
     if not out_l:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     return np.concatenate(out_l).astype(np.int64), np.concatenate(out_k).astype(np.int64)
 
 
+#: pairs_within builds a table over its grid's cells up to this many cells per point, else binary search
+DENSE_GRID_CELLS_PER_POINT = 32
+
+
+def _nearest_pairs(owner: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """(K,) bool over a pair list: the pair of each ``owner`` value with the smallest d (K,) (ties: the
+    first in the list)."""
+    o = np.lexsort((d, owner))
+    so = owner[o]
+    first = np.ones(len(o), bool)
+    np.not_equal(so[1:], so[:-1], out=first[1:])
+    out = np.zeros(len(o), bool)
+    out[o[first]] = True
+    return out
+
+
 def pairs_within(q: np.ndarray, p: np.ndarray, radius_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All pairs (query i, point j, distance) with |q_i - p_j| <= radius_px; q (M, 2), p (N, 2).
 
     A uniform grid of radius-sized cells: only the 3x3 cells around a query are searched, so the
-    cost is O((M + N) * points per cell) instead of the O(M N) of a full distance matrix.
+    cost is O((M + N) * points per cell) instead of the O(M N) of a full distance matrix. The points
+    are sorted by cell, so a query's 3x3 cells are three runs of them (a prefix-count table, or binary
+    search on a fine grid). Pairs come by query, then cell (row-major 3x3), then point index.
     """
     empty = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
     M = len(q)
@@ -86,27 +105,33 @@ def pairs_within(q: np.ndarray, p: np.ndarray, radius_px: float) -> tuple[np.nda
     key = gy * nx + gx
     order = np.argsort(key, kind="stable")
     ks = key[order]
-    counts = np.bincount(ks, minlength=nx * ny)
-    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
-    table = np.full((nx * ny, int(counts.max())), -1, np.int64)
-    table[ks, np.arange(len(ks)) - starts[ks]] = order
     fq = np.isfinite(q).all(axis=1)
     qq = np.where(fq[:, None], q, lo - 10 * r)
     qx = np.floor((qq[:, 0] - lo[0]) / r).astype(np.int64)
     qy = np.floor((qq[:, 1] - lo[1]) / r).astype(np.int64)
-    cand = []
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            cx, cy = qx + dx, qy + dy
-            ok = (cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny) & fq
-            t = table[np.where(ok, cy * nx + cx, 0)]
-            t[~ok] = -1
-            cand.append(t)
-    cand = np.concatenate(cand, axis=1)
-    d2 = ((qq[:, None, :] - p[np.maximum(cand, 0)]) ** 2).sum(axis=2)
-    hit = (cand >= 0) & (d2 <= r * r)
-    i, c = np.nonzero(hit)
-    return i.astype(np.int64), cand[i, c], np.sqrt(d2[i, c])
+    # each query's 3x3 cells are three runs of consecutive keys (one per cell row), so three runs of
+    # the sorted points; cells off the grid are left out (the grid's first and last columns are empty)
+    x_lo, x_hi = np.maximum(qx - 1, 0), np.minimum(qx + 1, nx - 1)
+    rows = qy[:, None] + np.arange(-1, 2)  # (M, 3)
+    ok = (rows >= 0) & (rows < ny) & (fq & (x_lo <= x_hi))[:, None]
+    k_lo, k_hi = (rows * nx + x_lo[:, None])[ok], (rows * nx + x_hi[:, None])[ok]
+    if nx * ny <= DENSE_GRID_CELLS_PER_POINT * len(p):
+        cum = np.zeros(nx * ny + 1, np.int64)  # points in the cells before each key
+        np.cumsum(np.bincount(ks, minlength=nx * ny), out=cum[1:])
+        first, last = cum[k_lo], cum[k_hi + 1]
+    else:  # a fine grid: binary search instead of a table over every cell
+        first, last = np.searchsorted(ks, k_lo, side="left"), np.searchsorted(ks, k_hi, side="right")
+    count = last - first
+    total = int(count.sum())
+    if total == 0:
+        return empty
+    qi = np.repeat(np.nonzero(ok)[0], count)  # the query of each candidate (ok is row-major: by query)
+    starts = np.cumsum(count) - count
+    cand = order[np.arange(total) - np.repeat(starts - first, count)]
+    dx, dy = qq[qi, 0] - p[cand, 0], qq[qi, 1] - p[cand, 1]
+    d2 = dx * dx + dy * dy
+    hit = d2 <= r * r
+    return qi[hit].astype(np.int64), cand[hit], np.sqrt(d2[hit])
 
 
 def nearest_within(q: np.ndarray, p: np.ndarray, radius_px: float) -> tuple[np.ndarray, np.ndarray]:

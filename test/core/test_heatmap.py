@@ -216,3 +216,52 @@ def test_input_scale_two_against_an_independent_reference(ranged_model):
     ref = _torch_heatmap(net, big / np.float32(255), img.shape, 2)
     assert ref.max() - ref.min() > 0.9
     np.testing.assert_allclose(hm, ref, atol=2e-3)
+
+
+def test_sigmoid_is_the_tanh_form_bit_for_bit_and_a_new_array():
+    from fpc_ros.core.heatmap import sigmoid
+    rng = np.random.default_rng(4)
+    x = np.concatenate([rng.normal(0, 6, 5003), [0.0, -0.0, 1e-8, 40.0, -40.0, 1e4, -1e4, 88.0, -104.0]])
+    x32 = x.astype(np.float32).reshape(-1, 7)
+    ref = (0.5 * (np.tanh(0.5 * x32) + 1.0)).astype(np.float32)
+    before = x32.copy()
+    for inp in (x32, x32[:, 1:6], np.asfortranarray(x32)):  # contiguous, a crop (as of the padded logits), Fortran
+        y = sigmoid(inp)
+        assert y.dtype == np.float32 and not np.shares_memory(y, inp)
+        np.testing.assert_array_equal(y, ref[:, 1:6] if inp.shape[1] == 5 else ref)
+    np.testing.assert_array_equal(x32, before)
+    x64 = x.reshape(-1, 7)
+    np.testing.assert_array_equal(sigmoid(x64), (0.5 * (np.tanh(0.5 * x64) + 1.0)).astype(np.float32))
+    assert 0.0 <= sigmoid(x32).min() and sigmoid(x32).max() <= 1.0
+
+
+def test_network_input_is_gray_over_255_padded_by_reflection():
+    import cv2
+    from fpc_ros.core.heatmap import network_input
+    img = _image(70, 101)
+    x = network_input(img)
+    assert x.shape == (1, 1, 96, 128) and x.dtype == np.float32
+    pad = cv2.copyMakeBorder(img, 0, 26, 0, 27, cv2.BORDER_REFLECT_101)
+    np.testing.assert_array_equal(x[0, 0], pad.astype(np.float32) * (1.0 / 255.0))
+    np.testing.assert_array_equal(network_input(img[:64, :96])[0, 0], img[:64, :96].astype(np.float32) * (1.0 / 255.0))
+
+
+def test_session_workers_do_not_spin(tiny_model):
+    """Idle intra-op threads block (they spun ~70 ms of CPU per KITTI frame at 2 threads)."""
+    m = OnnxHeatmapModel(tiny_model[0], threads=2)
+    assert m.session.get_session_options().get_session_config_entry("session.intra_op.allow_spinning") == "0"
+
+
+@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
+@pytest.mark.parametrize("shape", [(64, 96), (70, 101)])
+def test_stride_one_model_heatmap_is_the_sigmoid_of_the_cropped_logits(shape):
+    """The shipped stride-1 head: the heatmap is the sigmoid of the padded logits' crop, bit for bit
+    (the crop is not copied first), as resample_logits' identity path gives it."""
+    from fpc_ros.core.heatmap import resample_logits
+    m = OnnxHeatmapModel()
+    img = _image(*shape)
+    lg, stride = m.logits(img)
+    if stride != 1:
+        pytest.skip("the shipped model is not a stride-1 head")
+    ref = (0.5 * (np.tanh(0.5 * resample_logits(lg, 1, shape, shape)) + 1.0)).astype(np.float32)
+    np.testing.assert_array_equal(m(img), ref)

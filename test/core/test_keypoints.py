@@ -66,3 +66,40 @@ def test_subpixel_vertex_is_exact_on_a_quadratic_peak():
     np.testing.assert_allclose(got, sorted(peaks), atol=2e-3)
     plain = detect_keypoints(hm.astype(np.float32), KeypointConfig(quantile=0.5, min_score=0.1, subpixel=False))
     assert sorted(map(tuple, plain.xy.tolist())) == [(40.0, 30.0), (100.0, 60.0), (121.0, 90.0)]
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 7), (9, 1), (37, 53)])
+@pytest.mark.parametrize("fill", [0.0, 0.03, 0.5, 1.0])
+def test_nonzero_2d_is_numpys_nonzero(shape, fill):
+    from fpc_ros.core.keypoints import nonzero_2d
+    mask = np.random.default_rng(int(fill * 100) + shape[1]).random(shape) < fill
+    got, ref = nonzero_2d(mask), np.nonzero(mask)
+    for g, r in zip(got, ref):
+        assert g.dtype == r.dtype
+        np.testing.assert_array_equal(g, r)
+
+
+@pytest.mark.parametrize("shape,border", [((120, 160), 8), ((40, 1), 0), ((1, 50), 0), ((2, 2), 0)])
+@pytest.mark.parametrize("selection", ["nms", "greedy"])
+def test_detection_leaves_the_heatmap_unchanged(shape, border, selection):
+    """The quantile partitions its sample in place: the sample must be a copy, whatever the shape."""
+    hm = np.random.default_rng(3).random(shape).astype(np.float32)
+    before = hm.copy()
+    cfg = KeypointConfig(quantile=0.5, min_score=0.0, border_px=border, nms_radius_px=1, selection=selection)
+    detect_keypoints(hm, cfg)
+    np.testing.assert_array_equal(hm, before)
+
+
+def test_threshold_is_the_quantile_of_the_sampled_inner_area():
+    """Only peaks above the 0.9 quantile of the inner area's every other row and column (numpy's
+    linear quantile) are kept: a staircase whose quantile is known exactly."""
+    h, w, b = 64, 64, 8
+    # distinct values: a peak everywhere with nms off; values rise with the row-major index
+    hm = (np.arange(h * w, dtype=np.float32) / (h * w)).reshape(h, w)
+    sample = hm[b:h - b, b:w - b][::2, ::2].ravel()
+    thr = float(np.quantile(sample, 0.9))
+    kp = detect_keypoints(hm, KeypointConfig(quantile=0.9, min_score=0.0, nms_radius_px=0, border_px=b,
+                                             top_k=10**6, subpixel=False))
+    inner = hm[b:h - b, b:w - b]
+    assert len(kp) == int((inner > thr).sum()) > 0
+    assert kp.score.min() > thr

@@ -139,3 +139,124 @@ def test_disparities_with_fx_not_fy():
     np.testing.assert_allclose(P[:, 2], fx * B / m.disparity_px, rtol=1e-12)
     back = np.stack([fx * P[:, 0] / P[:, 2] + W / 2, fy * P[:, 1] / P[:, 2] + H / 2], axis=1)
     np.testing.assert_allclose(back, fl.xy[m.index], atol=1e-3)
+
+
+# --- the strided-window gathers against the broadcast fancy indexing they replace, bit for bit ---
+
+def _scan_fancy(src, dst_pad, pad, xi, yi, d0, D, sign, r):
+    """stereo._scan before the strided-window gather (broadcast (N, P, D+P-1) index arrays, np.pad)."""
+    P = 2 * r + 1
+    o = np.arange(-r, r + 1)
+    p = src[(yi[:, None] + o)[:, :, None], (xi[:, None] + o)[:, None, :]].astype(np.float32)
+    z = p - p.mean(axis=(1, 2), keepdims=True)
+    lnorm = np.sqrt((z * z).sum(axis=(1, 2)))
+    lz = z / np.maximum(lnorm, 1e-6)[:, None, None]
+    c0 = xi - (d0 + D - 1) - r if sign < 0 else xi + d0 - r
+    cols = (c0 + pad)[:, None] + np.arange(D + P - 1)
+    rows = (yi + r)[:, None] + np.arange(-r, r + 1)
+    strip = dst_pad[rows[:, :, None], cols[:, None, :]].astype(np.float32)
+    cross = np.zeros((len(xi), D), np.float32)
+    for q in range(P):
+        cross += np.einsum("np,npd->nd", lz[:, :, q], strip[:, :, q:q + D])
+    cs = np.cumsum(np.pad(strip.sum(axis=1), ((0, 0), (1, 0))), axis=1)
+    cq = np.cumsum(np.pad((strip * strip).sum(axis=1), ((0, 0), (1, 0))), axis=1)
+    s1 = cs[:, P:] - cs[:, :-P]
+    s2 = cq[:, P:] - cq[:, :-P]
+    var = np.maximum(s2 - s1 * s1 / (P * P), 0)
+    zncc = cross / np.maximum(np.sqrt(var), 1e-3)
+    zncc[var < 1e-2] = -2
+    if sign < 0:
+        zncc = zncc[:, ::-1]
+    centre = xi[:, None] + sign * (d0 + np.arange(D))[None, :]
+    W_ = dst_pad.shape[1] - 2 * pad
+    zncc[(centre - r < 0) | (centre + r >= W_)] = -2
+    return np.ascontiguousarray(zncc), lnorm
+
+
+def _assert_same_matches(a, b):
+    for f in ("index", "disparity_px", "points_cam", "score"):
+        x, y = getattr(a, f), getattr(b, f)
+        assert x.dtype == y.dtype
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("subpixel", ["parabola", "equiangular", "lk"])
+@pytest.mark.parametrize("radius", [2, 3])
+@pytest.mark.parametrize("bright", [False, True])
+def test_epipolar_search_equals_the_fancy_index_gather(pair, monkeypatch, subpixel, radius, bright):
+    """The same matches, disparities and scores bit for bit, with ~10x less gathering: a textured
+    pair, keypoints everywhere (some too near a border for a patch), saturated and flat patches; the
+    bright pair's running sums of squares pass 2^24, where float32 rounds (the order of the sums counts)."""
+    import fpc_ros.core.stereo as st
+    cal, left, right, _ = pair
+    left, right = left.copy(), right.copy()
+    if bright:
+        left, right = 255 - (255 - left) // 3, 255 - (255 - right) // 3
+    left[:20, :40] = 255  # flat: no variance
+    right[:20, :] = 255
+    rng = np.random.default_rng(5)
+    xy = np.concatenate([rng.uniform(0, W, (500, 2)) * [1, H / W],
+                         [[1.0, 1.0], [W - 1.0, H - 1.0], [10.0, 10.0], [30.0, 12.0]]]).astype(np.float32)
+    cfg = StereoConfig(patch_radius_px=radius, subpixel=subpixel, max_disparity_px=150.0 if bright else 60.0,
+                       min_zncc=0.5)
+    got = st.match_epipolar(left, right, xy, cal.K_rect, B, cfg)
+    monkeypatch.setattr(st, "_scan", _scan_fancy)
+    ref = st.match_epipolar(left, right, xy, cal.K_rect, B, cfg)
+    assert len(ref) > 100
+    _assert_same_matches(got, ref)
+
+
+def _refine_fancy(left, right, xy, disparity_px, cfg):
+    """stereo.refine_disparity before the flat-index gather (broadcast (N, P, P) row/column index arrays)."""
+    h, w = left.shape
+    r = cfg.patch_radius_px
+    d0 = np.asarray(disparity_px, np.float64)
+    n = len(d0)
+    xi = np.rint(xy[:, 0]).astype(np.int64)
+    yi = np.rint(xy[:, 1]).astype(np.int64)
+    ok = (xi >= r) & (xi < w - r) & (yi >= r) & (yi < h - r) & np.isfinite(d0)
+    xi, yi = np.clip(xi, r, w - r - 1), np.clip(yi, r, h - r - 1)
+    o = np.arange(-r, r + 1)
+    L = left[(yi[:, None] + o)[:, :, None], (xi[:, None] + o)[:, None, :]].astype(np.float32)
+    L = L.reshape(n, -1).astype(np.float64)
+    L -= L.mean(axis=1, keepdims=True)
+    ln = np.sqrt((L * L).sum(axis=1))
+    ok &= ln > 1.0
+    zl = L / np.maximum(ln, 1e-6)[:, None]
+    rows = (yi[:, None] + o)[:, :, None]
+    d = np.where(np.isfinite(d0), d0, 0.0)
+    for _ in range(cfg.lk_iterations):
+        xs = (xi - d)[:, None, None] + o[None, None, :]
+        x0 = np.floor(xs).astype(np.int64)
+        ok &= (x0.min(axis=(1, 2)) >= 0) & (x0.max(axis=(1, 2)) <= w - 2)
+        x0 = np.clip(x0, 0, w - 2)
+        a = xs - x0
+        i0, i1 = right[rows, x0].astype(np.float64), right[rows, x0 + 1].astype(np.float64)
+        R = ((1 - a) * i0 + a * i1).reshape(n, -1)
+        G = (i1 - i0).reshape(n, -1)
+        Rc = R - R.mean(axis=1, keepdims=True)
+        rn = np.sqrt((Rc * Rc).sum(axis=1))
+        ok &= rn > 1.0
+        e = Rc - rn[:, None] * zl
+        Gc = G - G.mean(axis=1, keepdims=True)
+        den = (Gc * Gc).sum(axis=1)
+        step = np.where(den > 1e-9, (Gc * e).sum(axis=1) / np.maximum(den, 1e-9), 0.0)
+        d = d + np.clip(step, -0.5, 0.5)
+        if np.all(np.abs(step[ok]) < 1e-3):
+            break
+    ok &= np.abs(d - d0) <= cfg.lk_max_shift_px
+    return d, ok
+
+
+def test_disparity_refinement_equals_the_fancy_index_gather(pair):
+    from fpc_ros.core.stereo import refine_disparity
+    cal, left, right, depth = pair
+    rng = np.random.default_rng(6)
+    xy = np.concatenate([rng.uniform([0, 0], [W, H], (400, 2)), [[2.0, 2.0], [W - 2.0, 150.0]]])
+    d = _true_disparity(np.clip(xy, 0, [W - 1, H - 1]), depth) + rng.uniform(-1.5, 1.5, len(xy))
+    d[:3] = [np.nan, 400.0, -3.0]  # not finite, off the image to the left, off to the right
+    cfg = StereoConfig(patch_radius_px=3)
+    got, ref = refine_disparity(left, right, xy, d, cfg), _refine_fancy(left, right, xy, d, cfg)
+    assert ref[1].sum() > 200 and not ref[1][:3].any()
+    np.testing.assert_array_equal(got[0], ref[0])
+    np.testing.assert_array_equal(got[1], ref[1])

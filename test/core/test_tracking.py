@@ -1,6 +1,7 @@
 """Proximity association (one-to-one, radius), projection, LK refinement, descriptor gating."""
 import cv2
 import numpy as np
+import pytest
 
 from fpc_ros.core.geometry import make_T
 from fpc_ros.core.tracking import associate_descriptors, associate_proximity, project, refine_klt
@@ -166,3 +167,111 @@ def test_descriptor_association_ratio_and_mutual_with_float_descriptors():
     lm = np.stack([d[0], d[0] + 0.3]).astype(np.float32)
     li, kj = associate_descriptors(np.array([[10.0, 50.0], [11.0, 50.0]]), lm, kp[:1], d[:1], cv2.NORM_L2, 5.0, 0.8)
     assert li.tolist() == [0] and kj.tolist() == [0]
+
+
+# --- the grid search and the association rounds against their previous implementations, bit for bit ---
+
+def _pairs_within_table(q, p, radius_px):
+    """pairs_within before the sorted-run search (a (cells, max per cell) table and a 3x3 loop)."""
+    empty = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    if len(q) == 0 or len(p) == 0:
+        return empty
+    r = float(radius_px)
+    lo = p.min(axis=0) - r
+    gx = np.floor((p[:, 0] - lo[0]) / r).astype(np.int64)
+    gy = np.floor((p[:, 1] - lo[1]) / r).astype(np.int64)
+    nx, ny = int(gx.max()) + 2, int(gy.max()) + 2
+    key = gy * nx + gx
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    counts = np.bincount(ks, minlength=nx * ny)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    table = np.full((nx * ny, int(counts.max())), -1, np.int64)
+    table[ks, np.arange(len(ks)) - starts[ks]] = order
+    fq = np.isfinite(q).all(axis=1)
+    qq = np.where(fq[:, None], q, lo - 10 * r)
+    qx = np.floor((qq[:, 0] - lo[0]) / r).astype(np.int64)
+    qy = np.floor((qq[:, 1] - lo[1]) / r).astype(np.int64)
+    cand = []
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            cx, cy = qx + dx, qy + dy
+            ok = (cx >= 0) & (cx < nx) & (cy >= 0) & (cy < ny) & fq
+            t = table[np.where(ok, cy * nx + cx, 0)]
+            t[~ok] = -1
+            cand.append(t)
+    cand = np.concatenate(cand, axis=1)
+    d2 = ((qq[:, None, :] - p[np.maximum(cand, 0)]) ** 2).sum(axis=2)
+    hit = (cand >= 0) & (d2 <= r * r)
+    i, c = np.nonzero(hit)
+    return i.astype(np.int64), cand[i, c], np.sqrt(d2[i, c])
+
+
+def _associate_reference(pred_xy, kp_xy, radius_px, valid=None, rounds=2):
+    """associate_proximity before the boolean-mask rounds (np.isin / np.intersect1d), on the table search."""
+    from fpc_ros.core.tracking import _usable_predictions
+    li = _usable_predictions(pred_xy, kp_xy, valid)
+    if len(li) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    qi, pj, d = _pairs_within_table(pred_xy[li].astype(np.float64), kp_xy.astype(np.float64), radius_px)
+    out_l, out_k = [], []
+    for _ in range(rounds):
+        if len(qi) == 0:
+            break
+        o = np.lexsort((d, qi))
+        first_q = o[np.r_[True, qi[o][1:] != qi[o][:-1]]]
+        o = np.lexsort((d, pj))
+        first_p = o[np.r_[True, pj[o][1:] != pj[o][:-1]]]
+        mutual = np.intersect1d(first_q, first_p)
+        if len(mutual) == 0:
+            break
+        a, b = qi[mutual], pj[mutual]
+        out_l.append(li[a])
+        out_k.append(b)
+        keep = ~(np.isin(qi, a) | np.isin(pj, b))
+        qi, pj, d = qi[keep], pj[keep], d[keep]
+    if not out_l:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out_l).astype(np.int64), np.concatenate(out_k).astype(np.int64)
+
+
+def _grid_case(seed, n_q=300, n_p=400):
+    """Points on a half-pixel lattice (many equal distances: the pair order decides the ties), queries
+    near them, NaN queries and queries far off the grid on every side (a key computed for them without
+    the bounds would alias onto another cell row)."""
+    rng = np.random.default_rng(seed)
+    p = rng.integers(0, 2 * 300, (n_p, 2)) / 2.0
+    q = p[rng.integers(0, n_p, n_q)] + rng.integers(-12, 13, (n_q, 2)) / 2.0
+    q[:5] = np.nan
+    q[5:9] = [[-5000.0, 50.0], [5000.0, 50.0], [50.0, -5000.0], [50.0, 5000.0]]
+    q[9:12] = [[-1.0, 150.0], [p[:, 0].max() + 40.0, 10.0], [p[:, 0].min() - 12.0, p[0, 1]]]
+    return q, p
+
+
+@pytest.mark.parametrize("dense", [0, 10**9])
+@pytest.mark.parametrize("radius", [0.7, 2.5, 10.0, 40.0])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_pairs_within_equals_the_table_search_pair_for_pair(monkeypatch, dense, radius, seed):
+    """Same pairs in the same order with the same distances, through the prefix-count table and through
+    binary search (the pair order breaks distance ties in the association)."""
+    import fpc_ros.core.tracking as trk
+    monkeypatch.setattr(trk, "DENSE_GRID_CELLS_PER_POINT", dense)
+    q, p = _grid_case(seed)
+    got, ref = trk.pairs_within(q, p, radius), _pairs_within_table(q, p, radius)
+    assert len(ref[0]) > 0
+    for g, r in zip(got, ref):
+        assert g.dtype == r.dtype
+        np.testing.assert_array_equal(g, r)
+
+
+@pytest.mark.parametrize("rounds", [1, 2, 3])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_associate_proximity_equals_its_previous_implementation(rounds, seed):
+    q, p = _grid_case(seed)
+    valid = np.random.default_rng(seed).random(len(q)) > 0.2
+    for v in (None, valid):
+        for radius in (2.5, 10.0):
+            got, ref = associate_proximity(q, p, radius, v, rounds), _associate_reference(q, p, radius, v, rounds)
+            assert len(ref[0]) > 0
+            np.testing.assert_array_equal(got[0], ref[0])
+            np.testing.assert_array_equal(got[1], ref[1])
