@@ -105,8 +105,12 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_P}x_refine_pose__mutmut_{k}": _CVSHAPE for k in (8, 23)},
     **{f"{_P}x_refine_pose__mutmut_{k}": _CVDTYPE for k in (11, 13, 26, 28)},
     **{f"{_P}x_refine_pose__mutmut_{k}": _NEG for k in (15, 30)},
-    **{f"{_P}x_pose_covariance__mutmut_{k}": _NEG for k in (27, 40)},
-    f"{_P}x_pose_covariance__mutmut_52": "max(2 n - 6, 2) = max(2 n - 6, 1): n >= 4 there",
+    **{f"{_P}x_pose_covariance__mutmut_{k}": _NEG for k in (29, 42)},
+    f"{_P}x_pose_covariance__mutmut_54": "max(2 n - 6, 2) = max(2 n - 6, 1): n >= 4 there",
+    **{f"{_P}x_pose_covariance__mutmut_{k}": "ray dtype: used only in a product with the float64 pose "
+       "rotation" for k in (66, 68)},
+    **{f"{_P}x_landmark_weights__mutmut_{k}": "sigma dtype: used only in a product with the float64 "
+       "Jacobian" for k in (10, 12)},
     **{f"{_P}x_refine_pose_depth_weighted__mutmut_{k}": "points dtype: used only in products with the float64 "
        "pose" for k in (10, 12)},
     **{f"{_P}x_reprojection_residuals__mutmut_{k}": _ERRSTATE for k in (9, 10, 11, 12)},

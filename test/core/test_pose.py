@@ -221,3 +221,12 @@ def test_landmark_covariance_matches_monte_carlo_of_the_weighted_estimate():
     assert np.all((r > 0.75) & (r < 1.33)), r
     res = pose_covariance(P, xy0 + rng.normal(0, 0.5, xy0.shape), T, K)
     assert np.trace(emp[:3, :3]) > 3 * np.trace(res[:3, :3])
+
+
+def test_landmark_covariance_default_sigma_px_is_one_pixel():
+    """Without sigma_px the landmark model takes 1 px: (J^T J)^-1 exactly, when no depth is unsure."""
+    P, ray, _, T, _ = _landmark_scene()
+    xy, _ = project(P, T, K)
+    c = pose_covariance(P, xy, T, K, ray, np.zeros(len(P)))
+    np.testing.assert_allclose(c, pose_covariance(P, xy, T, K, ray, np.zeros(len(P)), 1.0), rtol=0, atol=0)
+    np.testing.assert_allclose(pose_covariance(P, xy, T, K, ray, np.zeros(len(P)), 0.25), c / 16, rtol=1e-9)
