@@ -161,14 +161,19 @@ def _scan(src: np.ndarray, dst_pad: np.ndarray, pad: int, xi, yi, d0: int, D: in
     s2 = cq[:, P:] - cq[:, :-P]
     var = np.maximum(s2 - s1 * s1 / (P * P), 0)
     zncc = cross / np.maximum(np.sqrt(var), 1e-3)
-    zncc[var < 1e-2] = -2
+    np.copyto(zncc, np.float32(-2), where=var < 1e-2)
     if sign < 0:
-        zncc = zncc[:, ::-1]  # column j of the strip is disparity d0 + D - 1 - j
-    # windows partly outside the real image score nothing
-    centre = xi[:, None] + sign * (d0 + np.arange(D))[None, :]
+        zncc = np.ascontiguousarray(zncc[:, ::-1])  # column j of the strip is disparity d0 + D - 1 - j
+    # windows partly outside the real image score nothing: the window centred at xi + sign * (d0 + j)
+    # is inside for j in [lo, hi)
     W = dst_pad.shape[1] - 2 * pad
-    zncc[(centre - r < 0) | (centre + r >= W)] = -2
-    return np.ascontiguousarray(zncc), lnorm
+    if sign < 0:
+        lo, hi = xi - d0 + r - W + 1, xi - d0 - r + 1
+    else:
+        lo, hi = r - xi - d0, W - r - xi - d0
+    j = np.arange(D)
+    np.copyto(zncc, np.float32(-2), where=(j < lo[:, None]) | (j >= hi[:, None]))
+    return zncc, lnorm
 
 
 def match_epipolar(left: np.ndarray, right: np.ndarray, xy: np.ndarray, K_rect: np.ndarray,

@@ -206,6 +206,29 @@ def test_epipolar_search_equals_the_fancy_index_gather(pair, monkeypatch, subpix
     _assert_same_matches(got, ref)
 
 
+@pytest.mark.parametrize("sign", [-1, 1])
+@pytest.mark.parametrize("r,d0,D", [(3, 0, 100), (2, 4, 37), (3, 0, 182)])
+def test_scan_scores_equal_the_fancy_index_gather(pair, sign, r, d0, D):
+    """Every score of both scan directions, bit for bit, windows off either border of the image and flat
+    windows included."""
+    import cv2
+    import fpc_ros.core.stereo as st
+    _, left, right, _ = pair
+    right = right.copy()
+    right[:25] = 200  # flat windows: no variance, no score
+    pad = d0 + D + r + 1
+    dst_pad = cv2.copyMakeBorder(right, r, r, pad, pad, cv2.BORDER_CONSTANT, value=0)
+    rng = np.random.default_rng(7)
+    xi = np.concatenate([rng.integers(r, W - r, 300), [r, r + 1, W - r - 1, W - r - 2]])
+    yi = np.concatenate([rng.integers(r, H - r, 300), [r, H - r - 1, r, H - r - 1]])
+    got = st._scan(left, dst_pad, pad, xi, yi, d0, D, sign, r)
+    ref = _scan_fancy(left, dst_pad, pad, xi, yi, d0, D, sign, r)
+    assert (ref[0] == -2).any() and (ref[0] > 0.5).any()
+    for g, e in zip(got, ref):
+        assert g.dtype == e.dtype and g.flags.c_contiguous
+        np.testing.assert_array_equal(g, e)
+
+
 def _refine_fancy(left, right, xy, disparity_px, cfg):
     """stereo.refine_disparity before the flat-index gather (broadcast (N, P, P) row/column index arrays)."""
     h, w = left.shape
