@@ -275,3 +275,13 @@ def test_associate_proximity_equals_its_previous_implementation(rounds, seed):
             assert len(ref[0]) > 0
             np.testing.assert_array_equal(got[0], ref[0])
             np.testing.assert_array_equal(got[1], ref[1])
+
+
+def test_pairs_within_finds_nothing_as_typed_empty_arrays():
+    """No query, no point, or nothing within the radius: (int64, int64, float64) empty arrays, as the pairs are."""
+    from fpc_ros.core.tracking import pairs_within
+    pts = np.array([[10.0, 10.0], [20.0, 15.0]])
+    for q, p in ((np.zeros((0, 2)), pts), (pts, np.zeros((0, 2))), (pts, pts + 1000.0), (np.full((2, 2), np.nan), pts)):
+        i, j, d = pairs_within(q, p, 3.0)
+        assert len(i) == len(j) == len(d) == 0
+        assert (i.dtype, j.dtype, d.dtype) == (np.int64, np.int64, np.float64)
