@@ -211,6 +211,23 @@ def test_input_scale_resizes_then_maps_back(pool4, scale):
     assert OnnxHeatmapModel(pool4, input_scale=1).name == "fpc_net"
 
 
+@pytest.mark.parametrize("scale", [1.0, 1.5, 0.5])
+def test_stride_one_heads_map_an_enlarged_input_back(tmp_path, scale):
+    """A full-resolution (stride 1) head on an input enlarged by input_scale: its logits are resampled
+    back to the image, not cropped (the crop shortcut holds only when the network saw the image as is)."""
+    path = _model(tmp_path / "id.onnx", stride=1, scale=8.0)
+    img = _img(64, 96)
+    m = OnnxHeatmapModel(path, input_scale=scale)
+    big = scale_for_network(img, scale)
+    lg = 8.0 * network_input(big)[0, 0]
+    ref = sigmoid(resample_logits(lg.astype(np.float32), 1, big.shape, img.shape, cv2.INTER_CUBIC))
+    hm = m(img)
+    assert hm.shape == img.shape
+    np.testing.assert_allclose(hm, ref, atol=1e-6)
+    if scale == 1.0:
+        np.testing.assert_array_equal(hm, sigmoid(lg[:64, :96]))
+
+
 def test_session_settings(pool4):
     m = OnnxHeatmapModel(pool4, threads=3)
     so = m.session.get_session_options()
