@@ -83,7 +83,7 @@ class LandmarkMap:
         self._kf = np.zeros(0, np.int64)
         self._kf_xy = np.zeros((0, 2))
         self._ray = np.zeros((0, 3))
-        self._sigma_z = np.zeros(0)
+        self._sigma_ray = np.zeros(0)
         self._keyframes: dict[int, Keyframe] = {}
 
     def add_keyframe(self, T_world_rect: np.ndarray, image: np.ndarray | None = None) -> int:
@@ -94,10 +94,10 @@ class LandmarkMap:
         self._keyframes[kf_id] = Keyframe(kf_id, np.array(T_world_rect, np.float64), image)
         return kf_id
 
-    def add(self, kf_id: int, xyz_world: np.ndarray, xy: np.ndarray, sigma_z: np.ndarray,
+    def add(self, kf_id: int, xyz_world: np.ndarray, xy: np.ndarray, sigma_ray: np.ndarray,
             desc: np.ndarray | None = None, x_right: np.ndarray | None = None) -> np.ndarray:
         """Landmarks born at keyframe ``kf_id``: xyz_world (N, 3) metres, xy (N, 2) rectified left pixels
-        there, sigma_z (N,) depth standard deviation metres, desc (N, D) or None, x_right (N,) or None.
+        there, sigma_ray (N,) standard deviation of its stereo position along the birth ray, metres, desc (N, D) or None, x_right (N,) or None.
         They count as observed there. Returns their ids (N,) int64."""
         kf = self._keyframe(kf_id)
         n = len(xyz_world)
@@ -112,7 +112,7 @@ class LandmarkMap:
         self._kf_xy = np.vstack([self._kf_xy, xy])
         ray = xyz_world - kf.T_world_rect[:3, 3]
         self._ray = np.vstack([self._ray, ray / np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)])
-        self._sigma_z = np.concatenate([self._sigma_z, sigma_z])
+        self._sigma_ray = np.concatenate([self._sigma_ray, sigma_ray])
         if desc is not None:
             self._desc = desc if self._desc is None or len(self._desc) == 0 else np.vstack([self._desc, desc])
         self.add_observations(kf_id, ids, xy, x_right)
@@ -223,7 +223,7 @@ class LandmarkMap:
     birth_kf = property(lambda self: _readonly(self._kf), doc="(N,) int64 id of the keyframe of birth")
     birth_xy = property(lambda self: _readonly(self._kf_xy), doc="(N, 2) float64 rectified left pixel at birth")
     birth_ray = property(lambda self: _readonly(self._ray), doc="(N, 3) float64 unit ray at birth, world")
-    birth_sigma_z = property(lambda self: _readonly(self._sigma_z), doc="(N,) float64 depth sigma at birth, m")
+    birth_sigma_ray = property(lambda self: _readonly(self._sigma_ray), doc="(N,) float64 sigma along the birth ray (stereo), m")
 
     # --- internals -----------------------------------------------------------------------------
     def _keyframe(self, kf_id: int) -> Keyframe:
@@ -235,6 +235,6 @@ class LandmarkMap:
     def _select(self, keep: np.ndarray) -> None:
         self._ids, self._xyz, self._xy, self._missed = self._ids[keep], self._xyz[keep], self._xy[keep], self._missed[keep]
         self._kf, self._kf_xy = self._kf[keep], self._kf_xy[keep]
-        self._ray, self._sigma_z = self._ray[keep], self._sigma_z[keep]
+        self._ray, self._sigma_ray = self._ray[keep], self._sigma_ray[keep]
         if self._desc is not None:
             self._desc = self._desc[keep]

@@ -463,7 +463,7 @@ class StereoOdometry:
             if inl.sum() >= max(pc.min_inliers, trk.inliers.sum() // 2):
                 if pc.depth_weighting:
                     T = refine_pose_depth_weighted(P[inl], meas[inl], self.K, trk.T_cam_world,
-                                                   self.map.birth_ray[li][inl], self.map.birth_sigma_z[li][inl],
+                                                   self.map.birth_ray[li][inl], self.map.birth_sigma_ray[li][inl],
                                                    pc.measurement_sigma_px)
                 else:
                     T = refine_pose(P[inl], meas[inl], self.K, trk.T_cam_world)
@@ -482,7 +482,7 @@ class StereoOdometry:
         f.reproj_error_px = float(np.sqrt(np.mean(res ** 2)))
         if self.cfg.pose.covariance == "landmarks":  # the landmarks' stereo depth uncertainty (core/pose.py)
             rows = trk.li[inl]
-            f.cov = pose_covariance(P, X, T_cw, self.K, self.map.birth_ray[rows], self.map.birth_sigma_z[rows],
+            f.cov = pose_covariance(P, X, T_cw, self.K, self.map.birth_ray[rows], self.map.birth_sigma_ray[rows],
                                     self.cfg.pose.measurement_sigma_px)
         else:
             f.cov = pose_covariance(P, X, T_cw, self.K)
@@ -572,9 +572,9 @@ class StereoOdometry:
         if tracked_kp is not None:
             d = tracked_xy[:, 0] - feats.xy[tracked_kp, 0]  # right x moves with the measured left x
             self.map.add_observations(kf, tracked_ids, tracked_xy, x_right[tracked_kp] + d)
-        # stereo depth error: dZ = Z^2 / (f b) dd
-        sz = pts[:, 2] ** 2 * self.cfg.pose.disparity_sigma_px / (self.K[0, 0] * self.baseline_m)
-        self.map.add(kf, pts @ T[:3, :3].T + T[:3, 3], feats.xy[idx], sz,
+        # stereo depth error dZ = Z^2 / (f b) dd; the point slides along its ray by dZ |X| / Z
+        s_ray = pts[:, 2] * np.linalg.norm(pts, axis=1) * self.cfg.pose.disparity_sigma_px / (self.K[0, 0] * self.baseline_m)
+        self.map.add(kf, pts @ T[:3, :3].T + T[:3, 3], feats.xy[idx], s_ray,
                      None if feats.desc is None else feats.desc[idx], x_right[idx])
         self._kf_ref = None  # set by the first tracked frame after this keyframe
         return int(len(idx))

@@ -96,8 +96,8 @@ def refine_pose_depth_weighted(points_world: np.ndarray, xy: np.ndarray, K: np.n
     """Gauss-Newton of T_cam_world with each landmark weighted by its depth uncertainty.
 
     points_world (N, 3), xy (N, 2) pixels; ray_world (N, 3) unit direction from the camera that
-    triangulated each landmark; sigma_depth_m (N,) its depth standard deviation along that ray
-    (stereo: Z^2 sigma_d / (f b)). A landmark's residual has the covariance sigma_px^2 I + s s^T,
+    triangulated each landmark; sigma_depth_m (N,) the standard deviation of its position along that
+    ray (stereo: Z |X| sigma_d / (f b), i.e. the depth sigma Z^2 sigma_d / (f b) over the ray's cosine). A landmark's residual has the covariance sigma_px^2 I + s s^T,
     s = the pixel motion of a sigma_depth_m slide along its ray: far landmarks still fix the
     rotation (s is small for rotation-only motion) but weigh little along the directions in which
     their depth is unsure (stereo ORB-SLAM's close/far split, made continuous). -> refined T (4, 4).

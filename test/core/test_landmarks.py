@@ -72,7 +72,7 @@ def test_prune_keeps_ids_rows_and_observations_consistent():
     assert lm.ids.tolist() == [0, 3, 4]
     n = len(lm)
     for view in (lm.xyz_world, lm.last_xy, lm.missed, lm.desc, lm.birth_kf, lm.birth_xy, lm.birth_ray,
-                 lm.birth_sigma_z):
+                 lm.birth_sigma_ray):
         assert len(view) == n
     assert lm.rows(np.array([4, 0])).tolist() == [2, 0]
     assert lm.xyz_world[lm.rows([3])[0]].tolist() == [0.0, 0.0, 5.0]

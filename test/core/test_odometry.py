@@ -302,3 +302,19 @@ def test_left_rect_is_the_image_the_keypoints_live_in(box_run):
     want = cv2.remap(frames[0][0], m[0], m[1], cv2.INTER_LINEAR)
     assert vo.left_rect.shape == (H, W) and vo.left_rect.dtype == np.uint8
     assert np.array_equal(vo.left_rect, want) and not np.array_equal(want, frames[0][0])
+
+
+def test_landmark_sigma_is_the_stereo_slide_along_its_birth_ray(box_run):
+    """A landmark born at the first keyframe (the world frame) slides along its ray by sigma_Z |X| / Z,
+    sigma_Z = Z^2 sigma_d / (f b): the depth sigma over the ray's cosine, not the depth sigma itself."""
+    cal, _, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical", threads=1))
+    vo.step(0, *frames[0])
+    m = vo.map
+    X = np.asarray(m.xyz_world)
+    assert len(X) > 50
+    sd = OdometryConfig().pose.disparity_sigma_px
+    expect = X[:, 2] * np.linalg.norm(X, axis=1) * sd / (FX * B)
+    np.testing.assert_allclose(m.birth_sigma_ray, expect, rtol=1e-12)
+    off_axis = np.linalg.norm(X, axis=1) / X[:, 2] > 1.05
+    assert off_axis.any() and np.all(m.birth_sigma_ray[off_axis] > 1.04 * (X[off_axis, 2] ** 2 * sd / (FX * B)))
