@@ -64,8 +64,8 @@ fpc_vo:
       covariance: landmarks    # landmarks | residuals: per-frame pose covariance (core/pose.py)
       disparity_sigma_px: 0.2  # depth_weighting, covariance landmarks
       measurement_sigma_px: 0.5
-    bundle:                    # windowed bundle adjustment at keyframes (docs/vo.md: off, measured mixed)
-      enabled: false
+    bundle:                    # windowed bundle adjustment at keyframes (docs/vo.md: on since the sixth session)
+      enabled: true
       window_keyframes: 2
       iterations: 5
       loss: huber              # huber | cauchy

@@ -273,7 +273,7 @@ class PoseConfig:
 class BundleConfig:
     """Windowed local bundle adjustment at keyframes (core/bundle.py; docs/vo.md)."""
 
-    enabled: bool = setting(False, "at each new keyframe, refine the last window_keyframes keyframe poses (the "
+    enabled: bool = setting(True, "at each new keyframe, refine the last window_keyframes keyframe poses (the "
                             "oldest fixed) and the landmarks they see; later frames track against the result")
     window_keyframes: int = setting(2, "keyframes in the window, the oldest one fixed (the gauge); 2: the "
                                     "newest keyframe and its landmarks against the one before", ge=2, le=50)

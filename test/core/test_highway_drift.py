@@ -31,23 +31,15 @@ def sequence(case: str, seed: int):
     return _CACHE[key]
 
 
-#: Known misses (issue 15 stays open for these), measured on renderer seed 3 with stereo.subpixel lk
-#: (python -m fpc_ros.eval.sequence_drift --kind highway --seeds 3): translation drift and scale error at
-#: the last frame, fractions. Each is a strict xfail raising BoundMissed only (an unnoticed improvement
-#: fails as XPASS: then update the figure), under an enforced regression ceiling of 1.5x the figure.
-KNOWN_MISSES = {
-    # FPC-Net+ (sixth session's model: clean 0.925 / 0.921 % meets both bounds on seed 3; the fifth
-    # session's epoch 120: 1.218 / 1.239 % clean, 1.136 / 1.108 % noisy; the fourth's: 1.366 / 1.485 %,
-    # 2.022 / 2.041 %): under 80 inliers on most frames, so most frames are keyframes
-    ("fpc_net", "noisy"): (0.01371, 0.01397),
-    # noisy far disparities; the depth gates and weighting tried did not reach 1 %
-    ("classical", "noisy"): (0.0163, 0.0155),
-}
+#: Known misses: translation drift and scale error at the last frame, fractions, by (front end, case, seed).
+#: Each is a strict xfail raising BoundMissed only (an unnoticed improvement fails as XPASS: then update the
+#: figure), under an enforced regression ceiling of 1.5x the figure. None since the windowed bundle
+#: adjustment is on by default (sixth session): every seed, case and front end meets both bounds (worst
+#: 0.848 % drift, 0.742 % scale; docs/vo.md "Sixth session: bundle adjustment over seeds 3-5"). With
+#: bundle.enabled false, 6 of the 24 figures were over 1 % (up to 1.634 %).
+KNOWN_MISSES: dict = {}
 CEILING = 1.5
-#: the clean classical runs meet both bounds on every seed (3/4/5: 0.37/0.38/0.28 % drift,
-#: 0.22/0.20/0.31 % scale); the known misses are checked on seed 3 only (the suite's time budget), the
-#: other seeds with the command above
-CLEAN_CLASSICAL_SEEDS = (3, 4, 5)
+SEEDS = (3, 4, 5)
 
 
 class BoundMissed(AssertionError):
@@ -60,8 +52,8 @@ NO_MODEL = pytest.mark.skipif(not default_model_path().is_file(),
 
 def _case(seed, case, frontend):
     marks = [NO_MODEL] if frontend == "fpc_net" else []
-    if (frontend, case) in KNOWN_MISSES:
-        d, sc = KNOWN_MISSES[frontend, case]
+    if (frontend, case, seed) in KNOWN_MISSES:
+        d, sc = KNOWN_MISSES[frontend, case, seed]
         marks.append(pytest.mark.xfail(strict=True, raises=BoundMissed,
                                        reason=f"known miss (issue 15): seed {seed} {case} {frontend} "
                                               f"{100 * d:.2f} % drift, {100 * sc:.2f} % scale"))
@@ -69,8 +61,7 @@ def _case(seed, case, frontend):
 
 
 # ordered so that each sequence is rendered once (the cache holds one)
-CASES = ([_case(3, "clean", "classical"), _case(3, "clean", "fpc_net"), _case(3, "noisy", "fpc_net"),
-          _case(3, "noisy", "classical")] + [_case(s, "clean", "classical") for s in CLEAN_CLASSICAL_SEEDS[1:]])
+CASES = [_case(seed, case, fe) for seed in SEEDS for case in ("clean", "noisy") for fe in ("classical", "fpc_net")]
 
 
 @pytest.mark.parametrize("seed,case,frontend", CASES)
@@ -87,8 +78,8 @@ def test_highway_drift_and_scale(seed, case, frontend):
            f"scale error {100 * scale:.3f} %, rotation {r_deg_m:.4f} deg/m, "
            f"keyframes {sum(r.is_keyframe for r in res)}")
     print(msg)
-    if (frontend, case) in KNOWN_MISSES:
-        d, sc = KNOWN_MISSES[frontend, case]
+    if (frontend, case, seed) in KNOWN_MISSES:
+        d, sc = KNOWN_MISSES[frontend, case, seed]
         assert t_frac < CEILING * d and scale < CEILING * sc, f"{msg}: above the regression ceiling ({CEILING}x known)"
     if t_frac >= 0.01 or scale >= 0.01:
         raise BoundMissed(msg)

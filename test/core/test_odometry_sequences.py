@@ -33,19 +33,20 @@ pytestmark = pytest.mark.slow
 #: the target (issue 5): rotation drift of the generated sequences, deg/m
 ROT_BOUND_DEG_M = 0.01
 #: measured with the shipped FPC-Net+ model (sixth session: the fifth session's run continued to epoch 153;
-#: crop-Harris targets, weight average; stereo.subpixel lk): drone rotation drift, mean over renderer seeds 3-5,
-#: clean and noisy (seed 3 clean, noisy, seed 4 ...: 0.0067 / 0.0055 / 0.0043 / 0.0093 / 0.0080 / 0.0105; the
-#: fifth session's epoch 120 0.0069, the fourth session's model 0.0094, the paper model 0.0204)
-FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0074
-#: ... and seed 3 alone, the worse of clean / noisy (0.0067 clean)
-FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0067
+#: crop-Harris targets, weight average; stereo.subpixel lk; the windowed bundle adjustment on, its default
+#: since the sixth session): drone rotation drift, mean over renderer seeds 3-5, clean and noisy (seed 3
+#: clean, noisy, seed 4 ...: 0.0061 / 0.0075 / 0.0086 / 0.0050 / 0.0060 / 0.0150; with bundle.enabled false
+#: 0.0074; the fifth session's epoch 120 0.0069, the fourth session's model 0.0094, the paper model 0.0204)
+FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0080
+#: ... and seed 3 alone, the worse of clean / noisy (0.0075 noisy)
+FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0075
 #: regression ceilings: a model this much worse than the known figure fails outright
 FPC_NET_DRONE_ROT_MEAN_CEILING_DEG_M = 1.5 * FPC_NET_DRONE_ROT_MEAN_DEG_M
 FPC_NET_DRONE_ROT_SEED3_CEILING_DEG_M = 2.0 * FPC_NET_DRONE_ROT_SEED3_DEG_M
-#: the classical heatmap front end on the same seeds: 0.0070 with the parabola sub-pixel step (third
-#: session); with stereo.subpixel lk (the default since this session) 0.0093 / 0.0099 / 0.0162 / 0.0125 /
-#: 0.0156 / 0.0064, mean 0.0116: a regression of issue 15's change, kept visible here until it is fixed
-CLASSICAL_DRONE_ROT_MEAN_DEG_M = 0.0116
+#: the classical heatmap front end on the same seeds, bundle adjustment on: 0.0054 / 0.0029 / 0.0061 / 0.0062 /
+#: 0.0075 / 0.0079, mean 0.0060 (with bundle.enabled false 0.0116, a known miss until the sixth session; 0.0070
+#: with the parabola sub-pixel step of the third session)
+CLASSICAL_DRONE_ROT_MEAN_DEG_M = 0.0060
 #: known seed means by front end; while one does not meet the bound, its seed-mean check is a strict xfail
 KNOWN_DRONE_ROT_MEAN_DEG_M = {"fpc_net": FPC_NET_DRONE_ROT_MEAN_DEG_M, "classical": CLASSICAL_DRONE_ROT_MEAN_DEG_M}
 
@@ -116,8 +117,9 @@ def test_drone_rotation_drift_over_seeds(frontend):
 
     One seed's endpoint drift is one draw (docs/vo.md, "Third session"): for FPC-Net it scatters
     between 0.006 and 0.045 deg/m. A front end whose known mean meets the bound must meet it; a known
-    miss (classical since stereo.subpixel lk) is a strict xfail (BoundMissed only); every front end is held
-    under a regression ceiling of 1.5x its known mean."""
+    miss (classical with stereo.subpixel lk and the bundle adjustment off, until the sixth session) is a
+    strict xfail (BoundMissed only); every front end is held under a regression ceiling of 1.5x its known
+    mean."""
     rot = []
     for seed in SEEDS:
         for case in ("clean", "noisy"):

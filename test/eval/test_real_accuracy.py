@@ -30,12 +30,13 @@ REPO_CONFIG = {"kitti": "config/kitti.yaml", "euroc": "config/euroc.yaml"}
 #: KITTI 06, 36 frames: ATE SE3 RMSE m, ATE origin-aligned RMSE m, RPE 1 frame trans m / rot deg, as measured
 #: (shipped model, stereo.subpixel 'lk' default of 01ecf64)
 KNOWN_KITTI = {
-    # FPC-Net+ of the sixth session (the fifth session's run at epoch 153; its epoch 120: 0.1172 / 0.2859 /
-    # 0.0243 / 0.0715; the fourth session's model 0.1323 / 0.3169 / 0.0265 / 0.0733)
-    "fpc_net": dict(ate_se3_m=0.1161, ate_origin_m=0.2878, rpe_trans_m=0.0210, rpe_rot_deg=0.0694),
-    "classical": dict(ate_se3_m=0.1059, ate_origin_m=0.2816, rpe_trans_m=0.0165, rpe_rot_deg=0.0705),
-    "orb": dict(ate_se3_m=0.1133, ate_origin_m=0.3776, rpe_trans_m=0.0684, rpe_rot_deg=0.0806),
-    "sift": dict(ate_se3_m=0.1193, ate_origin_m=0.3158, rpe_trans_m=0.0183, rpe_rot_deg=0.0710),
+    # sixth session: FPC-Net+ epoch 153 and the windowed bundle adjustment on (its default since then). With
+    # bundle.enabled false: fpc_net 0.1161 / 0.2878 / 0.0210 / 0.0694, classical 0.1059 / 0.2816 / 0.0165 /
+    # 0.0705, orb 0.1133 / 0.3776 / 0.0684 / 0.0806, sift 0.1193 / 0.3158 / 0.0183 / 0.0710
+    "fpc_net": dict(ate_se3_m=0.0962, ate_origin_m=0.2773, rpe_trans_m=0.0169, rpe_rot_deg=0.0694),
+    "classical": dict(ate_se3_m=0.0880, ate_origin_m=0.2526, rpe_trans_m=0.0140, rpe_rot_deg=0.0699),
+    "orb": dict(ate_se3_m=0.2046, ate_origin_m=0.5349, rpe_trans_m=0.0374, rpe_rot_deg=0.0683),
+    "sift": dict(ate_se3_m=0.1186, ate_origin_m=0.3192, rpe_trans_m=0.0189, rpe_rot_deg=0.0714),
 }
 #: the bounds every KITTI run must meet (zero motion scores: SE3 undefined, 24.3 m, 1.19 m, 0.065 deg)
 KITTI_BOUNDS = dict(ate_se3_m=0.25, ate_origin_m=0.75, rpe_trans_m=0.10, rpe_rot_deg=0.15)
