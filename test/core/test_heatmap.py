@@ -246,22 +246,39 @@ def test_network_input_is_gray_over_255_padded_by_reflection():
     np.testing.assert_array_equal(network_input(img[:64, :96])[0, 0], img[:64, :96].astype(np.float32) * (1.0 / 255.0))
 
 
-def test_session_workers_do_not_spin(tiny_model):
+@pytest.fixture(scope="module")
+def identity_model(tmp_path_factory):
+    """image -> heatmap = 3 * image, a stride-1 ONNX graph built without torch (runs in the mutation benchmark)."""
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+    x = helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", "c", "h", "w"])
+    y = helper.make_tensor_value_info("heatmap", TensorProto.FLOAT, None)
+    s = helper.make_tensor("s", TensorProto.FLOAT, [], [3.0])
+    g = helper.make_graph([helper.make_node("Mul", ["image", "s"], ["heatmap"])], "t", [x], [y], initializer=[s])
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
+    m.ir_version = 8
+    path = tmp_path_factory.mktemp("identity") / "identity.onnx"
+    onnx.save(m, str(path))
+    return path
+
+
+def test_session_workers_do_not_spin(identity_model):
     """Idle intra-op threads block (they spun ~70 ms of CPU per KITTI frame at 2 threads)."""
-    m = OnnxHeatmapModel(tiny_model[0], threads=2)
+    m = OnnxHeatmapModel(identity_model, threads=2)
     assert m.session.get_session_options().get_session_config_entry("session.intra_op.allow_spinning") == "0"
 
 
-@pytest.mark.skipif(not default_model_path().is_file(), reason="no shipped model")
 @pytest.mark.parametrize("shape", [(64, 96), (70, 101)])
-def test_stride_one_model_heatmap_is_the_sigmoid_of_the_cropped_logits(shape):
-    """The shipped stride-1 head: the heatmap is the sigmoid of the padded logits' crop, bit for bit
-    (the crop is not copied first), as resample_logits' identity path gives it."""
-    from fpc_ros.core.heatmap import resample_logits
-    m = OnnxHeatmapModel()
+def test_stride_one_heatmap_is_the_sigmoid_of_the_cropped_logits(identity_model, shape):
+    """A stride-1 head: the heatmap is the sigmoid of the padded logits' crop, bit for bit (the crop is not
+    copied first), as resample_logits' identity path gives it."""
+    from fpc_ros.core.heatmap import network_input, resample_logits
     img = _image(*shape)
+    m = OnnxHeatmapModel(identity_model)
     lg, stride = m.logits(img)
-    if stride != 1:
-        pytest.skip("the shipped model is not a stride-1 head")
+    assert stride == 1 and lg.shape == network_input(img).shape[2:]
+    np.testing.assert_array_equal(lg, 3 * network_input(img)[0, 0])
     ref = (0.5 * (np.tanh(0.5 * resample_logits(lg, 1, shape, shape)) + 1.0)).astype(np.float32)
-    np.testing.assert_array_equal(m(img), ref)
+    hm = m(img)
+    assert hm.shape == shape and hm.flags.c_contiguous
+    np.testing.assert_array_equal(hm, ref)
