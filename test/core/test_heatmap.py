@@ -282,3 +282,25 @@ def test_stride_one_heatmap_is_the_sigmoid_of_the_cropped_logits(identity_model,
     hm = m(img)
     assert hm.shape == shape and hm.flags.c_contiguous
     np.testing.assert_array_equal(hm, ref)
+
+
+@pytest.mark.parametrize("stride", [2, 4])
+def test_strided_heatmap_is_resampled_to_the_input_not_cropped(tmp_path, stride):
+    """A stride-2 or 4 head at input scale 1 (network image = input image): the logits are resampled to the
+    input's pixels; the stride-1 crop shortcut must not take them."""
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+    from fpc_ros.core.heatmap import resample_logits, sigmoid
+    x = helper.make_tensor_value_info("image", TensorProto.FLOAT, ["n", "c", "h", "w"])
+    y = helper.make_tensor_value_info("heatmap", TensorProto.FLOAT, None)
+    node = helper.make_node("AveragePool", ["image"], ["heatmap"], kernel_shape=[stride, stride], strides=[stride, stride])
+    m = helper.make_model(helper.make_graph([node], "t", [x], [y]), opset_imports=[helper.make_opsetid("", 17)])
+    m.ir_version = 8
+    onnx.save(m, str(tmp_path / "pool.onnx"))
+    model = OnnxHeatmapModel(tmp_path / "pool.onnx")
+    img = _image(64, 96)
+    lg, st = model.logits(img)
+    assert st == stride
+    hm = model(img)
+    assert hm.shape == img.shape
+    np.testing.assert_array_equal(hm, sigmoid(resample_logits(lg, stride, img.shape, img.shape)))
