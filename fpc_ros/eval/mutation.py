@@ -219,8 +219,6 @@ EQUIVALENT: dict[str, str] = {
     # heatmap.py
     **{f"{_H}x_network_input__mutmut_{k}": "copyMakeBorder reads a None border as 0" for k in (10, 12)},
     f"{_H}x_scale_for_network__mutmut_4": "shape[:3] of a 2-D image is its shape",
-    f"{_H}xǁOnnxHeatmapModelǁ__call____mutmut_12": "stride == 2 instead of 1 only turns the stride-1 crop "
-                                                   "shortcut off: resample_logits' identity is the same crop",
     f"{_H}x_scale_for_network__mutmut_26": "input_scale >= 1 instead of > 1: 1.0 has returned before",
     f"{_H}xǁOnnxHeatmapModelǁlogits__mutmut_5": "session.run(None): all outputs, and the constructor checked that "
                                               "the first is 'heatmap'",
