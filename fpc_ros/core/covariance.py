@@ -14,10 +14,16 @@ camera frame:
     a keyframe at frame c becomes the anchor:    S_k <- S_c
     a frame without an estimate (lost, coasting on the motion model): S += Q_lost per frame
 
-where C_c is the frame's own covariance and s = ``frame_scale`` = 2.5: what C_c leaves out (gross
-disparity errors at depth edges, errors shared by consecutive keyframes), fitted on the generated car
-and drone sequences, seeds 3 and 4, FPC-Net and classical (docs/vo.md, sixth session). With the
-older ``pose.covariance: residuals`` (sigma^2 from the residuals, landmarks exact) it was 10. The
+where C_c is the frame's own covariance and s = ``frame_scale`` = 0.7, fitted on the generated car
+and drone sequences, seeds 3 and 4, FPC-Net and classical, with the windowed bundle adjustment on
+(docs/vo.md, sixth session). C_c takes each landmark at its birth keyframe's stereo sigma (along
+its ray) and knows nothing of the adjustment, which refines each new keyframe's pose and the
+landmarks it sees with the stereo of two keyframes: the estimate is now better than C_c says, more
+than the part C_c leaves out (the gross disparity tail, errors shared by consecutive keyframes)
+makes it worse. With the adjustment off it is 2.0 (``CovarianceConfig.for_bundle(False)``, measured
+the same way: 8 of 8 runs inside, worst-case margin +0.175; 0.7 there is overconfident); before the
+sigma was taken along the ray, 2.5; with the older
+``pose.covariance: residuals`` (sigma^2 from the residuals, landmarks exact) 10. The
 rotation part of S_k, carried through Ad over the lever arm, makes the position uncertainty grow
 with the distance travelled. The motion between consecutive frames b -> c (the twist) has
 covariance s * C_c + Ad(T_bc^-1) s * C_b Ad(T_bc^-1)^T: their anchor's uncertainty cancels in the
@@ -35,17 +41,29 @@ from fpc_ros.core.geometry import se3_inverse
 from fpc_ros.errors import InputError
 
 
+#: frame_scale fitted with bundle.enabled true / false (pose.covariance 'landmarks', sigma along the ray)
+FRAME_SCALE_BUNDLE = 0.7
+FRAME_SCALE_NO_BUNDLE = 2.0
+
+
 @dataclass(frozen=True)
 class CovarianceConfig:
     """Knobs of DriftCovariance (defaults measured on the generated car and drone sequences, docs/vo.md)."""
 
     #: multiplier on the per-frame covariance before it is accumulated (fitted with pose.covariance
-    #: 'landmarks' on car and drone, renderer seeds 3 and 4, FPC-Net and classical; 10 for 'residuals')
-    frame_scale: float = 2.5
+    #: 'landmarks' and bundle.enabled on car and drone, renderer seeds 3 and 4, FPC-Net and classical;
+    #: 2.5 with the bundle adjustment off, 10 for 'residuals')
+    frame_scale: float = FRAME_SCALE_BUNDLE
     #: per frame without an estimate (lost, re-initialising): added position sigma, metres
     lost_sigma_m: float = 0.05
     #: per frame without an estimate: added rotation sigma, radians
     lost_sigma_rad: float = 0.01
+
+    @classmethod
+    def for_bundle(cls, bundle_enabled: bool) -> "CovarianceConfig":
+        """The defaults for an odometry with the windowed bundle adjustment on (frame_scale 0.7) or off (2.0),
+        each fitted on the generated car and drone sequences (docs/vo.md, "Sixth session: NEES")."""
+        return cls(frame_scale=FRAME_SCALE_BUNDLE if bundle_enabled else FRAME_SCALE_NO_BUNDLE)
 
     def __post_init__(self):
         for name in ("frame_scale", "lost_sigma_m", "lost_sigma_rad"):

@@ -23,7 +23,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from fpc_ros.core.covariance import DriftCovariance
+from fpc_ros.core.covariance import CovarianceConfig, DriftCovariance
 from fpc_ros.core.frontends import make_frontend
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 from fpc_ros.errors import FpcError, InputError, cli_main
@@ -66,7 +66,8 @@ class FpcVoNode(Node):
         self._pipeline = self._calib = None
         self._config_dirty = False
         self._T_world_cam = None                # last published camera pose
-        self._drift = DriftCovariance()         # pose covariance accumulated along the run (core/covariance.py)
+        # pose covariance accumulated along the run (core/covariance.py), its scale fitted per BA setting
+        self._drift = DriftCovariance(CovarianceConfig.for_bundle(self.config.bundle.enabled))
         self.counters = dict.fromkeys(dg.COUNTERS, 0)
         self.last_result, self.last_problem = None, ""
         self.status_text, self.reason = "WAITING", "waiting for images"
@@ -203,6 +204,7 @@ class FpcVoNode(Node):
                 self._config_dirty = False
                 try:
                     self._pipeline.reconfigure(self.config)
+                    self._drift.cfg = CovarianceConfig.for_bundle(self.config.bundle.enabled)
                     self._reinitialised("parameters changed")
                 except FpcError as e:  # keep the running pipeline
                     self.counters["step_errors"] += 1

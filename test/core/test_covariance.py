@@ -149,10 +149,11 @@ def _model_sha() -> str | None:
 
 
 #: Known misses: (kind, front end, model sha256 prefix or None) -> (fraction of frames inside the band, median
-#: NEES) as measured with the landmark covariance (pose.covariance 'landmarks', frame_scale 2.5). The fifth
-#: session's FPC-Net+ (a721ab19) tracks car seed 3 better than any per-frame covariance says (end error
-#: 0.19 m; its residual covariance gave 68 %, 0.49; the landmark one 64 %, 0.38; docs/vo.md, sixth session).
-KNOWN_NEES_MISSES = {("car", "fpc_net", "a721ab19"): (0.643, 0.38)}
+#: NEES), each a strict xfail under an enforced ceiling. None with the bundle adjustment on and frame_scale 0.7:
+#: the shipped e153 and classical pass on car and drone (seeds 3 and 4), and so does the fifth session's
+#: FPC-Net+ a721ab19, whose car seed 3 miss with the adjustment off (64 %, median 0.38 at frame_scale 2.5) is
+#: now 97 %, 2.61 (docs/vo.md, sixth session, "Re-fit with bundle adjustment on").
+KNOWN_NEES_MISSES: dict = {}
 
 _NO_MODEL = pytest.mark.skipif(_model_sha() is None, reason="FPC-Net model not shipped")
 
@@ -182,3 +183,22 @@ def test_position_nees_in_the_chi_square_band_on_most_frames(kind, frontend):
     # mostly inside the band, and neither over- nor under-confident overall: the median near chi-square(3)'s 2.37
     if not (inside >= 0.8 and 0.5 < med < 6.0):
         raise BoundMissed(f"{kind}/{frontend}: inside {inside:.3f} (>= 0.8), median {med:.2f} (0.5..6)")
+
+
+def test_frame_scale_follows_the_bundle_adjustment_setting():
+    """The accumulated covariance's scale was fitted separately with the bundle adjustment on and off
+    (docs/vo.md): the default is the BA-on one, as is bundle.enabled's default."""
+    from fpc_ros.core.config import OdometryConfig
+    on, off = CovarianceConfig.for_bundle(True), CovarianceConfig.for_bundle(False)
+    assert on.frame_scale == CovarianceConfig().frame_scale and off.frame_scale > 2 * on.frame_scale
+    assert OdometryConfig().bundle.enabled and CovarianceConfig.for_bundle(OdometryConfig().bundle.enabled) == CovarianceConfig()
+    # the scale multiplies the frame's own covariance: twice the scale, twice the accumulated covariance
+    C = np.diag([1e-4, 2e-4, 3e-4, 1e-6, 2e-6, 3e-6])
+    T1 = np.eye(4)
+    T1[:3, 3] = [0.0, 0.0, 1.0]
+    S = []
+    for cfg in (on, off):
+        dc = DriftCovariance(cfg)
+        dc.update(np.eye(4), C, True)
+        S.append(dc.update(T1, C, False)[0])
+    np.testing.assert_allclose(S[1], S[0] * off.frame_scale / on.frame_scale, rtol=1e-12)
