@@ -275,11 +275,15 @@ def test_disparity_refinement_equals_the_fancy_index_gather(pair):
     from fpc_ros.core.stereo import refine_disparity
     cal, left, right, depth = pair
     rng = np.random.default_rng(6)
-    xy = np.concatenate([rng.uniform([0, 0], [W, H], (400, 2)), [[2.0, 2.0], [W - 2.0, 150.0]]])
+    xy = np.concatenate([rng.uniform([0, 0], [W, H], (400, 2)), [[2.0, 2.0], [W - 2.0, 150.0]],
+                         [[W - 4.0, 100.0 + k] for k in range(8)]])
     d = _true_disparity(np.clip(xy, 0, [W - 1, H - 1]), depth) + rng.uniform(-1.5, 1.5, len(xy))
     d[:3] = [np.nan, 400.0, -3.0]  # not finite, off the image to the left, off to the right
+    d[-8:] = np.linspace(0.1, 0.9, 8)  # right patches whose last sample starts at column w - 2
     cfg = StereoConfig(patch_radius_px=3)
     got, ref = refine_disparity(left, right, xy, d, cfg), _refine_fancy(left, right, xy, d, cfg)
     assert ref[1].sum() > 200 and not ref[1][:3].any()
     np.testing.assert_array_equal(got[0], ref[0])
     np.testing.assert_array_equal(got[1], ref[1])
+    d0, ok0 = refine_disparity(left, right, np.zeros((0, 2)), np.zeros(0), cfg)
+    assert (d0.dtype, ok0.dtype, len(d0), len(ok0)) == (np.float64, np.bool_, 0, 0)
