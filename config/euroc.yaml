@@ -6,7 +6,7 @@ fpc_vo:
     frontend: fpc_net          # fpc_net | classical | sift | orb
     model_path: ""             # empty: the model shipped in fpc_ros/models/fpc_net.onnx
     providers: cpu             # onnxruntime: cpu | cuda
-    threads: 2                 # onnxruntime intra-op threads and cv2.setNumThreads
+    threads: 1                 # onnxruntime intra-op threads and cv2.setNumThreads (docs/node.md: 1 beats 2 on 2 cores)
     input_scale: 1.0           # fpc_net: run the network on the image enlarged this much (cost ~ scale^2)
     keypoints:
       quantile: 0.9

@@ -297,7 +297,9 @@ class OdometryConfig:
                             choices=FRONTENDS)
     model_path: str = setting("", "FPC-Net ONNX file; empty = the model shipped in fpc_ros/models/fpc_net.onnx")
     providers: str = setting("cpu", "onnxruntime execution provider: 'cpu' or 'cuda'", choices=PROVIDERS)
-    threads: int = setting(2, "threads for onnxruntime and OpenCV", ge=1, le=64)
+    threads: int = setting(1, "threads for onnxruntime and OpenCV (1: on a 2-core machine the node at camera rate, "
+                           "beside a replayer and a recorder, processes more frames with 1 than with 2; docs/node.md)",
+                           ge=1, le=64)
     input_scale: float = setting(1.0, "fpc_net: the network runs on the image enlarged this much (finer "
                                  "localisation, cost ~ scale^2; core/heatmap.py, docs/vo.md). 1.0 = native "
                                  "resolution.", ge=INPUT_SCALE_RANGE[0], le=INPUT_SCALE_RANGE[1])

@@ -233,7 +233,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, help=f"real data folder (default {DEFAULT_DATA})")
     p.add_argument("--record", action="store_true", help="run fpc_record on /odom and /tf during the feed")
     p.add_argument("--frontend", default="fpc_net", choices=("fpc_net", "classical", "sift", "orb"))
-    p.add_argument("--threads", type=int, default=2, help="onnxruntime / OpenCV threads of the node (default 2)")
+    p.add_argument("--threads", type=int, default=1, help="onnxruntime / OpenCV threads of the node (default 1, the node's)")
     p.add_argument("--seconds", type=float, default=15.0, help="measured feed duration per preset (default 15)")
     p.add_argument("--warmup", type=float, default=3.0, help="seconds fed before measuring (default 3)")
     p.add_argument("--frames", type=int, default=None,
