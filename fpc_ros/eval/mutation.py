@@ -116,7 +116,11 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_P}x_reprojection_residuals__mutmut_{k}": _ERRSTATE for k in (9, 10, 11, 12)},
     # stereo.py
     **{f"{_S}x__scan__mutmut_{k}": "sign <= 0 / sign < 1 for sign < 0: the scan direction is -1 or +1"
-       for k in (16, 17, 123, 124)},
+       for k in (16, 17, 133, 134, 144, 145)},
+    f"{_S}x__scan__mutmut_131": "var <= 1e-2 for < 1e-2: the variance of integer window sums is 0 or about 1 "
+                                "and more, never 1e-2",
+    **{f"{_S}x__scan__mutmut_{k}": "the left bound of the leftward scan never binds for a keypoint inside the "
+       "image (lo <= -d0 <= 0)" for k in (147, 149)},
     **{f"{_S}x_descriptor_match__mutmut_{k}": "an all-False mask: the matcher finds nothing and the same "
        "empty int64 / int64 / float64 arrays come back" for k in (14, 15)},
     **{f"{_S}x_descriptor_match__mutmut_{k}": "np.full with an int fill and no dtype is int64"
@@ -133,17 +137,17 @@ EQUIVALENT: dict[str, str] = {
                                         "disparity >= 1, so it never matched",
     **{f"{_S}x_{fn}__mutmut_{k}": "astype / asarray dtype None is float64 (every caller passes float64)"
        for fn, k in (("refine_disparity", 5), ("refine_disparity", 7), ("refine_disparity", 56),
-                     ("refine_disparity", 148), ("refine_disparity", 149), ("match_epipolar", 314),
+                     ("refine_disparity", 152), ("refine_disparity", 154), ("match_epipolar", 314),
                      ("match_epipolar", 315), ("triangulate", 14), ("triangulate", 16), ("triangulate", 21),
                      ("triangulate", 27))},
-    **{f"{_S}x_refine_disparity__mutmut_{k}": _NEG for k in (70, 163, 171)},
+    **{f"{_S}x_refine_disparity__mutmut_{k}": _NEG for k in (70, 169, 177)},
     **{f"{_S}x_{fn}__mutmut_{k}": "the squared norm of an integer P x P patch minus its mean is (sum of squared "
        "pairwise differences) / P^2: 48/49 or >= 94/49 near 1, never in [1, 1.000001]"
-       for fn, k in (("refine_disparity", 86), ("refine_disparity", 94), ("_zscore", 21))},
-    f"{_S}x_refine_disparity__mutmut_113": "the start of a non-finite initial disparity: that row is not ok and "
-                                           "its disparity is not used",
-    f"{_S}x_refine_disparity__mutmut_211": "den is (integer gradient differences) / P^2: 0 or >= 48/49, never "
+       for fn, k in (("refine_disparity", 86), ("refine_disparity", 94), ("refine_disparity", 193),
+                     )},
+    f"{_S}x_refine_disparity__mutmut_217": "den is (integer gradient differences) / P^2: 0 or >= 48/49, never "
                                            "exactly 1e-9",
+    f"{_S}x_refine_disparity__mutmut_242": "<= 1e-3 for < 1e-3 in the early stop: a step of exactly 1e-3 px",
     **{f"{_S}x_match_epipolar__mutmut_{k}": _ERRSTATE for k in (159, 160, 161, 162)},
     **{f"{_S}x_match_epipolar__mutmut_{k}": "s0 is the maximum: the parabola and equiangular vertices lie in "
        "[-0.5, 0.5] already, the clip never acts" for k in (216, 217, 222, 223)},
@@ -166,41 +170,33 @@ EQUIVALENT: dict[str, str] = {
        "first points for any m once it takes k (the function's invariant), and the caller keeps the k strongest"
        for k in (6, 9, 18, 42, 44, 51)},
     **{f"{_K}x__greedy_top__mutmut_{k}": "the visiting order as float64: only compared" for k in (22, 24)},
-    f"{_K}x_detect_keypoints__mutmut_13": "np.all(None) is False: nan_to_num then always runs, the identity on "
-                                          "finite maps",
-    f"{_K}x_detect_keypoints__mutmut_21": "nan_to_num's default nan is 0.0",
-    f"{_K}x_detect_keypoints__mutmut_79": "getStructuringElement(None): OpenCV reads it as 0, MORPH_RECT",
-    **{f"{_K}x_detect_keypoints__mutmut_{k}": "None written into a bool array is False" for k in (89, 91, 94, 96)},
+    f"{_K}x_detect_keypoints__mutmut_20": "nan_to_num's default nan is 0.0",
+    **{f"{_K}x_detect_keypoints__mutmut_{k}": "the quantile's overwrite_input flag only decides whether its own "
+       "sample copy is partitioned in place" for k in (56, 59, 60)},
+    f"{_K}x_detect_keypoints__mutmut_81": "getStructuringElement(None): OpenCV reads it as 0, MORPH_RECT",
+    **{f"{_K}x_detect_keypoints__mutmut_{k}": "None written into a bool array is False" for k in (91, 93, 96, 98)},
     **{f"{_K}x_detect_keypoints__mutmut_{k}": "greedy at radius 0 or 1 blocks nothing between distinct pixels: "
-       "running it or not keeps the same points" for k in (101, 102)},
-    f"{_K}x_detect_keypoints__mutmut_118": "argpartition of exactly k candidates selects them all",
+       "running it or not keeps the same points" for k in (103, 104)},
+    f"{_K}x_detect_keypoints__mutmut_120": "argpartition of exactly k candidates selects them all",
     **{f"{_K}x_greedy_select__mutmut_{k}": "another grid (bigger cells, shifted or / instead of // on pixel "
        "coordinates >= 0, bigger table, another cell key or slot numbering, mirrored neighbour offsets): every "
        "point within the radius is still among the 3x3 cells, and d2 decides" for k in
-       (15, 17, 19, 20, 24, 25, 29, 32, 34, 35, 38, 40, 48, 55, 60, 77, 78)},
+       (15, 19, 20, 24, 25, 29, 32, 34, 35, 38, 40, 48, 55, 60, 77, 78)},
     **{f"{_K}x_greedy_select__mutmut_{k}": "empty table slots as -2, +1 or int64 by default: masked by nb >= 0, "
-       "or a duplicate of a real point that d2 filters" for k in (64, 67, 68, 69)},
+       "or a duplicate of a real point that d2 filters" for k in (64, 67, 69)},
     f"{_K}x_greedy_select__mutmut_74": "concatenate(axis=None): every point becomes everyone's candidate, d2 "
                                        "still decides",
-    f"{_K}x_greedy_select__mutmut_98": "masked slots pointing at point 1 instead of 0: the ok mask drops them",
     **{f"{_K}x_greedy_select__mutmut_{k}": "astype(None) is float64" for k in (102, 106)},
     f"{_K}x_greedy_select__mutmut_118": "order <= instead of <: orders are distinct (documented) and self is "
                                         "excluded",
     # tracking.py
-    **{f"{_T}x_associate_descriptors__mutmut_{k}": "M == 0 and N == 0: one side empty finds no pair and returns "
-       "the same empty int64 arrays" for k in (2,)},
-    **{f"{_T}x_associate_proximity__mutmut_{k}": "M == 0 and N == 0: one side empty finds no pair and returns "
-       "the same empty int64 arrays" for k in (3,)},
-    **{f"{_T}x_{fn}__mutmut_{k}": "ok = valid without the finite test: pairs_within drops non-finite queries "
-       "itself" for fn, k in (("associate_descriptors", 22), ("associate_proximity", 23))},
     **{f"{_T}x_{fn}__mutmut_{k}": "astype(None) is float64" for fn, k in (
-        ("associate_descriptors", 34), ("associate_descriptors", 35), ("associate_proximity", 47),
-        ("associate_proximity", 48), ("pair_distances", 11), ("pair_distances", 26), ("refine_klt", 3),
+        ("associate_proximity", 28),
+        ("associate_proximity", 29), ("pair_distances", 11), ("pair_distances", 26), ("refine_klt", 3),
         ("refine_klt", 69))},
-    f"{_T}x_associate_descriptors__mutmut_90": "kbest = None: a dead store, assigned again on the next lines",
     **{f"{_T}x_associate_descriptors__mutmut_{k}": "kbest's fill is read only for keypoints of pairs, which are "
        "all set; np.full with an int fill is int64" for k in (100, 102, 103, 104, 105)},
-    f"{_T}x_associate_proximity__mutmut_77": "return instead of break when no pair is mutual: unreachable, the "
+    f"{_T}x_associate_proximity__mutmut_59": "return instead of break when no pair is mutual: unreachable, the "
                                              "closest remaining pair is always mutual",
     **{f"{_T}x_nearest_within__mutmut_{k}": "np.full with an int fill is int64" for k in (4, 7)},
     **{f"{_T}x_pair_distances__mutmut_{k}": "astype's copy flag: the same values" for k in (17, 19, 20, 22, 24, 25)},
@@ -209,13 +205,17 @@ EQUIVALENT: dict[str, str] = {
        "both" for k in (28, 32, 40, 44, 75, 82)},
     f"{_T}x_pairs_within__mutmut_14": "M = None: M only guards the empty case, which then finds no pair and "
                                       "returns the same empty arrays",
-    **{f"{_T}x_pairs_within__mutmut_{k}": "another grid (bigger, mirrored offsets, no bincount minlength, one "
-       "start fewer for the always-empty last cell): every point within the radius is still in the 3x3 cells"
-       for k in (43, 46, 60, 67, 120, 121)},
-    **{f"{_T}x_pairs_within__mutmut_{k}": "cell column / row 0 is always empty (lo = min - r): excluding it "
-       "changes nothing" for k in (127, 128, 130, 131)},
-    **{f"{_T}x_pairs_within__mutmut_{k}": "masked slots (-2, key 1, int64 default) or a non-finite query's "
-       "placeholder position: dropped by the ok / hit masks" for k in (71, 74, 78, 93, 94, 95, 142, 146)},
+    **{f"{_T}x_pairs_within__mutmut_{k}": "another grid (bigger, mirrored offsets): every point within the "
+       "radius is still in the 3x3 cells" for k in (43, 46, 67)},
+    **{f"{_T}x_pairs_within__mutmut_{k}": "a non-finite query's placeholder position: the finite-query mask "
+       "drops it" for k in (68, 69)},
+    **{f"{_T}x_pairs_within__mutmut_{k}": "one more cell column or row searched: its points are more than r "
+       "away and the hit mask drops them" for k in (90, 97, 107, 108)},
+    **{f"{_T}x_pairs_within__mutmut_{k}": "the grid's first and last column and its first row are always empty "
+       "(lo = min - r): excluding them changes nothing" for k in (91, 99, 112, 113, 116)},
+    **{f"{_T}x_pairs_within__mutmut_{k}": "the prefix-table / binary-search branch choice: both give the same "
+       "pairs in the same order (a test runs both)" for k in (122, 123, 124)},
+    f"{_T}x_pairs_within__mutmut_152": "searchsorted's default side is 'left'",
     # heatmap.py
     **{f"{_H}x_network_input__mutmut_{k}": "copyMakeBorder reads a None border as 0" for k in (10, 12)},
     f"{_H}x_scale_for_network__mutmut_4": "shape[:3] of a 2-D image is its shape",
