@@ -123,7 +123,7 @@ def nees_run(kind: str, frontend: str = "fpc_net", seed: int = 3, model_path: st
     from test_odometry_sequences import sequence
 
     calib, stamps, gt, frames = sequence(kind, "clean", seed)
-    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, model_path=model_path))
+    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, model_path=model_path, threads=2))
     dc = DriftCovariance(cov)
     g = se3_inverse(gt[0]) @ gt
     out = []

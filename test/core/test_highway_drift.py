@@ -67,7 +67,7 @@ CASES = [_case(seed, case, fe) for seed in SEEDS for case in ("clean", "noisy") 
 @pytest.mark.parametrize("seed,case,frontend", CASES)
 def test_highway_drift_and_scale(seed, case, frontend):
     calib, stamps, gt, frames = sequence(case, seed)
-    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=1))
+    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=2))  # threads: speed only, results identical
     res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
     bad = [(i, r.status.name, r.reason) for i, r in enumerate(res[1:], 1) if r.status != TrackingStatus.TRACKING]
     assert not bad, bad[:5]

@@ -88,7 +88,7 @@ SEED_MEAN_FRONTENDS = [_seed_mean_param("fpc_net"), _seed_mean_param("classical"
 def test_generated_sequence_drift(kind, case, frontend):
     calib, stamps, gt, frames = sequence(kind, case)
     assert (kind == "drone") == (not calib.is_rectified)
-    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend))
+    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=2))  # threads: speed only, results identical
     res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
     assert res[0].status == TrackingStatus.INITIALIZING
     bad = [(i, r.status.name, r.reason) for i, r in enumerate(res[1:], 1) if r.status != TrackingStatus.TRACKING]
@@ -124,7 +124,7 @@ def test_drone_rotation_drift_over_seeds(frontend):
     for seed in SEEDS:
         for case in ("clean", "noisy"):
             calib, stamps, gt, frames = sequence("drone", case, seed)
-            vo = StereoOdometry(calib, OdometryConfig(frontend=frontend))
+            vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=2))
             res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
             assert all(r.status == TrackingStatus.TRACKING for r in res[1:]), (seed, case)
             rot.append(drift(np.array([r.T_world_cam for r in res]), gt)[1])
