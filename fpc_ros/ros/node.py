@@ -292,6 +292,10 @@ def main(argv=None) -> int:
     try:
         _parser().parse_args(remove_ros_args(argv)[1:])
         transport.default_env()  # before the first participant: Fast DDS reads its profile once
+        if threading.current_thread() is threading.main_thread():
+            import signal  # started in the background of a shell without job control, SIGINT arrives ignored:
+            if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # the node still stops on it (launch sends it)
+                signal.signal(signal.SIGINT, signal.default_int_handler)
         ctx = rclpy.Context()
         rclpy.init(args=argv, context=ctx)
     except _impl.RCLError as e:  # a bad remap rule, a params file that cannot be read...
