@@ -71,6 +71,10 @@ fpc_vo:
       loss: huber              # huber | cauchy
       robust_scale_px: 1.0
       right_x: all             # birth | all: which keyframes' right-image x enter
+      estimate_right_cx: true  # self-calibrate the right camera's residual principal-point offset (a disparity bias)
+      right_cx_window_keyframes: 3
+      right_cx_sigma_px: 0.5   # prior sigma of that offset (prior mean 0: the calibration as given)
+      right_cx_deadband_px: 0.07   # estimates within this (or 2 sigma) are not applied
     # --- the ROS node (fpc_ros/ros/node.py; docs/node.md); the core ignores this block ---
     node:
       input_namespace: stereo      # inputs <ns>/{left,right}/{image_raw,camera_info}: fpc_convert's topics

@@ -2,12 +2,22 @@
 
 The window is N keyframe poses and the landmarks they see. Each observation is a rectified stereo
 measurement: the left pixel (x, y) and, where the stereo matcher found one, the right-image x, which
-pins the depth (x_right = x_left - fx b / z). Poses are 6-dof; the first ``n_fixed`` poses (the
+pins the depth (x_right = x_left - fx b / z + c; c is the right camera's residual principal-point
+offset, StereoCamera.right_cx_offset_px, 0 for an exact rectification). Poses are 6-dof; the first ``n_fixed`` poses (the
 oldest keyframe of the window) hold the gauge. The loss is robust (Huber or Cauchy on the pixel norm
 of each observation's residual), minimised by Levenberg-Marquardt with iteratively re-weighted
 normal equations, the landmarks eliminated by the Schur complement: the reduced camera system is
 6 x (free poses) square (<= 60 x 60 for a 10-keyframe window), so one step costs a few dense
 products over the observations. Pure numpy: no ROS, no torch, no scipy.
+
+Measuring c (``BundleOptions.measure_right_cx``): with c held, the window's data are asked what c they
+want, as the c component of one Gauss-Newton step of the system with c as one more unknown (shared
+by every right-x residual; the poses free, the points eliminated). A bias c of the rectification
+makes every disparity off by the same pixels, so depths are wrong by a factor that grows with depth and
+the trajectory's scale with it (KITTI 06: about +0.13 px, the path 0.7 % long). A constant offset is
+not a scale: a landmark seen in stereo at two depths tells them apart, so c is observable where the
+camera moves along its view, and its information is small where it only rotates or stands still.
+core/odometry.py fuses these measurements over keyframes (RightCxEstimate).
 
 Frames: world is the odometry world; a pose is T_world_cam of the RECTIFIED left camera (x_world =
 R x_cam + t); the right camera is the left one shifted by +baseline_m along its x axis.
@@ -21,7 +31,7 @@ import numpy as np
 from fpc_ros.core.geometry import se3_inverse
 from fpc_ros.errors import InputError
 
-__all__ = ["StereoCamera", "BundleOptions", "BundleProblem", "BundleResult", "bundle_adjust",
+__all__ = ["StereoCamera", "BundleOptions", "BundleProblem", "BundleResult", "bundle_adjust", "RightCxEstimate",
            "stereo_residuals", "LOSSES"]
 
 #: robust losses on the pixel norm s of one observation's residual, scale k:
@@ -31,16 +41,21 @@ LOSSES = ("huber", "cauchy")
 
 @dataclass(frozen=True)
 class StereoCamera:
-    """Rectified stereo pair: left intrinsics (pixels) and baseline (metres, > 0)."""
+    """Rectified stereo pair: left intrinsics (pixels) and baseline (metres, > 0).
+
+    right_cx_offset_px: the right camera's principal point x minus the left's (pixels), 0 for an exact
+    rectification; a residual one adds to every right-image x: x_right = x - fx b / z + offset.
+    """
 
     fx_px: float
     fy_px: float
     cx_px: float
     cy_px: float
     baseline_m: float
+    right_cx_offset_px: float = 0.0
 
     def __post_init__(self):
-        for name in ("fx_px", "fy_px", "cx_px", "cy_px", "baseline_m"):
+        for name in ("fx_px", "fy_px", "cx_px", "cy_px", "baseline_m", "right_cx_offset_px"):
             v = getattr(self, name)
             if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
                 raise InputError(f"StereoCamera.{name}: expected a finite number, got {v!r}")
@@ -49,12 +64,13 @@ class StereoCamera:
                 raise InputError(f"StereoCamera.{name}: must be > 0, got {getattr(self, name)}")
 
     @staticmethod
-    def from_K(K_rect: np.ndarray, baseline_m: float) -> "StereoCamera":
-        """From a rectified (3, 3) camera matrix and the baseline in metres."""
+    def from_K(K_rect: np.ndarray, baseline_m: float, right_cx_offset_px: float = 0.0) -> "StereoCamera":
+        """From a rectified (3, 3) camera matrix, the baseline in metres and the right camera's offset."""
         K = np.asarray(K_rect, dtype=np.float64)
         if K.shape != (3, 3):
             raise InputError(f"StereoCamera.from_K: K_rect must be (3, 3), got {K.shape}")
-        return StereoCamera(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), float(baseline_m))
+        return StereoCamera(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), float(baseline_m),
+                            float(right_cx_offset_px))
 
 
 @dataclass(frozen=True)
@@ -70,11 +86,15 @@ class BundleOptions:
     initial_damping: float = 1e-4
     #: stop when an accepted step lowers the robust cost by less than this fraction
     relative_tolerance: float = 1e-6
+    #: also measure the right camera's offset at the solution (BundleResult.right_cx_measured_*)
+    measure_right_cx: bool = False
 
     def __post_init__(self):
         if isinstance(self.iterations, bool) or not isinstance(self.iterations, (int, np.integer)) \
                 or self.iterations < 0:
             raise InputError(f"BundleOptions.iterations: expected an integer >= 0, got {self.iterations!r}")
+        if not isinstance(self.measure_right_cx, (bool, np.bool_)):
+            raise InputError(f"BundleOptions.measure_right_cx: expected a bool, got {self.measure_right_cx!r}")
         if self.loss not in LOSSES:
             raise InputError(f"BundleOptions.loss: expected one of {LOSSES}, got {self.loss!r}")
         for name in ("robust_scale_px", "min_depth_m", "initial_damping", "relative_tolerance"):
@@ -151,6 +171,9 @@ class BundleResult:
     camera); residual_px (M,): its residual norm at the solution, pixels. cost: robust cost
     (sum of rho, px^2) before and after; iterations: LM steps tried; converged: stopped on the
     tolerance rather than the step limit; n_free_poses / n_free_points: what was optimised.
+    right_cx_measured_px / right_cx_measured_info: with options.measure_right_cx, the right camera's
+    offset the window's data want (px) and its information (1 / px^2, the robust weights' residual
+    variance taken as the noise); NaN / 0 when not measured or not observable.
     """
 
     T_world_cam: np.ndarray
@@ -164,6 +187,8 @@ class BundleResult:
     n_free_poses: int
     n_free_points: int
     timings_ms: dict = field(default_factory=dict)
+    right_cx_measured_px: float = float("nan")
+    right_cx_measured_info: float = 0.0
 
 
 def _project(T_cw: np.ndarray, X: np.ndarray, ip: np.ndarray, ix: np.ndarray):
@@ -179,7 +204,7 @@ def stereo_residuals(cam: StereoCamera, Xc: np.ndarray, xy: np.ndarray, x_right:
     z = Xc[:, 2]
     u = cam.fx_px * Xc[:, 0] / z + cam.cx_px
     v = cam.fy_px * Xc[:, 1] / z + cam.cy_px
-    ur = u - cam.fx_px * cam.baseline_m / z
+    ur = u - cam.fx_px * cam.baseline_m / z + cam.right_cx_offset_px
     r = np.stack([u - xy[:, 0], v - xy[:, 1], ur - np.nan_to_num(x_right)], axis=1)
     r[np.isnan(x_right), 2] = 0.0
     return r
@@ -267,8 +292,9 @@ class _Layout:
     """Index bookkeeping, built once per problem: observation -> free pose f / free point q (-1 when
     held), and the sort orders that sum observations per pose and per point (np.add.at is slow)."""
 
-    def __init__(self, pb: BundleProblem, free_pose: np.ndarray, free_pt: np.ndarray):
+    def __init__(self, pb: BundleProblem, free_pose: np.ndarray, free_pt: np.ndarray, n_offset: int = 0):
         self.nf, self.nq = int(free_pose.sum()), int(free_pt.sum())
+        self.nc = int(n_offset)   # 1: the right camera's offset is one more unknown
         fmap = np.full(len(free_pose), -1)
         fmap[free_pose] = np.arange(self.nf)
         qmap = np.full(len(free_pt), -1)
@@ -305,7 +331,9 @@ def _sum_by(H: np.ndarray, seg, n: int) -> np.ndarray:
 # thread); the batched form never starts BLAS threads.
 def _normal_equations(cam, T_cw, Xc, r, w, has_right, pb: BundleProblem, lay: _Layout):
     """IRLS-weighted Gauss-Newton blocks over the free variables: U (F, 6, 6), bp (F, 6),
-    V (Q, 3, 3), bx (Q, 3), W (Q, 6 F, 3) (pose-point coupling, dense over the window's poses)."""
+    V (Q, 3, 3), bx (Q, 3), W (Q, 6 F + C, 3) (pose-point coupling, dense over the window's poses; C = 1
+    with the right camera's offset as an unknown, its column last), extra: None, or the offset's (pose
+    coupling (6 F,), its own diagonal, its gradient)."""
     sw = np.sqrt(w)
     A = np.empty((len(w), 3, 10))
     _jacobian_into(A, cam, Xc, T_cw[pb.obs_pose, :3, :3], has_right)
@@ -323,7 +351,16 @@ def _normal_equations(cam, T_cw, Xc, r, w, has_right, pb: BundleProblem, lay: _L
         W[lay.q[b], lay.f[b]] = Hp[b, :, 6:9]
     else:
         np.add.at(W, (lay.q[b], lay.f[b]), Hp[b, :, 6:9])
-    return Up[:, :, :6], Up[:, :, 6], Vq[:, :, :3], Vq[:, :, 3], W.reshape(lay.nq, 6 * lay.nf, 3)
+    W = W.reshape(lay.nq, 6 * lay.nf, 3)
+    extra = None
+    if lay.nc:
+        # d (right x residual) / d offset = 1 where there is a right x; ac: that Jacobian, weighted
+        ac = sw * has_right
+        Wc = _sum_by(A[:, 2, 6:9] * ac[:, None], lay.by_point, lay.nq)            # (Q, 3)
+        Upc = _sum_by(A[:, 2, :6] * ac[:, None], lay.by_pose, lay.nf)             # (F, 6)
+        W = np.concatenate([W, Wc[:, None, :]], axis=1)
+        extra = (Upc.reshape(-1), float(ac @ ac), float(ac @ A[:, 2, 9]))
+    return Up[:, :, :6], Up[:, :, 6], Vq[:, :, :3], Vq[:, :, 3], W, extra
 
 
 def _gram(A: np.ndarray, B: np.ndarray, chunk: int = 192) -> np.ndarray:
@@ -341,27 +378,60 @@ def _gram(A: np.ndarray, B: np.ndarray, chunk: int = 192) -> np.ndarray:
     return S
 
 
-def _solve_schur(U, bp, V, bx, W, lam):
-    """One damped step: pose updates (6 F,) from the reduced camera system, then point updates (Q, 3)."""
+def _reduced_system(U, bp, V, bx, W, extra, lam):
+    """The damped reduced camera system S dc = -g over the free poses (6 F) and, with extra, the
+    right camera's offset (the last row). Returns (S, g, Vinv)."""
     nf = len(U)
     eye6, eye3 = np.eye(6), np.eye(3)
     # Marquardt damping of both blocks (relative to their diagonals; a tiny floor keeps them invertible)
     Ud = U + lam * np.einsum("fii->fi", U)[:, :, None] * eye6 + 1e-12 * eye6
     Vinv = np.linalg.inv(V + lam * np.einsum("pii->pi", V)[:, :, None] * eye3 + 1e-12 * eye3)
-    WV = W @ Vinv                                                # (Q, 6F, 3)
-    bxc = bx[:, :, None]
+    WV = W @ Vinv                                                # (Q, 6F + C, 3)
     S = -_gram(WV, W)
     for f in range(nf):
         S[6 * f:6 * f + 6, 6 * f:6 * f + 6] += Ud[f]
-    g = bp.reshape(-1) - (WV @ bxc).sum(axis=0)[:, 0]
-    dc = np.linalg.solve(S, -g) if nf else np.zeros(0)
-    rhs = bxc + np.swapaxes(W, 1, 2) @ np.broadcast_to(dc[:, None], (len(W), 6 * nf, 1))
+    g = -(WV @ bx[:, :, None]).sum(axis=0)[:, 0] if len(W) else np.zeros(len(S))
+    g[:6 * nf] += bp.reshape(-1)
+    if extra is not None:
+        upc, ucc, bc = extra
+        S[-1, :6 * nf] += upc
+        S[:6 * nf, -1] += upc
+        S[-1, -1] += ucc * (1.0 + lam) + 1e-12
+        g[-1] += bc
+    return S, g, Vinv
+
+
+def _solve_schur(U, bp, V, bx, W, extra, lam):
+    """One damped step: pose updates (6 F,) from the reduced camera system, then point updates (Q, 3)."""
+    S, g, Vinv = _reduced_system(U, bp, V, bx, W, extra, lam)
+    dc = np.linalg.solve(S, -g) if len(S) else np.zeros(0)
+    rhs = bx[:, :, None] + np.swapaxes(W, 1, 2) @ np.broadcast_to(dc[:, None], (len(W), len(dc), 1))
     return dc, -(Vinv @ rhs)[:, :, 0]
+
+
+def _measure_offset(camera, T_cw, Xc, r, w, s, valid, has_right, pb, free_pose, free_pt):
+    """What the window's data say of the right camera's offset at (T_cw, points), with it held:
+    (offset px, information 1 / px^2). The offset's part of one undamped Gauss-Newton step with the
+    offset an unknown, the free poses free too and the points eliminated; its information 1 / (S^-1)_cc
+    is scaled by the per-coordinate residual variance the robust weights leave (not 1 px^2)."""
+    lay = _Layout(pb, free_pose, free_pt, n_offset=1)
+    S, g, _ = _reduced_system(*_normal_equations(camera, T_cw, Xc, r, w, has_right, pb, lay), 0.0)
+    dims = 2 * valid + (valid & has_right)
+    dof = int(dims.sum()) - 6 * lay.nf - 3 * lay.nq - 1
+    var = float(np.sum(w * s * s) / max(dof, 1))
+    try:
+        step = float(np.linalg.solve(S, -g)[-1])
+        info = float(1.0 / np.linalg.inv(S)[-1, -1]) / max(var, 1e-6)
+    except np.linalg.LinAlgError:
+        return float("nan"), 0.0
+    if not (np.isfinite(step) and np.isfinite(info) and info > 0):
+        return float("nan"), 0.0
+    return camera.right_cx_offset_px + step, info
 
 
 def _triangulate(cam: StereoCamera, xy: np.ndarray, x_right: np.ndarray) -> np.ndarray:
     """Rectified stereo: left pixels xy (N, 2) and right x (N,) -> points (N, 3) in the left camera."""
-    z = cam.fx_px * cam.baseline_m / (xy[:, 0] - x_right)
+    z = cam.fx_px * cam.baseline_m / (xy[:, 0] - x_right + cam.right_cx_offset_px)
     return np.stack([(xy[:, 0] - cam.cx_px) * z / cam.fx_px, (xy[:, 1] - cam.cy_px) * z / cam.fy_px, z], axis=1)
 
 
@@ -389,7 +459,8 @@ def bundle_adjust(problem: BundleProblem, camera: StereoCamera, options: BundleO
     Xc0 = _project(T_cw, pb.points_world, pb.obs_pose, pb.obs_point)
     n_obs = np.bincount(pb.obs_point, minlength=len(pb.points_world))
     single_obs = (n_obs[pb.obs_point] == 1) & ~np.isnan(pb.obs_x_right) \
-        & (pb.obs_xy[:, 0] - np.nan_to_num(pb.obs_x_right) > 0) & (Xc0[:, 2] > opts.min_depth_m)
+        & (pb.obs_xy[:, 0] - np.nan_to_num(pb.obs_x_right) + camera.right_cx_offset_px > 0) \
+        & (Xc0[:, 2] > opts.min_depth_m)
     single_pt = np.zeros(len(pb.points_world), bool)
     single_pt[pb.obs_point[single_obs]] = True
     keep_obs = ~single_pt[pb.obs_point]
@@ -398,7 +469,7 @@ def bundle_adjust(problem: BundleProblem, camera: StereoCamera, options: BundleO
     remap[keep_pt] = np.arange(len(keep_pt))
     sub = BundleProblem(pb.T_world_cam, pb.points_world[keep_pt], pb.obs_pose[keep_obs],
                         remap[pb.obs_point[keep_obs]], pb.obs_xy[keep_obs], pb.obs_x_right[keep_obs], pb.n_fixed)
-    T_cw, X_sub, iters, converged, free_pose, nq = _levenberg_marquardt(sub, camera, opts, T_cw)
+    T_cw, X_sub, iters, converged, free_pose, nq, measured = _levenberg_marquardt(sub, camera, opts, T_cw)
     X = pb.points_world.copy()
     X[keep_pt] = X_sub
     if single_obs.any():
@@ -411,12 +482,13 @@ def bundle_adjust(problem: BundleProblem, camera: StereoCamera, options: BundleO
     return BundleResult(
         T_world_cam=T_out, points_world=X, weights=w, residual_px=s, cost_initial=cost0, cost_final=cost,
         iterations=iters, converged=converged, n_free_poses=int(free_pose.sum()),
-        n_free_points=nq + int(single_pt.sum()), timings_ms={"bundle": (time.perf_counter() - t0) * 1e3})
+        n_free_points=nq + int(single_pt.sum()), timings_ms={"bundle": (time.perf_counter() - t0) * 1e3},
+        right_cx_measured_px=measured[0], right_cx_measured_info=measured[1])
 
 
 def _levenberg_marquardt(pb: BundleProblem, camera: StereoCamera, opts: BundleOptions, T_cw: np.ndarray):
     """The iterations: (T_cam_world (K, 4, 4), points (P, 3), steps tried, converged, free pose mask (K,),
-    number of free points)."""
+    number of free points, (the measured offset, its information) or (NaN, 0))."""
     X = pb.points_world.copy()
     has_right = ~np.isnan(pb.obs_x_right)
     Xc, r, valid, s, cost, w = _evaluate(camera, T_cw, X, pb, opts)
@@ -457,4 +529,56 @@ def _levenberg_marquardt(pb: BundleProblem, camera: StereoCamera, opts: BundleOp
                     break
         if converged or not accepted:
             break
-    return T_cw, X, iters, bool(converged or n_iter == 0), free_pose, lay.nq
+    measured = (float("nan"), 0.0)
+    if opts.measure_right_cx and bool((valid & has_right).any()):
+        measured = _measure_offset(camera, T_cw, Xc, r, w, s, valid, has_right, pb, free_pose, free_pt)
+    return T_cw, X, iters, bool(converged or n_iter == 0), free_pose, lay.nq, measured
+
+
+class RightCxEstimate:
+    """The right camera's offset, fused over windows: what the odometry applies, and why.
+
+    Each keyframe's window gives a measurement (px) and its information (1 / px^2). Consecutive windows
+    share keyframes, so each measurement's information is divided by ``overlap`` (the window's keyframes),
+    and the measurements scatter more than their own information says (the windows' errors are not only
+    pixel noise): the variance of the mean is scaled by the Birge ratio chi^2 / (n - 1) when it is over 1.
+    A Gaussian prior at 0 (the calibration as given) of ``prior_sigma_px`` is the rest.
+
+    ``applied_px`` is what the odometry uses: 0 until |mean| clears tau = max(deadband_px, 2 sigma), then
+    the mean itself, until |mean| falls back under tau / 2 (hysteresis, so that a mean near tau does not
+    switch the offset on and off from keyframe to keyframe). Applied in full, not shrunk: a measurement
+    taken with an offset applied leans towards that offset, so an estimate applied in part holds itself
+    down (KITTI 06, FPC-Net: the estimate stayed near 0.09 px with a shrunk offset applied, 0.12-0.13 px
+    with the full one; shifting the right images says 0.145 px). The dead band is the estimator's own
+    error where the offset is 0: on the generated sequences, whose disparity bias changes with disparity
+    by a few hundredths of a pixel, it measures up to 0.047 px (docs/vo.md).
+    """
+
+    def __init__(self, prior_sigma_px: float = 0.5, deadband_px: float = 0.07, overlap: int = 3):
+        for name, v, lo in (("prior_sigma_px", prior_sigma_px, 0.0), ("deadband_px", deadband_px, None),
+                            ("overlap", overlap, 0.0)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) \
+                    or v < 0 or (lo is not None and v <= lo):
+                raise InputError(f"RightCxEstimate.{name}: expected a finite number {'> 0' if lo is not None else '>= 0'}, "
+                                 f"got {v!r}")
+        self.prior_sigma_px, self.deadband_px, self.overlap = float(prior_sigma_px), float(deadband_px), float(overlap)
+        self.n = 0
+        self._s0 = self._s1 = self._s2 = 0.0
+        self.mean_px, self.sigma_px, self.applied_px = 0.0, self.prior_sigma_px, 0.0
+
+    def add(self, offset_px: float, info: float) -> None:
+        """One window's measurement; a NaN or non-positive information is ignored."""
+        if not (np.isfinite(offset_px) and np.isfinite(info) and info > 0):
+            return
+        self.n += 1
+        self._s0 += info
+        self._s1 += info * offset_px
+        self._s2 += info * offset_px * offset_px
+        m = self._s1 / self._s0
+        birge = max(1.0, max(self._s2 - self._s1 * m, 0.0) / (self.n - 1)) if self.n >= 3 else 1.0
+        data_info = self._s0 / (birge * self.overlap)
+        info_post = data_info + self.prior_sigma_px ** -2
+        self.mean_px, self.sigma_px = data_info * m / info_post, float(np.sqrt(1.0 / info_post))
+        tau = max(self.deadband_px, 2.0 * self.sigma_px)
+        on = abs(self.mean_px) > (tau / 2 if self.applied_px != 0.0 else tau)
+        self.applied_px = self.mean_px if on else 0.0

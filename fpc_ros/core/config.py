@@ -284,6 +284,18 @@ class BundleConfig:
     right_x: str = setting("all", "right-image x residuals at every keyframe that observes a landmark ('all'; "
                            "a tracked landmark's stereo match there) or only at its birth keyframe ('birth'); "
                            "KITTI 06 ablation in docs/vo.md", choices=BUNDLE_RIGHT_X)
+    estimate_right_cx: bool = setting(True, "self-calibrate the rectification's residual horizontal offset of the "
+                                      "right camera (a disparity bias the same for every point, which makes the "
+                                      "scale wrong by a factor growing with depth): measured at each keyframe on "
+                                      "the last right_cx_window_keyframes keyframes, fused, and used for new "
+                                      "landmarks and the adjustment once it is clear of right_cx_deadband_px")
+    right_cx_window_keyframes: int = setting(3, "keyframes of the window the offset is measured on (longer "
+                                             "tracks see more depth change)", ge=2, le=50)
+    right_cx_sigma_px: float = setting(0.5, "prior standard deviation of the offset (the calibration's value, 0, "
+                                       "is the prior mean), pixels", gt=0)
+    right_cx_deadband_px: float = setting(0.07, "offsets the estimator cannot tell from its own error are not "
+                                          "applied: it measures up to 0.047 px on generated sequences whose "
+                                          "offset is 0 (docs/vo.md)", ge=0)
 
     def __post_init__(self):
         validate(self, "bundle")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from fpc_ros.core.bundle import BundleOptions, BundleProblem, StereoCamera, bundle_adjust
+from fpc_ros.core.bundle import BundleOptions, BundleProblem, RightCxEstimate, StereoCamera, bundle_adjust
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.config import OdometryConfig, config_to_params, load_config  # noqa: F401 (re-exported)
 from fpc_ros.core.frontends import Features, HeatmapFrontend, make_frontend
@@ -29,7 +29,7 @@ from fpc_ros.core.heatmap import check_gray
 from fpc_ros.core.landmarks import LandmarkMap
 from fpc_ros.core.pose import (PoseEstimate, estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
                                reprojection_residuals)
-from fpc_ros.core.stereo import StereoMatches, match_descriptors, match_epipolar, match_keypoints
+from fpc_ros.core.stereo import StereoMatches, match_descriptors, match_epipolar, match_keypoints, triangulate
 from fpc_ros.core.tracking import associate_descriptors, associate_proximity, project, refine_klt
 from fpc_ros.errors import CalibrationError, InputError
 
@@ -64,6 +64,9 @@ class FrameResult:
     keypoints_xy (N, 2) float32, rectified left image; keypoint_state (N,) uint8 (0 new, 1 tracked,
     2 inlier); matches_xy (M, 2, 2) float32 (previous xy, current xy) of inlier tracks, rectified
     pixels; landmarks_cam (K, 3) float32: inlier landmarks in the current raw left camera frame, metres.
+    right_cx_offset_px: the right camera's self-calibrated offset in use (px; 0 until it is clear of
+    the dead band, core/bundle.py RightCxEstimate); right_cx_estimate_px / right_cx_sigma_px: its
+    running estimate and standard deviation.
     """
 
     stamp_ns: int
@@ -83,6 +86,9 @@ class FrameResult:
     landmarks_cam: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
     heatmap: np.ndarray | None = None
     is_keyframe: bool = False
+    right_cx_offset_px: float = 0.0
+    right_cx_estimate_px: float = 0.0
+    right_cx_sigma_px: float = 0.0
 
 
 class _Lazy:
@@ -249,6 +255,7 @@ class StereoOdometry:
         self._assoc = _association(self.frontend, config)
         cv2.setNumThreads(int(config.threads))
         self.map = LandmarkMap()
+        self._new_right_cx_estimate()
         self._T_world_rect = self.T_raw_rect.copy()  # world = raw left camera at the first frame
         self._left_rect = None
         self._clear_state()
@@ -276,7 +283,11 @@ class StereoOdometry:
             raise InputError(f"config: expected an OdometryConfig, got {type(config).__name__}")
         if frontend is None:
             frontend = _frontend_for(self.frontend, self.cfg, config)
-        self.cfg, self.frontend = config, frontend
+        old_bundle, self.cfg, self.frontend = self.cfg.bundle, config, frontend
+        if (old_bundle.right_cx_sigma_px, old_bundle.right_cx_deadband_px, old_bundle.right_cx_window_keyframes) != \
+                (config.bundle.right_cx_sigma_px, config.bundle.right_cx_deadband_px,
+                 config.bundle.right_cx_window_keyframes):
+            self._new_right_cx_estimate()
         self._assoc = _association(frontend, config)
         cv2.setNumThreads(int(config.threads))
         self._clear_state()
@@ -290,7 +301,19 @@ class StereoOdometry:
         self._use_calibration(calib)
         self._T_world_rect = T_world_cam @ self.T_raw_rect
         self._left_rect = None
+        self._new_right_cx_estimate()   # another rig or rectification: its offset is not known
         self._clear_state()
+
+    def _new_right_cx_estimate(self) -> None:
+        bc = self.cfg.bundle
+        self.right_cx = RightCxEstimate(bc.right_cx_sigma_px, bc.right_cx_deadband_px, bc.right_cx_window_keyframes)
+
+    @property
+    def right_cx_offset_px(self) -> float:
+        """The right camera's principal-point offset (px) new landmarks and the adjustment use: the
+        self-calibrated one (bundle.estimate_right_cx, RightCxEstimate.applied_px), else 0. Kept
+        by reset() and reconfigure() (the rig is the same), restarted by set_calibration()."""
+        return self.right_cx.applied_px if self.cfg.bundle.estimate_right_cx else 0.0
 
     @property
     def left_rect(self) -> np.ndarray | None:
@@ -526,17 +549,12 @@ class StereoOdometry:
         published for earlier frames are not revised: the trajectory stays causal."""
         bc = self.cfg.bundle
         t = time.perf_counter()
-        win = self.map.window(bc.window_keyframes)
-        if len(win.kf_ids) < 2 or len(win.lm_ids) == 0:
+        win, problem = self._window_problem(bc.window_keyframes)
+        if problem is None:
             return
-        x_right = win.obs_x_right
-        if bc.right_x == "birth":
-            birth = self.map.birth_kf[self.map.rows(win.lm_ids)][win.obs_lm] == win.kf_ids[win.obs_kf]
-            x_right = np.where(birth, x_right, np.nan)
-        res = bundle_adjust(
-            BundleProblem(win.T_world_rect, win.xyz_world, win.obs_kf, win.obs_lm, win.obs_xy, x_right),
-            StereoCamera.from_K(self.K, self.baseline_m),
-            BundleOptions(iterations=bc.iterations, loss=bc.loss, robust_scale_px=bc.robust_scale_px))
+        cam = StereoCamera.from_K(self.K, self.baseline_m, self.right_cx_offset_px)
+        res = bundle_adjust(problem, cam, BundleOptions(iterations=bc.iterations, loss=bc.loss,
+                                                        robust_scale_px=bc.robust_scale_px))
         for i in range(1, len(win.kf_ids)):
             self.map.set_keyframe_pose(int(win.kf_ids[i]), res.T_world_cam[i])
         self.map.set_positions(win.lm_ids, res.points_world)
@@ -545,6 +563,33 @@ class StereoOdometry:
             self._delta = self._delta @ se3_inverse(self._T_world_rect) @ T_new
         self._T_world_rect = T_new
         f.timings["bundle"] = (time.perf_counter() - t) * 1e3
+        if bc.estimate_right_cx:
+            self._measure_right_cx(f, cam)
+
+    def _window_problem(self, n_keyframes: int):
+        """(map window, BundleProblem) of the last n_keyframes keyframes, the oldest held; (window, None)
+        when it holds fewer than 2 keyframes or no landmark."""
+        win = self.map.window(n_keyframes)
+        if len(win.kf_ids) < 2 or len(win.lm_ids) == 0:
+            return win, None
+        x_right = win.obs_x_right
+        if self.cfg.bundle.right_x == "birth":
+            birth = self.map.birth_kf[self.map.rows(win.lm_ids)][win.obs_lm] == win.kf_ids[win.obs_kf]
+            x_right = np.where(birth, x_right, np.nan)
+        return win, BundleProblem(win.T_world_rect, win.xyz_world, win.obs_kf, win.obs_lm, win.obs_xy, x_right)
+
+    def _measure_right_cx(self, f: _Frame, cam: StereoCamera) -> None:
+        """What the last right_cx_window_keyframes keyframes, as adjusted, say of the right camera's
+        offset (one Gauss-Newton step, core/bundle.py), fused into self.right_cx."""
+        t = time.perf_counter()
+        bc = self.cfg.bundle
+        _win, problem = self._window_problem(bc.right_cx_window_keyframes)
+        if problem is None:
+            return
+        res = bundle_adjust(problem, cam, BundleOptions(iterations=0, loss=bc.loss, robust_scale_px=bc.robust_scale_px,
+                                                        measure_right_cx=True))
+        self.right_cx.add(res.right_cx_measured_px, res.right_cx_measured_info)
+        f.timings["right_cx"] = (time.perf_counter() - t) * 1e3
 
     # --- pieces -------------------------------------------------------------------------------
     def _rectify(self, img: np.ndarray, side: int) -> np.ndarray:
@@ -567,6 +612,9 @@ class StereoOdometry:
             used[tracked_kp] = True
         sel = ~used[m.index]
         idx, pts = m.index[sel], m.points_cam[sel]
+        c = self.right_cx_offset_px
+        if c != 0.0:   # the disparities the self-calibrated offset corrects
+            pts = triangulate(feats.xy[idx], m.disparity_px[sel] + c, self.K, self.baseline_m)
         T = self._T_world_rect
         kf = self.map.add_keyframe(T, f.left if self.cfg.tracking.refine_measurements == "keyframe_lk" else None)
         if tracked_kp is not None:
@@ -655,4 +703,6 @@ class StereoOdometry:
             n_inliers=int(f.n_inliers), reproj_error_px=float(f.reproj_error_px),
             covariance=B @ f.cov @ B.T, timings_ms=f.timings, keypoint_state=f.keypoint_state,
             keypoints_xy=f.feats.xy.astype(np.float32), matches_xy=f.matches_xy, landmarks_cam=f.landmarks_cam,
-            heatmap=f.feats.heatmap if want_heatmap else None, is_keyframe=is_kf)
+            heatmap=f.feats.heatmap if want_heatmap else None, is_keyframe=is_kf,
+            right_cx_offset_px=self.right_cx_offset_px, right_cx_estimate_px=self.right_cx.mean_px,
+            right_cx_sigma_px=self.right_cx.sigma_px)

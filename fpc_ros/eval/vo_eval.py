@@ -37,6 +37,8 @@ class Run:
     wall_s: float = 0.0
     notes: list[str] = field(default_factory=list)
     counters: dict[str, int] = field(default_factory=dict)
+    #: the right camera's self-calibrated offset in use at the last frame (px; offline runs)
+    right_cx_offset_px: float | None = None
 
     @property
     def n_frames(self) -> int:
@@ -80,6 +82,7 @@ def run_offline(seq, cfg: OdometryConfig, progress: bool = True, frontend=None) 
         Ts.append(np.asarray(r.T_world_cam, np.float64))
         run.n_inliers[int(s)] = int(r.n_inliers)
         run.status[int(s)] = r.status.name
+        run.right_cx_offset_px = float(r.right_cx_offset_px)
     run.wall_s = time.perf_counter() - t0
     if stamps:
         run.est = Trajectory(np.array(stamps, np.int64), np.array(Ts))

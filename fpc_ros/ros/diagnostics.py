@@ -45,6 +45,9 @@ def result_values(res) -> dict:
         return {}
     vals = {k: str(getattr(res, k)) for k in ("n_keypoints", "n_stereo", "n_candidates", "n_inliers")}
     vals["reproj_error_px"] = f"{float(res.reproj_error_px):.3f}"
+    # the right camera's self-calibrated offset (bundle.estimate_right_cx): in use, and its estimate
+    vals["right_cx_offset_px"] = f"{float(res.right_cx_offset_px):.3f}"
+    vals["right_cx_estimate_px"] = f"{float(res.right_cx_estimate_px):.3f} +- {float(res.right_cx_sigma_px):.3f}"
     vals.update({f"core_{k}_ms": f"{float(v):.2f}" for k, v in dict(res.timings_ms).items()})
     return vals
 

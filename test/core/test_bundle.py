@@ -236,7 +236,7 @@ def test_points_seen_once_in_stereo_follow_their_adjusted_keyframe():
     assert res.n_free_points == len(p.points_world)
 
 
-def _box_run(bundle_enabled: bool, n=14):
+def _box_run(bundle_enabled: bool, n=14, estimate_right_cx: bool = True):
     """StereoOdometry on the box scene (test/core/vo_scene.py) with or without BA: results and the VO."""
     import dataclasses
 
@@ -252,7 +252,8 @@ def _box_run(bundle_enabled: bool, n=14):
     base = OdometryConfig(frontend="classical")
     # keyframes more often than the default (every few frames here), so that BA runs several times
     cfg = dataclasses.replace(base, tracking=dataclasses.replace(base.tracking, keyframe_fraction=0.9),
-                              bundle=BundleConfig(enabled=bundle_enabled, window_keyframes=3))
+                              bundle=BundleConfig(enabled=bundle_enabled, window_keyframes=3,
+                                                  estimate_right_cx=estimate_right_cx))
     vo = StereoOdometry(cal, cfg)
     out, gt = [], []
     for k, T in enumerate(scene.trajectory(n, speed_m=0.25)):
@@ -281,3 +282,142 @@ def test_odometry_with_bundle_adjustment_tracks_and_writes_the_window_back():
 def test_odometry_without_bundle_adjustment_never_runs_it():
     res, _gt, _vo = _box_run(False, n=8)
     assert not any("bundle" in r.timings_ms for r in res)
+
+
+# --- the right camera's principal-point offset ------------------------------------------------------
+def _with_offset(prob: BundleProblem, c: float) -> BundleProblem:
+    """The same window seen by a rig whose right camera's principal point sits c px right of the left's."""
+    import dataclasses
+    return dataclasses.replace(prob, obs_x_right=prob.obs_x_right + c)
+
+
+@pytest.mark.parametrize("c_true", [0.0, 0.3, -0.25])
+def test_measured_offset_finds_the_rigs_offset(c_true):
+    prob, _T, _X, _bad = make_window(n_kf=6, seed=1)
+    res = bundle_adjust(_with_offset(prob, c_true), CAM, BundleOptions(iterations=15, measure_right_cx=True))
+    sigma = res.right_cx_measured_info ** -0.5
+    assert 0.005 < sigma < 0.1, sigma
+    assert abs(res.right_cx_measured_px - c_true) < max(3 * sigma, 0.03), (res.right_cx_measured_px, sigma)
+
+
+def test_measured_offset_is_where_the_held_one_is_when_it_is_right():
+    import dataclasses
+    prob, _T, _X, _bad = make_window(n_kf=6, seed=2)
+    cam = dataclasses.replace(CAM, right_cx_offset_px=0.3)
+    res = bundle_adjust(_with_offset(prob, 0.3), cam, BundleOptions(iterations=15, measure_right_cx=True))
+    assert abs(res.right_cx_measured_px - 0.3) < 3 * res.right_cx_measured_info ** -0.5
+    # holding the right offset fits the window as well as an exact rig without one
+    res0 = bundle_adjust(prob, CAM, BundleOptions(iterations=15))
+    assert res.cost_final == pytest.approx(res0.cost_final, rel=0.05)
+
+
+def test_a_held_offset_corrects_the_depths_and_an_ignored_one_does_not():
+    import dataclasses
+    prob, T_true, X_true, bad = make_window(n_kf=6, seed=3, outlier_frac=0.0)
+    seen = _with_offset(prob, 0.4)
+    held = bundle_adjust(seen, dataclasses.replace(CAM, right_cx_offset_px=0.4), BundleOptions(iterations=15))
+    ignored = bundle_adjust(seen, CAM, BundleOptions(iterations=15))
+    err = [_pose_err(r.T_world_cam, T_true)[0] for r in (held, ignored)]
+    assert err[0] < 0.5 * err[1], err
+
+
+def test_offset_is_not_measured_without_right_x_or_unless_asked():
+    prob, _T, _X, _bad = make_window(n_kf=3, seed=4)
+    assert np.isnan(bundle_adjust(prob, CAM).right_cx_measured_px)
+    import dataclasses
+    mono = dataclasses.replace(prob, obs_x_right=np.full(len(prob.obs_x_right), np.nan))
+    res = bundle_adjust(mono, CAM, BundleOptions(measure_right_cx=True))
+    assert np.isnan(res.right_cx_measured_px) and res.right_cx_measured_info == 0.0
+
+
+def test_measuring_changes_nothing_else():
+    prob, _T, _X, _bad = make_window(seed=5)
+    a = bundle_adjust(prob, CAM, BundleOptions(iterations=8))
+    b = bundle_adjust(prob, CAM, BundleOptions(iterations=8, measure_right_cx=True))
+    assert np.array_equal(a.T_world_cam, b.T_world_cam) and np.array_equal(a.points_world, b.points_world)
+
+
+def test_offset_camera_and_options_check_their_fields():
+    with pytest.raises(InputError, match="StereoCamera.right_cx_offset_px"):
+        StereoCamera(450.0, 450.0, 310.0, 94.0, 0.54, right_cx_offset_px=float("nan"))
+    with pytest.raises(InputError, match="BundleOptions.measure_right_cx"):
+        BundleOptions(measure_right_cx="yes")
+
+
+def test_right_cx_estimate_applies_a_clear_offset_in_full():
+    from fpc_ros.core.bundle import RightCxEstimate
+    rng = np.random.default_rng(0)
+    e = RightCxEstimate(prior_sigma_px=0.5, deadband_px=0.06, overlap=3)
+    assert e.applied_px == 0.0 and e.sigma_px == 0.5
+    applied = []
+    for _ in range(12):
+        e.add(0.14 + rng.normal(0, 0.05), 400.0)   # formal sigma 0.05 px, the scatter as large
+        applied.append(e.applied_px)
+    assert applied[0] == 0.0                      # one window: 2 sigma is over the estimate
+    assert abs(e.mean_px - 0.14) < 0.04 and e.applied_px == e.mean_px
+    # Birge: a scatter 4x the formal sigma widens the estimate's sigma
+    f, g = RightCxEstimate(), RightCxEstimate()
+    for k in range(12):
+        f.add(0.1 + 0.05 * (-1) ** k, 400.0)
+        g.add(0.1 + 0.2 * (-1) ** k, 400.0)
+    assert g.sigma_px > 3 * f.sigma_px
+
+
+def test_right_cx_estimate_holds_an_offset_within_the_dead_band_at_zero():
+    from fpc_ros.core.bundle import RightCxEstimate
+    rng = np.random.default_rng(1)
+    e = RightCxEstimate(deadband_px=0.06)
+    for _ in range(200):
+        e.add(-0.045 + rng.normal(0, 0.03), 2000.0)
+        assert e.applied_px == 0.0
+    assert abs(e.mean_px + 0.045) < 0.01
+
+
+def test_right_cx_estimate_hysteresis_and_bad_input():
+    from fpc_ros.core.bundle import RightCxEstimate
+    e = RightCxEstimate(deadband_px=0.06)
+    for _ in range(10):
+        e.add(0.1, 1e4)
+    assert e.applied_px == pytest.approx(0.1, abs=1e-3)
+    for _ in range(10):   # the mean falls to 0.05: under tau, over tau / 2: still applied
+        e.add(0.0, 1e4)
+    assert 0.03 < e.mean_px < 0.06 and e.applied_px == e.mean_px
+    for _ in range(40):   # under tau / 2: off
+        e.add(0.0, 1e4)
+    assert e.applied_px == 0.0
+    n = e.n
+    e.add(float("nan"), 1.0)
+    e.add(0.2, 0.0)
+    assert e.n == n
+    with pytest.raises(InputError, match="RightCxEstimate.deadband_px"):
+        RightCxEstimate(deadband_px=-1.0)
+    with pytest.raises(InputError, match="RightCxEstimate.prior_sigma_px"):
+        RightCxEstimate(prior_sigma_px=0.0)
+
+
+def test_odometry_measures_the_offset_at_keyframes_and_keeps_it_across_reset():
+    res, _gt, vo = _box_run(True)
+    measured = [r for r in res if "right_cx" in r.timings_ms]
+    assert measured and all(r.is_keyframe and "bundle" in r.timings_ms for r in measured)
+    n = vo.right_cx.n
+    assert n == len(measured) and res[-1].right_cx_sigma_px < vo.cfg.bundle.right_cx_sigma_px
+    assert res[-1].right_cx_estimate_px == vo.right_cx.mean_px
+    vo.reset()
+    assert vo.right_cx.n == n                     # the same rig: the estimate is kept
+    vo.set_calibration(vo.calib)
+    assert vo.right_cx.n == 0 and vo.right_cx_offset_px == 0.0   # another calibration: start again
+
+
+def test_odometry_without_the_estimate_never_measures_it():
+    import dataclasses
+
+    from fpc_ros.core.config import OdometryConfig
+    res, _gt, vo = _box_run(True, estimate_right_cx=False)
+    assert any("bundle" in r.timings_ms for r in res)
+    assert not any("right_cx" in r.timings_ms for r in res) and vo.right_cx.n == 0
+    assert all(r.right_cx_offset_px == 0.0 for r in res)
+    assert OdometryConfig().bundle.estimate_right_cx   # on by default
+    # switched off at run time: nothing is applied any more
+    res, _gt, vo = _box_run(True, n=8)
+    vo.reconfigure(dataclasses.replace(vo.cfg, bundle=dataclasses.replace(vo.cfg.bundle, estimate_right_cx=False)))
+    assert vo.right_cx_offset_px == 0.0

@@ -30,14 +30,23 @@ REPO_CONFIG = {"kitti": "config/kitti.yaml", "euroc": "config/euroc.yaml"}
 #: KITTI 06, 36 frames: ATE SE3 RMSE m, ATE origin-aligned RMSE m, RPE 1 frame trans m / rot deg, as measured
 #: (shipped model, stereo.subpixel 'lk' default of 01ecf64)
 KNOWN_KITTI = {
-    # sixth session: FPC-Net+ epoch 153 and the windowed bundle adjustment on (its default since then). With
-    # bundle.enabled false: fpc_net 0.1161 / 0.2878 / 0.0210 / 0.0694, classical 0.1059 / 0.2816 / 0.0165 /
-    # 0.0705, orb 0.1133 / 0.3776 / 0.0684 / 0.0806, sift 0.1193 / 0.3158 / 0.0183 / 0.0710
-    "fpc_net": dict(ate_se3_m=0.0962, ate_origin_m=0.2773, rpe_trans_m=0.0169, rpe_rot_deg=0.0694),
-    "classical": dict(ate_se3_m=0.0880, ate_origin_m=0.2526, rpe_trans_m=0.0140, rpe_rot_deg=0.0699),
+    # seventh session: the right camera's principal-point offset self-calibrated (bundle.estimate_right_cx,
+    # its default since then; final offsets in use: fpc_net 0.125, classical 0.158, sift 0.139 px, orb 0: its
+    # estimate never cleared the dead band). With it off (the sixth session's defaults): fpc_net 0.0962 /
+    # 0.2773 / 0.0169 / 0.0694, classical 0.0880 / 0.2526 / 0.0140 / 0.0699, orb as now, sift 0.1186 / 0.3192 /
+    # 0.0189 / 0.0714; with bundle.enabled false too: fpc_net 0.1161 / 0.2878 / 0.0210 / 0.0694, classical
+    # 0.1059 / 0.2816 / 0.0165 / 0.0705, orb 0.1133 / 0.3776 / 0.0684 / 0.0806, sift 0.1193 / 0.3158 / 0.0183 / 0.0710
+    "fpc_net": dict(ate_se3_m=0.0378, ate_origin_m=0.2250, rpe_trans_m=0.0141, rpe_rot_deg=0.0689),
+    "classical": dict(ate_se3_m=0.0450, ate_origin_m=0.2077, rpe_trans_m=0.0139, rpe_rot_deg=0.0697),
     "orb": dict(ate_se3_m=0.2046, ate_origin_m=0.5349, rpe_trans_m=0.0374, rpe_rot_deg=0.0683),
-    "sift": dict(ate_se3_m=0.1186, ate_origin_m=0.3192, rpe_trans_m=0.0189, rpe_rot_deg=0.0714),
+    "sift": dict(ate_se3_m=0.0381, ate_origin_m=0.2280, rpe_trans_m=0.0152, rpe_rot_deg=0.0709),
 }
+#: issue 15's acceptance: ATE SE3 below this for FPC-Net and the classical front end
+ISSUE15_ATE_SE3_M = 0.07
+#: the right camera's offset KITTI 06's rectification leaves (px): shifting the right images by it minimises
+#: the ATE with the estimate off (0.12-0.15 px for classical and FPC-Net, docs/vo.md); the self-calibrated
+#: offset must land in this range for those two
+KITTI_RIGHT_CX_RANGE = (0.07, 0.25)
 #: the bounds every KITTI run must meet (zero motion scores: SE3 undefined, 24.3 m, 1.19 m, 0.065 deg)
 KITTI_BOUNDS = dict(ate_se3_m=0.25, ate_origin_m=0.75, rpe_trans_m=0.10, rpe_rot_deg=0.15)
 #: EuRoC: VO RPE rotation / zero-motion RPE rotation must stay under this; translation ratio under the other
@@ -101,19 +110,25 @@ def euroc(shared_data):
     return read_euroc(shared_data / "euroc" / "V1_01_easy")
 
 
-def _run(seq, dataset: str, frontend: str):
+def _run(seq, dataset: str, frontend: str, full: bool = False):
     cfg, _ = load_odometry_config(REPO_CONFIG[dataset], frontend)
     run = run_offline(seq, cfg, progress=False)
     assert run.n_frames == len(seq) and run.counters["lost"] == 0, (run.counters, run.notes)
-    return run.est
+    return run if full else run.est
 
 
 @pytest.mark.parametrize("frontend", KITTI_FRONTENDS)
 def test_kitti06_accuracy(kitti, frontend):
-    acc = accuracy(_run(kitti, "kitti", frontend), kitti.ground_truth)
-    print(f"KITTI 06 {frontend}: " + ", ".join(f"{k} {v:.4f}" for k, v in acc.items() if k != "n"))
+    run = _run(kitti, "kitti", frontend, full=True)
+    acc = accuracy(run.est, kitti.ground_truth)
+    print(f"KITTI 06 {frontend}: " + ", ".join(f"{k} {v:.4f}" for k, v in acc.items() if k != "n")
+          + f", right cx offset {run.right_cx_offset_px:.3f} px")
     assert acc["n"] == 36
     assert not kitti_violations(acc), (kitti_violations(acc), "known", KNOWN_KITTI[frontend])
+    if frontend in ("fpc_net", "classical"):
+        assert acc["ate_se3_m"] < ISSUE15_ATE_SE3_M, (acc, "known", KNOWN_KITTI[frontend])
+        lo, hi = KITTI_RIGHT_CX_RANGE
+        assert lo < run.right_cx_offset_px < hi, run.right_cx_offset_px
 
 
 @pytest.mark.parametrize("wrong", [zero_motion, time_reversed, backwards])
