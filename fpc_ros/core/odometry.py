@@ -613,8 +613,14 @@ class StereoOdometry:
         sel = ~used[m.index]
         idx, pts = m.index[sel], m.points_cam[sel]
         c = self.right_cx_offset_px
-        if c != 0.0:   # the disparities the self-calibrated offset corrects
-            pts = triangulate(feats.xy[idx], m.disparity_px[sel] + c, self.K, self.baseline_m)
+        if c != 0.0:   # the disparities the self-calibrated offset corrects, gated again as the stereo gated them
+            sc = self.cfg.stereo
+            disp = m.disparity_px[sel] + c
+            ok = disp >= sc.min_disparity_px
+            idx, disp = idx[ok], disp[ok]
+            pts = triangulate(feats.xy[idx], disp, self.K, self.baseline_m)
+            ok = (pts[:, 2] >= sc.min_depth_m) & (pts[:, 2] <= sc.max_depth_m)
+            idx, pts = idx[ok], pts[ok]
         T = self._T_world_rect
         kf = self.map.add_keyframe(T, f.left if self.cfg.tracking.refine_measurements == "keyframe_lk" else None)
         if tracked_kp is not None:

@@ -236,7 +236,7 @@ def test_points_seen_once_in_stereo_follow_their_adjusted_keyframe():
     assert res.n_free_points == len(p.points_world)
 
 
-def _box_run(bundle_enabled: bool, n=14, estimate_right_cx: bool = True):
+def _box_run(bundle_enabled: bool, n=14, estimate_right_cx: bool = True, prepare=None):
     """StereoOdometry on the box scene (test/core/vo_scene.py) with or without BA: results and the VO."""
     import dataclasses
 
@@ -255,6 +255,8 @@ def _box_run(bundle_enabled: bool, n=14, estimate_right_cx: bool = True):
                               bundle=BundleConfig(enabled=bundle_enabled, window_keyframes=3,
                                                   estimate_right_cx=estimate_right_cx))
     vo = StereoOdometry(cal, cfg)
+    if prepare is not None:
+        prepare(vo)
     out, gt = [], []
     for k, T in enumerate(scene.trajectory(n, speed_m=0.25)):
         out.append(vo.step(k * 50_000_000, *scene.stereo_pair(T, cal.K_rect, (W, H), B, tex)))
@@ -421,3 +423,25 @@ def test_odometry_without_the_estimate_never_measures_it():
     res, _gt, vo = _box_run(True, n=8)
     vo.reconfigure(dataclasses.replace(vo.cfg, bundle=dataclasses.replace(vo.cfg.bundle, estimate_right_cx=False)))
     assert vo.right_cx_offset_px == 0.0
+
+
+def test_an_applied_offset_never_births_a_landmark_behind_the_camera_or_outside_the_depth_gates():
+    from fpc_ros.core.geometry import se3_inverse as inv
+
+    def huge_offset(vo):   # a large offset, held: the box scene's disparities are 1-9 px, so many fall under 1 px
+        vo.right_cx.applied_px = -2.0
+        vo.right_cx.add = lambda *a: None
+    res, _gt, vo = _box_run(True, prepare=huge_offset)
+    assert all(r.right_cx_offset_px == -2.0 for r in res)   # (tracking may well suffer from it: not the point)
+    lm, sc = vo.map, vo.cfg.stereo
+    assert len(lm.ids) > 0
+    checked = 0
+    for k in lm.keyframe_ids:
+        rows = np.nonzero(lm.birth_kf == k)[0]
+        T = inv(lm.keyframe(k).T_world_rect)
+        z = (lm.xyz_world[rows] @ T[:3, :3].T + T[:3, 3])[:, 2]
+        assert np.all(z > 0), z.min()
+        if k == lm.keyframe_ids[0]:   # not adjusted since birth when it is the window's held keyframe
+            assert np.all((z >= sc.min_depth_m * 0.999) & (z <= sc.max_depth_m * 1.001))
+        checked += len(rows)
+    assert checked > 0
