@@ -52,6 +52,27 @@ def result_values(res) -> dict:
     return vals
 
 
+#: a change of the right camera's offset in use larger than this (px) is logged again
+RIGHT_CX_LOG_STEP_PX = 0.02
+
+
+def right_cx_change(logged_px: float, res) -> str | None:
+    """The log line for the right camera's self-calibrated offset of FrameResult ``res`` when it differs
+    from the one last logged (``logged_px``): switched on or off, or moved by more than RIGHT_CX_LOG_STEP_PX.
+    None when there is nothing new to say."""
+    c = float(res.right_cx_offset_px)
+    if (c == 0.0) == (logged_px == 0.0) and abs(c - logged_px) <= RIGHT_CX_LOG_STEP_PX:
+        return None
+    est = f"estimate {float(res.right_cx_estimate_px):+.3f} +- {float(res.right_cx_sigma_px):.3f} px"
+    if c == 0.0:
+        return f"right camera offset: back to the calibration's (0 px; {est}): the estimate fell inside its dead band"
+    if logged_px != 0.0:
+        return f"right camera offset now {c:+.3f} px ({est})"
+    return (f"right camera offset self-calibrated: {c:+.3f} px ({est}). The calibration's rectification leaves every "
+            f"disparity off by that much, which would make the scale wrong; new landmarks and the bundle adjustment "
+            f"now correct it (bundle.estimate_right_cx; docs/vo.md). A recalibration of the rig would remove it.")
+
+
 def make_status(name: str, hardware_id: str, level, message: str, values: dict) -> DiagnosticStatus:
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])

@@ -70,6 +70,7 @@ class FpcVoNode(Node):
         self._drift = DriftCovariance(CovarianceConfig.for_bundle(self.config.bundle.enabled))
         self.counters = dict.fromkeys(dg.COUNTERS, 0)
         self.last_result, self.last_problem = None, ""
+        self._right_cx_logged = 0.0   # the right camera's self-calibrated offset last logged (px)
         self.status_text, self.reason = "WAITING", "waiting for images"
         self.diag_prev, self._last_warn = {}, {}
         self.t_process_ms, self.t_step_ms = WindowStats(), WindowStats()
@@ -229,6 +230,10 @@ class FpcVoNode(Node):
             cov, motion_cov = self._drift.update(res.T_world_cam, res.covariance, bool(res.is_keyframe),
                                                  res.status != TrackingStatus.LOST)
         self.last_result = res
+        line = dg.right_cx_change(self._right_cx_logged, res)
+        if line is not None:
+            self._right_cx_logged = float(res.right_cx_offset_px)
+            self.get_logger().info(line)
         self.counters["processed"] += 1
         self.counters["lost"] += int(res.status == TrackingStatus.LOST)
         self.status_text, self.reason = TrackingStatus(res.status).value, res.reason
