@@ -62,6 +62,15 @@ def load_odometry_config(path, frontend: str | None = None) -> tuple[OdometryCon
     return cfg, where
 
 
+def right_cx_note(offset_px: float | None, estimate: str | None = None) -> str | None:
+    """The report's note on the right camera's self-calibrated offset at the end of a run, when one was in use."""
+    if offset_px is None or not np.isfinite(offset_px) or offset_px == 0.0:
+        return None
+    return (f"right camera offset self-calibrated: {offset_px:+.3f} px at the last frame"
+            + (f" (estimate {estimate} px)" if estimate else "")
+            + ": the calibration leaves a disparity bias of that size (bundle.estimate_right_cx)")
+
+
 def run_offline(seq, cfg: OdometryConfig, progress: bool = True, frontend=None) -> Run:
     """StereoOdometry over every frame of ``seq`` (a StereoSequence); deterministic."""
     from tqdm import tqdm
@@ -87,6 +96,9 @@ def run_offline(seq, cfg: OdometryConfig, progress: bool = True, frontend=None) 
     if stamps:
         run.est = Trajectory(np.array(stamps, np.int64), np.array(Ts))
     run.counters = {"processed": len(stamps), "lost": sum(v == "LOST" for v in run.status.values())}
+    note = right_cx_note(run.right_cx_offset_px)
+    if note:
+        run.notes.append(note)
     return run
 
 

@@ -187,6 +187,13 @@ def run_live(bag, frontend: str, out_dir, config_path=None, rate: float = 1.0, l
         run.notes.append("no /diagnostics received from the node: drop counters unknown")
     else:
         run.notes.append("node counters: " + ", ".join(f"{k} {v}" for k, v in run.counters.items()))
+        try:
+            run.right_cx_offset_px = float(diag.get("right_cx_offset_px", "nan"))
+        except ValueError:
+            run.right_cx_offset_px = None
+        note = vo_eval.right_cx_note(run.right_cx_offset_px, diag.get("right_cx_estimate_px"))
+        if note:
+            run.notes.append(note)
     return run
 
 

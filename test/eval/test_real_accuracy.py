@@ -129,6 +129,15 @@ def test_kitti06_accuracy(kitti, frontend):
         assert acc["ate_se3_m"] < ISSUE15_ATE_SE3_M, (acc, "known", KNOWN_KITTI[frontend])
         lo, hi = KITTI_RIGHT_CX_RANGE
         assert lo < run.right_cx_offset_px < hi, run.right_cx_offset_px
+        assert any(n.startswith("right camera offset self-calibrated: +0.1") for n in run.notes), run.notes
+
+
+def test_right_cx_note_only_when_an_offset_is_in_use():
+    from fpc_ros.eval.vo_eval import right_cx_note
+    assert right_cx_note(None) is None and right_cx_note(0.0) is None and right_cx_note(float("nan")) is None
+    assert right_cx_note(0.1234, "0.125 +- 0.025") == (
+        "right camera offset self-calibrated: +0.123 px at the last frame (estimate 0.125 +- 0.025 px): the "
+        "calibration leaves a disparity bias of that size (bundle.estimate_right_cx)")
 
 
 @pytest.mark.parametrize("wrong", [zero_motion, time_reversed, backwards])
