@@ -555,12 +555,11 @@ class RightCxEstimate:
     """
 
     def __init__(self, prior_sigma_px: float = 0.5, deadband_px: float = 0.07, overlap: int = 3):
-        for name, v, lo in (("prior_sigma_px", prior_sigma_px, 0.0), ("deadband_px", deadband_px, None),
-                            ("overlap", overlap, 0.0)):
+        for name, v in (("prior_sigma_px", prior_sigma_px), ("deadband_px", deadband_px), ("overlap", overlap)):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) \
-                    or v < 0 or (lo is not None and v <= lo):
-                raise InputError(f"RightCxEstimate.{name}: expected a finite number {'> 0' if lo is not None else '>= 0'}, "
-                                 f"got {v!r}")
+                    or v < 0 or (v == 0 and name != "deadband_px"):
+                raise InputError(f"RightCxEstimate.{name}: expected a finite number "
+                                 f"{'>= 0' if name == 'deadband_px' else '> 0'}, got {v!r}")
         self.prior_sigma_px, self.deadband_px, self.overlap = float(prior_sigma_px), float(deadband_px), float(overlap)
         self.n = 0
         self._s0 = self._s1 = self._s2 = 0.0

@@ -52,7 +52,7 @@ class CovarianceConfig:
 
     #: multiplier on the per-frame covariance before it is accumulated (fitted with pose.covariance
     #: 'landmarks' and bundle.enabled on car and drone, renderer seeds 3 and 4, FPC-Net and classical;
-    #: 2.5 with the bundle adjustment off, 10 for 'residuals')
+    #: 2.0 with the bundle adjustment off (for_bundle), 10 for 'residuals')
     frame_scale: float = FRAME_SCALE_BUNDLE
     #: per frame without an estimate (lost, re-initialising): added position sigma, metres
     lost_sigma_m: float = 0.05

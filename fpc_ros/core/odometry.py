@@ -29,7 +29,8 @@ from fpc_ros.core.heatmap import check_gray
 from fpc_ros.core.landmarks import LandmarkMap
 from fpc_ros.core.pose import (PoseEstimate, estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
                                reprojection_residuals)
-from fpc_ros.core.stereo import StereoMatches, match_descriptors, match_epipolar, match_keypoints, triangulate
+from fpc_ros.core.stereo import (StereoMatches, match_descriptors, match_epipolar, match_keypoints,
+                                 shift_disparities)
 from fpc_ros.core.tracking import associate_descriptors, associate_proximity, project, refine_klt
 from fpc_ros.errors import CalibrationError, InputError
 
@@ -610,17 +611,11 @@ class StereoOdometry:
         used = np.zeros(len(feats), bool)
         if tracked_kp is not None:
             used[tracked_kp] = True
-        sel = ~used[m.index]
-        idx, pts = m.index[sel], m.points_cam[sel]
-        c = self.right_cx_offset_px
-        if c != 0.0:   # the disparities the self-calibrated offset corrects, gated again as the stereo gated them
-            sc = self.cfg.stereo
-            disp = m.disparity_px[sel] + c
-            ok = disp >= sc.min_disparity_px
-            idx, disp = idx[ok], disp[ok]
-            pts = triangulate(feats.xy[idx], disp, self.K, self.baseline_m)
-            ok = (pts[:, 2] >= sc.min_depth_m) & (pts[:, 2] <= sc.max_depth_m)
-            idx, pts = idx[ok], pts[ok]
+        # new landmarks from the disparities the self-calibrated offset corrects (gated again); the right x
+        # observations above stay as measured: the adjustment models the offset itself
+        mc = shift_disparities(m, self.right_cx_offset_px, feats.xy, self.K, self.baseline_m, self.cfg.stereo)
+        sel = ~used[mc.index]
+        idx, pts = mc.index[sel], mc.points_cam[sel]
         T = self._T_world_rect
         kf = self.map.add_keyframe(T, f.left if self.cfg.tracking.refine_measurements == "keyframe_lk" else None)
         if tracked_kp is not None:

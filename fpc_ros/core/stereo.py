@@ -236,6 +236,15 @@ def match_epipolar(left: np.ndarray, right: np.ndarray, xy: np.ndarray, K_rect: 
     return _gates(index, disp, s0, xy, K_rect, baseline_m, cfg)
 
 
+def shift_disparities(m: StereoMatches, offset_px: float, xy: np.ndarray, K_rect: np.ndarray, baseline_m: float,
+                      cfg: StereoConfig = StereoConfig()) -> StereoMatches:
+    """The matches m of left keypoints xy (N, 2) with offset_px added to every disparity (a right camera's
+    principal-point offset, core/bundle.py), triangulated and gated again as the matchers gate them."""
+    if offset_px == 0.0:
+        return m
+    return _gates(m.index, m.disparity_px + offset_px, m.score, xy, K_rect, baseline_m, cfg)
+
+
 def _refined(left, right, xy, index, disp, score, cfg: StereoConfig):
     """With stereo.subpixel = 'lk': (index, disparity, score) of the matches LK refines, others dropped."""
     if cfg.subpixel != "lk" or left is None or right is None or len(index) == 0:
