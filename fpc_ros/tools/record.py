@@ -239,7 +239,7 @@ class Recorder:
             return
         why = "disk full" if problem.errno == errno.ENOSPC else "write failed"
         try:
-            kept = repair_bag(self.out) if self.opts.storage == "mcap" else None
+            kept = repair_bag(self.out, own_metadata=True) if self.opts.storage == "mcap" else None
         except FpcError as e:
             raise DatasetError(f"{self.out}: {why} ({problem.strerror or problem}); the complete chunks stay in "
                                f"{self.out}, but it could not be closed: {e}") from None
@@ -290,7 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", help="bag folder to create (with --recover: the cut-off bag to close)")
     p.add_argument("--recover", action="store_true",
                    help="close a bag cut off by a kill or power loss at its last complete chunk and write its "
-                        "metadata.yaml (like ros2 bag reindex), then exit")
+                        "metadata.yaml (like ros2 bag reindex), then exit. A closed bag is never changed: corrupt "
+                        "chunks are listed (exit 1) and the readable ones copied to OUT.repaired")
     p.add_argument("--topics", nargs="+", default=(), help="topics to record (default: all that appear)")
     p.add_argument("--duration", type=number_arg(float, 0, lo_open=True), default=None, help="stop after S seconds")
     p.add_argument("--idle-stop", type=number_arg(float, 0, lo_open=True), default=None, metavar="S",
@@ -313,8 +314,9 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.recover:
         from fpc_ros.datasets.mcap_safe import repair_bag
-        print(repair_bag(Path(args.out)).line())
-        return 0
+        s = repair_bag(Path(args.out))
+        print("\n".join(s.lines()))
+        return 1 if s.copy is not None else 0  # corrupt chunks: listed, a copy without them beside the bag
     rec = None
     try:
         opts = RecordOptions(topics=tuple(args.topics), trajectory_topic=args.trajectory_topic, frame=args.frame,
