@@ -1,7 +1,7 @@
 # EuRoC MAV preset (752x480 raw radtan, rectified here, fx ~435 px after rectification,
 # baseline 0.11 m, 20 Hz). Only the values that differ from config/fpc_vo.yaml matter.
 # Nearest useful depth ~0.5 m (disparity ~96 px).
-fpc_vo:
+/**:                           # any node name, any namespace: applies under a robot's namespace too
   ros__parameters:
     frontend: fpc_net          # fpc_net | classical | sift | orb
     model_path: ""             # empty: the model shipped in fpc_ros/models/fpc_net.onnx

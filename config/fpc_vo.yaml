@@ -2,7 +2,7 @@
 # ros__parameters except the `node:` block, which belongs to the ROS node (fpc_ros/ros/node.py).
 # Defaults here equal fpc_ros/core/config.py's dataclass defaults (test/core/test_config.py checks it);
 # the meaning of every field is documented there and in docs/vo.md.
-fpc_vo:
+/**:                           # any node name, any namespace: applies under a robot's namespace too
   ros__parameters:
     frontend: fpc_net          # fpc_net | classical | sift | orb
     model_path: ""             # empty: the model shipped in fpc_ros/models/fpc_net.onnx
@@ -87,9 +87,11 @@ fpc_vo:
       queue_size: 200              # queue all: pairs that may wait
       pair_buffer: 10
       max_stamp_gap_s: 1.0         # a stamp jump forward beyond this (or any jump back) resets pairing + odometry
+      frame_prefix: auto           # before every frame id: auto = the node's namespace (/robot1 -> robot1/; none at /)
       odom_frame_id: odom
       base_frame_id: base_link
       camera_frame_id: ""          # "": the left image's header frame_id
+      right_camera_frame_id: ""    # "": the right image's header frame_id
       base_T_camera: [0.0, 0.0, 0.0, -0.5, 0.5, -0.5, 0.5]   # x y z qx qy qz qw; REP-103 optical -> body
       publish_tf: true             # /tf odom -> base_link, /tf_static camera mount (needs tf2_msgs)
       path_max_length: 1000

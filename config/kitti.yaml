@@ -1,7 +1,7 @@
 # KITTI odometry preset (1241x376 rectified, fx ~718 px, baseline 0.54 m, 10 Hz, ~1 m per frame).
 # Only the values that differ from config/fpc_vo.yaml matter; the rest repeats the defaults.
 # Nearest useful depth ~2.2 m (disparity ~176 px); larger association radii for the car's speed.
-fpc_vo:
+/**:                           # any node name, any namespace: applies under a robot's namespace too
   ros__parameters:
     frontend: fpc_net          # fpc_net | classical | sift | orb
     model_path: ""             # empty: the model shipped in fpc_ros/models/fpc_net.onnx

@@ -397,14 +397,27 @@ def load_config(path) -> OdometryConfig:
         raise InputError(f"{p}: not valid YAML: {e}") from None
     if doc is None:
         return OdometryConfig()
-    if not isinstance(doc, dict) or ROS_NODE_NAME not in doc:
-        raise InputError(f"{p}: expected a top-level '{ROS_NODE_NAME}:' key (ROS params file form)")
-    if set(doc) - {ROS_NODE_NAME}:
-        raise InputError(f"{p}: unknown top-level key(s) {sorted(set(doc) - {ROS_NODE_NAME})}")
-    node = doc[ROS_NODE_NAME] or {}
+    return config_from_params(params_block(doc, p), str(p))
+
+
+#: top-level keys of a params file that name the node: '/**' (any node, any namespace: the shipped
+#: presets, so they apply under a robot's namespace), '/**/fpc_vo', or the node's own name
+NODE_KEYS_ACCEPTED = ("/**", f"/**/{ROS_NODE_NAME}", ROS_NODE_NAME, f"/{ROS_NODE_NAME}")
+
+
+def params_block(doc, where) -> dict:
+    """The ros__parameters mapping of a loaded params file ``doc`` (one top-level key of
+    NODE_KEYS_ACCEPTED); InputError naming ``where`` otherwise."""
+    keys = [k for k in NODE_KEYS_ACCEPTED if isinstance(doc, dict) and k in doc]
+    if len(keys) != 1:
+        raise InputError(f"{where}: expected a top-level '{ROS_NODE_NAME}:' key (or one of "
+                         f"{list(NODE_KEYS_ACCEPTED[:2])}; ROS params file form)")
+    if set(doc) - {keys[0]}:
+        raise InputError(f"{where}: unknown top-level key(s) {sorted(set(doc) - {keys[0]})}")
+    node = doc[keys[0]] or {}
     if not isinstance(node, dict) or set(node) - {"ros__parameters"}:
-        raise InputError(f"{p}: '{ROS_NODE_NAME}' must hold only 'ros__parameters'")
-    return config_from_params(node.get("ros__parameters") or {}, str(p))
+        raise InputError(f"{where}: '{keys[0]}' must hold only 'ros__parameters'")
+    return node.get("ros__parameters") or {}
 
 
 def config_to_params(cfg: OdometryConfig) -> dict:

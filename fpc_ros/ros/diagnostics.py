@@ -73,6 +73,35 @@ def right_cx_change(logged_px: float, res) -> str | None:
             f"now correct it (bundle.estimate_right_cx; docs/vo.md). A recalibration of the rig would remove it.")
 
 
+#: a switch of that offset on or off (or a move) is logged only once it has held this long, s of stamps:
+#: an estimate near its dead band toggles frame by frame and would flood the log
+RIGHT_CX_HOLD_S = 2.0
+
+
+class RightCxLog:
+    """When to log the right camera's self-calibrated offset, with hysteresis: a new value (switched on,
+    off, or moved by more than RIGHT_CX_LOG_STEP_PX from the one last logged) is logged once it has
+    held for ``hold_s`` of stamps; a return to the logged state meanwhile cancels it silently."""
+
+    def __init__(self, hold_s: float = RIGHT_CX_HOLD_S):
+        self.hold_ns = int(round(hold_s * 1e9))
+        self.logged_px = 0.0          # the value last logged (0: the calibration's)
+        self._since_ns = None         # stamp at which the present, not yet logged, change began
+
+    def update(self, stamp_ns: int, res) -> str | None:
+        """The log line for FrameResult ``res`` at ``stamp_ns``, or None."""
+        line = right_cx_change(self.logged_px, res)
+        if line is None:
+            self._since_ns = None
+            return None
+        if self._since_ns is None or stamp_ns < self._since_ns:
+            self._since_ns = int(stamp_ns)
+        if stamp_ns - self._since_ns < self.hold_ns:
+            return None
+        self.logged_px, self._since_ns = float(res.right_cx_offset_px), None
+        return line
+
+
 def make_status(name: str, hardware_id: str, level, message: str, values: dict) -> DiagnosticStatus:
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])

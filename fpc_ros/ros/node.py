@@ -6,7 +6,8 @@ Topics (relative names, remappable with --ros-args -r):
   in   <input_namespace>/{left,right}/image_raw (image_rect with node.rectified_input),
        <input_namespace>/{left,right}/camera_info   (input_namespace defaults to 'stereo')
   out  odom, pose, path, keypoints/image, matches/image, heatmap/image, landmarks, /diagnostics,
-       /tf (odom -> base_link) and /tf_static (base_link -> left and right optical frames)
+       /tf (odom -> base_link) and /tf_static (base_link -> left and right optical frames), every
+       frame id with node.frame_prefix in front (default: the node's namespace, 'robot1/odom')
   srv  ~/reset (std_srvs/Trigger)
 """
 from __future__ import annotations
@@ -39,6 +40,8 @@ from fpc_ros.ros.stats import RateMeter, WindowStats
 NODE_NAME = "fpc_vo"
 #: stamp-to-publish latencies beyond this are stamps of another clock, not latency (diagnostics skip them)
 MAX_STAMP_LATENCY_MS = 60_000.0
+#: ~/reset logs at most one line per this many seconds (the counter and the service answer count every call)
+RESET_LOG_PERIOD_S = 5.0
 
 
 class FpcVoNode(Node):
@@ -56,6 +59,8 @@ class FpcVoNode(Node):
         self._factory = pipeline_factory
         try:
             self.params = pm.declare_all(self)
+            for line in pm.unknown_overrides(getattr(self, "_parameter_overrides", {}), self.params):
+                self.get_logger().warning(line)
             self.config = pm.core_config(self.params, "ROS parameters")
             self._frontend = frontend_factory(self.config)
         except BaseException:
@@ -70,15 +75,20 @@ class FpcVoNode(Node):
         self._drift = DriftCovariance(CovarianceConfig.for_bundle(self.config.bundle.enabled))
         self.counters = dict.fromkeys(dg.COUNTERS, 0)
         self.last_result, self.last_problem = None, ""
-        self._right_cx_logged = 0.0   # the right camera's self-calibrated offset last logged (px)
+        self._right_cx_log = dg.RightCxLog()   # the right camera's self-calibrated offset, logged with hysteresis
         self.status_text, self.reason = "WAITING", "waiting for images"
         self.diag_prev, self._last_warn = {}, {}
+        self._reset_logged_t, self._resets_unlogged = -1e9, 0   # ~/reset's log line, rate-limited
         self.t_process_ms, self.t_step_ms = WindowStats(), WindowStats()
         self.t_stamp_latency_ms, self.t_recv_latency_ms = WindowStats(), WindowStats()
         self.rate_processed = RateMeter()
         self._epoch = 0                         # pairer epoch the pipeline's state belongs to
         T_base_cam = cv.pose_to_T(s["node.base_T_camera"][:3], s["node.base_T_camera"][3:])
-        self._mount = tfm.CameraMount(s["node.base_frame_id"], T_base_cam, self.get_logger().info)
+        # one robot's frames: the prefix keeps a fleet's trees apart on the shared /tf and /tf_static
+        self.frames = tfm.Frames(tfm.frame_prefix(s["node.frame_prefix"], self.get_namespace()),
+                                 s["node.odom_frame_id"], s["node.base_frame_id"], s["node.camera_frame_id"],
+                                 s["node.right_camera_frame_id"])
+        self._mount = tfm.CameraMount(self.frames.base_id, T_base_cam, self.get_logger().info)
         self.inputs = StereoInput(self, s, self.counters)
         self.topics = self.inputs.topics
         self._make_io()
@@ -89,7 +99,8 @@ class FpcVoNode(Node):
         self.get_logger().info(
             f"fpc_vo: frontend {self.config.frontend}, inputs {self.topics['left_image']} "
             f"{self.topics['right_image']} ({s['node.image_qos']}), pairing tolerance "
-            f"{s['node.pair_tolerance_ms']} ms; waiting for camera_info")
+            f"{s['node.pair_tolerance_ms']} ms; frames {self.frames.odom_id} -> {self.frames.base_id}; "
+            f"waiting for camera_info")
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Refuse bad values with the reason; accepted core changes reach the pipeline on the next
@@ -116,7 +127,7 @@ class FpcVoNode(Node):
             tf = False
             self.get_logger().warning("node.publish_tf is true but tf2_msgs is not importable: no /tf, no /tf_static "
                                       "(launch_scripts/build_tf2_msgs.sh builds it into the venv)")
-        self._out = Outputs(self, s["node.path_max_length"], self._mount, tf)
+        self._out = Outputs(self, s["node.path_max_length"], self._mount, tf, self.frames)
         if tf:  # a URDF's base -> camera chain on /tf_static replaces node.base_T_camera
             self.create_subscription(tfm.TFMessage, "/tf_static", self._mount.on_tf_static, tfm.TF_STATIC_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -230,9 +241,8 @@ class FpcVoNode(Node):
             cov, motion_cov = self._drift.update(res.T_world_cam, res.covariance, bool(res.is_keyframe),
                                                  res.status != TrackingStatus.LOST)
         self.last_result = res
-        line = dg.right_cx_change(self._right_cx_logged, res)
+        line = self._right_cx_log.update(stamp_ns, res)
         if line is not None:
-            self._right_cx_logged = float(res.right_cx_offset_px)
             self.get_logger().info(line)
         self.counters["processed"] += 1
         self.counters["lost"] += int(res.status == TrackingStatus.LOST)
@@ -257,7 +267,13 @@ class FpcVoNode(Node):
             self._pipeline.reset()
             self.counters["resets"] += 1
         response.message = "tracking restarts at the current pose"
-        self.get_logger().info("reset: tracking restarts at the current pose")
+        # a client calling in a loop must not flood the log: one line per RESET_LOG_PERIOD_S, with the count
+        now = time.monotonic()
+        self._resets_unlogged += 1
+        if now - self._reset_logged_t >= RESET_LOG_PERIOD_S:
+            n, self._resets_unlogged, self._reset_logged_t = self._resets_unlogged, 0, now
+            more = f" ({n} resets since the last such line)" if n > 1 else ""
+            self.get_logger().info(f"reset: tracking restarts at the current pose{more}")
         return response
 
     def diagnostics(self) -> DiagnosticStatus:

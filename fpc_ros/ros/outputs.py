@@ -20,8 +20,9 @@ class Outputs:
     heatmap/image, landmarks; with ``tf`` /tf and /tf_static), the camera ``mount`` they use and the
     path it keeps (``path_max_length`` poses)."""
 
-    def __init__(self, node, path_max_length: int, mount: tfm.CameraMount, tf: bool):
-        self.node = node
+    def __init__(self, node, path_max_length: int, mount: tfm.CameraMount, tf: bool,
+                 frames: tfm.Frames = tfm.Frames()):
+        self.node, self.frames = node, frames
         self.odom = node.create_publisher(Odometry, "odom", 10)
         self.pose = node.create_publisher(PoseStamped, "pose", 10)
         self.path_pub = node.create_publisher(Path, "path", 1)
@@ -52,14 +53,13 @@ class Outputs:
 
     def publish(self, res, stamp_ns: int, lmsg, rmsg, calib, cov, motion_cov, left_rect, s: dict) -> None:
         """Publish one frame: ``res`` the core's FrameResult for the pair ``lmsg``, ``rmsg`` (their stamp
-        and frame ids), ``cov``/``motion_cov`` the accumulated pose covariance and the motion's
+        and frame ids, prefixed by ``frames``), ``cov``/``motion_cov`` the accumulated pose covariance and the motion's
         (core.covariance.DriftCovariance, camera frame), ``left_rect`` the overlays' base image,
         ``s`` the node's parameters."""
-        stamp, odom_f, base_f = lmsg.header.stamp, s["node.odom_frame_id"], s["node.base_frame_id"]
-        cam_f = s["node.camera_frame_id"] or lmsg.header.frame_id or "camera_left_optical"
+        stamp, odom_f, base_f = lmsg.header.stamp, self.frames.odom_id, self.frames.base_id
+        cam_f, right_f = self.frames.cameras(lmsg.header.frame_id, rmsg.header.frame_id)
         if self.tf_static is not None:
-            frames = (cam_f.strip("/"), (rmsg.header.frame_id or "camera_right_optical").strip("/"))
-            want = self.mount.static_transforms(frames, calib)
+            want = self.mount.static_transforms((cam_f, right_f), calib)
             if want is not None:
                 self.tf_static.publish(tfm.TFMessage(
                     transforms=[cv.transform_msg(stamp, parent, child, T) for child, (parent, T) in want.items()]))

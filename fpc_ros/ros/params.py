@@ -70,9 +70,17 @@ NODE_PARAMS: dict[str, ParamSpec] = dict([
     _node("node.max_stamp_gap_s", 1.0,
           "a stamp this much newer than the previous one on its side resets pairing and odometry like a stamp "
           "going backwards (a restarted or looped stream), s; 0: only backwards jumps reset", (0.0, 3600.0)),
-    _node("node.odom_frame_id", "odom", "frame of odom, pose and path headers"),
-    _node("node.base_frame_id", "base_link", "child frame of odom (the body whose pose is published)"),
-    _node("node.camera_frame_id", "", "frame of landmarks and overlays; '' uses the left image's header frame_id"),
+    _node("node.frame_prefix", "auto",
+          "put in front of every frame id the node publishes (odom, base, both optical frames) so that robots "
+          "sharing one /tf keep separate trees: 'auto' takes the node's namespace ('/robot1' -> 'robot1/', the root "
+          "namespace -> no prefix); any other value is used as given ('' for none; a trailing '/' is added)"),
+    _node("node.odom_frame_id", "odom", "frame of odom, pose and path headers (node.frame_prefix goes in front)"),
+    _node("node.base_frame_id", "base_link", "child frame of odom (the body whose pose is published; "
+          "node.frame_prefix goes in front)"),
+    _node("node.camera_frame_id", "", "left optical frame: frame of landmarks and overlays, child of the camera "
+          "mount; '' uses the left image's header frame_id (node.frame_prefix goes in front)"),
+    _node("node.right_camera_frame_id", "", "right optical frame (child of the left one on /tf_static); '' uses "
+          "the right image's header frame_id (node.frame_prefix goes in front)"),
     _node("node.base_T_camera", [0.0, 0.0, 0.0, -0.5, 0.5, -0.5, 0.5],
           "pose of the left camera optical frame in the base frame: x, y, z (m), qx, qy, qz, qw; default: same "
           "origin, REP-103 optical-to-body rotation"),
@@ -154,6 +162,25 @@ def declare_all(node) -> dict[str, Any]:
     return values
 
 
+#: parameters rclpy itself reads (declared by rclpy or read from the overrides by it)
+RCLPY_PARAMS = ("use_sim_time", "start_type_description_service")
+
+
+def unknown_overrides(overrides, known) -> list[str]:
+    """One warning line per name among ``overrides`` (the names a params file or ``-p`` gave this
+    node) that is not in ``known`` (the declared names), with the closest known name."""
+    import difflib
+    known = sorted(set(known) | set(RCLPY_PARAMS))
+    lines = []
+    for name in sorted(overrides):
+        if name in known or name.startswith("qos_overrides."):
+            continue
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.0)
+        hint = f"; closest known: '{close[0]}'" if close else ""
+        lines.append(f"unknown parameter '{name}' ignored{hint} (ros2 param list shows the known ones)")
+    return lines
+
+
 def core_config(values: dict[str, Any], where: str) -> cfgmod.OdometryConfig:
     """The OdometryConfig the core settings among ``values`` make (the core's validation runs)."""
     return cfgmod.params_to_config({n: values[n] for n in CORE_NAMES}, where)
@@ -192,3 +219,20 @@ def check_node_value(name: str, value: Any) -> None:
         check_base_T_camera(value)
     if name in ("node.odom_frame_id", "node.base_frame_id") and not str(value).strip():
         raise InputError(f"parameter '{name}': must not be empty")
+    if name == "node.input_namespace":
+        check_input_namespace(value)
+
+
+def check_input_namespace(value: str) -> None:
+    """node.input_namespace must make valid topic names: alphanumerics and '_' between single '/'."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_topic_name import validate_topic_name
+    ns = str(value).strip("/")
+    try:
+        if "//" in ns:
+            raise InvalidTopicNameException(ns, "it must not contain '//'", 0)
+        validate_topic_name(f"{ns}/left/image_raw" if ns else "left/image_raw")
+    except InvalidTopicNameException as e:
+        why = str(e).splitlines()[0].split(": ", 1)[-1].rstrip(":")
+        raise InputError(f"parameter 'node.input_namespace': '{value}' makes no valid topic name ({why}; "
+                         f"e.g. 'stereo' or 'cam/front')") from None

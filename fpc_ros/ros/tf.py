@@ -7,6 +7,7 @@ tf2_msgs comes from a full ROS install or, in the pip venv, from launch_scripts/
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -27,6 +28,50 @@ TF_STATIC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: longest parent chain followed from a camera frame up to the base frame
 MAX_CHAIN = 64
+
+
+#: node.frame_prefix's value that takes the prefix from the node's namespace
+AUTO_PREFIX = "auto"
+
+
+def frame_prefix(value: str, namespace: str) -> str:
+    """The frame prefix for node.frame_prefix ``value`` in ``namespace``: 'auto' is the namespace
+    without its leading '/' plus '/' ('/robot1' -> 'robot1/', the root namespace -> ''); any other
+    value as given with one trailing '/' ('' stays '')."""
+    text = namespace if value == AUTO_PREFIX else value
+    text = text.strip().strip("/")
+    return f"{text}/" if text else ""
+
+
+@dataclass(frozen=True)
+class Frames:
+    """The frame ids the node publishes, each with ``prefix`` in front (a fleet's robots share one
+    /tf): ``odom``, ``base``, and the optical frames ``left``/``right`` ('' takes the image
+    header's frame id, or ``camera_left_optical`` / ``camera_right_optical`` without one)."""
+
+    prefix: str = ""
+    odom: str = "odom"
+    base: str = "base_link"
+    left: str = ""
+    right: str = ""
+
+    def apply(self, frame: str) -> str:
+        """``frame`` with the prefix in front, once (a frame id that already has it is kept)."""
+        f = frame.strip().strip("/")
+        return f if not self.prefix or f.startswith(self.prefix) else self.prefix + f
+
+    @property
+    def odom_id(self) -> str:
+        return self.apply(self.odom)
+
+    @property
+    def base_id(self) -> str:
+        return self.apply(self.base)
+
+    def cameras(self, left_header: str, right_header: str) -> tuple[str, str]:
+        """(left, right) optical frame ids for images whose headers say ``left_header``, ``right_header``."""
+        return (self.apply(self.left or left_header or "camera_left_optical"),
+                self.apply(self.right or right_header or "camera_right_optical"))
 
 
 def transform_to_T(tr) -> np.ndarray:

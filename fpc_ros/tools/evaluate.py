@@ -42,7 +42,8 @@ def _node_base_T_camera(config_path):
         return DEFAULT_BASE_T_CAMERA
     import yaml
     doc = yaml.safe_load(Path(config_path).read_text()) or {}
-    node = ((doc.get("fpc_vo") or {}).get("ros__parameters") or {}).get("node") or {}
+    from fpc_ros.core.config import params_block
+    node = params_block(doc, config_path).get("node") or {}
     v = node.get("base_T_camera")
     return tuple(float(x) for x in v) if v is not None else DEFAULT_BASE_T_CAMERA
 

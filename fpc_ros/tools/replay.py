@@ -3,6 +3,9 @@
 Messages go out as the raw CDR bytes stored in the bag (``Publisher.publish(bytes)``), at the
 bag's receive stamps scaled by ``--rate``. Every send time is computed from the start of the play
 (``t0 + (stamp - first) / rate`` on the monotonic clock), so sleeping late never accumulates drift.
+ROS arguments follow ``--ros-args``: ``-r __ns:=/robot1`` publishes the bag's topics under that
+namespace (``/stereo/left/image_raw`` as ``/robot1/stereo/left/image_raw``; /clock stays global), for a
+namespaced node.
 """
 from __future__ import annotations
 
@@ -22,8 +25,15 @@ from fpc_ros.errors import DatasetError, InputError, cli_main, number_arg
 EXAMPLE = """example:
   fpc_replay out/kitti06_bag --rate 0.5 --clock
   fpc_replay out/euroc_bag --topics /stereo/left/image_raw /stereo/right/image_raw --start 1.0 --duration 2
+  fpc_replay out/kitti06_bag --wait-subscribers 10 --ros-args -r __ns:=/robot1   # into /robot1's fpc_vo
 """
 QOS_CHOICES = ("reliable", "best_effort")
+#: slowest and fastest playback factors (a send time far beyond these is no number a sleep takes: a
+#: traceback instead of a play)
+RATE_RANGE = (1e-3, 1e6)
+#: --wait-subscribers: the set of subscribed topics must hold this long before the play starts (the
+#: endpoints of one subscriber are discovered one by one)
+SUBSCRIBERS_SETTLE_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -59,8 +69,8 @@ class ReplayOptions:
                 raise InputError(f"{name} must be a finite number, got {v}")
         if self.max_loops < 0:
             raise InputError(f"--loops must be >= 1 passes, got {self.max_loops}")
-        if not self.rate > 0:
-            raise InputError(f"--rate must be > 0, got {self.rate}")
+        if not RATE_RANGE[0] <= self.rate <= RATE_RANGE[1]:
+            raise InputError(f"--rate must be in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}], got {self.rate:g}")
         if self.start_s < 0:
             raise InputError(f"--start must be >= 0 s, got {self.start_s}")
         if self.duration_s is not None and not self.duration_s > 0:
@@ -83,6 +93,7 @@ class ReplaySummary:
 
     bag: str
     sent: dict[str, int] = field(default_factory=dict)
+    published_as: dict[str, str] = field(default_factory=dict)   # bag topic -> the name it went out on
     types: dict[str, str] = field(default_factory=dict)
     wall_s: float = 0.0
     bag_s: float = 0.0
@@ -101,7 +112,8 @@ class ReplaySummary:
     def table(self) -> str:
         lines = [f"{'topic':40s} {'type':32s} {'sent':>7s}"]
         for t in sorted(self.sent):
-            lines.append(f"{t:40s} {self.types.get(t, ''):32s} {self.sent[t]:7d}")
+            name = self.published_as.get(t, t)
+            lines.append(f"{name:40s} {self.types.get(t, ''):32s} {self.sent[t]:7d}")
         speed = self.bag_s / self.wall_s if self.wall_s > 0 else float("nan")
         lines.append(f"{sum(self.sent.values())} messages in {self.wall_s:.2f} s wall for {self.bag_s:.2f} s of bag "
                      f"(x{speed:.2f}); {self.loops} pass(es); /clock msgs {self.clock_msgs}; "
@@ -159,10 +171,13 @@ class Player:
         self.connections = conns
         self.types = {c.topic: c.msgtype for c in conns}
         self.publishers = {}
+        # in a namespace (-r __ns:=/robot1) the bag's absolute names are taken relative to it
+        namespaced = node.get_namespace() not in ("", "/")
         for c in conns:
             if c.topic not in self.publishers:
+                name = c.topic.lstrip("/") if namespaced else c.topic
                 self.publishers[c.topic] = node.create_publisher(message_class(c.msgtype, c.topic, self.bag),
-                                                                 c.topic, _qos(opts, c))
+                                                                 name, _qos(opts, c))
         self.clock_pub = None
         if opts.clock_hz > 0:
             from rosgraph_msgs.msg import Clock
@@ -222,13 +237,38 @@ class Player:
             if not todo:
                 break
 
+    def wanted_topics(self) -> set[str]:
+        """The played (bag) topics some node subscribes to, with every other played topic those nodes
+        subscribe to (they may not be discovered yet on their own)."""
+        by_name = {p.topic_name: t for t, p in self.publishers.items()}
+        want, nodes = set(), set()
+        for name, t in by_name.items():
+            infos = self.node.get_subscriptions_info_by_topic(name)
+            if infos:
+                want.add(t)
+                nodes |= {(i.node_name, i.node_namespace) for i in infos}
+        for n, ns in nodes:
+            try:
+                subs = self.node.get_subscriber_names_and_types_by_node(n, ns)
+            except Exception:  # the node left the graph meanwhile
+                continue
+            want |= {by_name[name] for name, _types in subs if name in by_name}
+        return want
+
     def wait_for_subscribers(self) -> list[str]:
-        """Wait up to ``wait_subscribers_s`` until every topic has a subscriber; return those still without."""
+        """Wait up to ``wait_subscribers_s`` until the topics somebody subscribes to (wanted_topics) are
+        all matched, and that set has held for SUBSCRIBERS_SETTLE_S; return the played topics without
+        a subscriber (all of them when nobody subscribed in time)."""
         end = time.monotonic() + self.opts.wait_subscribers_s
+        held, since = None, 0.0
         while True:
-            lonely = [t for t, p in self.publishers.items() if p.get_subscription_count() == 0]
-            if not lonely or time.monotonic() >= end or self.stop.is_set():
-                return lonely
+            now = time.monotonic()
+            want = self.wanted_topics()
+            ready = bool(want) and all(self.publishers[t].get_subscription_count() > 0 for t in want)
+            if not ready or want != held:
+                held, since = (want if ready else None), now
+            if (held is not None and now - since >= SUBSCRIBERS_SETTLE_S) or now >= end or self.stop.is_set():
+                return sorted(t for t, p in self.publishers.items() if p.get_subscription_count() == 0)
             time.sleep(0.02)
 
     def _publish_clock(self, bag_ns: int, summary: ReplaySummary):
@@ -256,7 +296,8 @@ class Player:
     def run(self) -> ReplaySummary:
         from tqdm import tqdm
         opts = self.opts
-        summary = ReplaySummary(bag=str(self.bag), types=dict(self.types), sent={t: 0 for t in self.publishers})
+        summary = ReplaySummary(bag=str(self.bag), types=dict(self.types), sent={t: 0 for t in self.publishers},
+                                published_as={t: p.topic_name for t, p in self.publishers.items()})
         late = []
         bar = tqdm(total=self.total * (1 if not opts.loop else opts.max_loops) or None, unit="msg", desc="replay",
                    disable=not opts.progress, file=sys.stderr, dynamic_ncols=True)
@@ -330,8 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fpc_replay", description=__doc__.splitlines()[0], epilog=EXAMPLE,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="rosbag2 folder (with metadata.yaml; mcap or sqlite3)")
-    p.add_argument("--rate", type=number_arg(float, 0, lo_open=True), default=1.0,
-                   help="playback speed factor (default 1)")
+    p.add_argument("--rate", type=number_arg(float, *RATE_RANGE), default=1.0,
+                   help=f"playback speed factor in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] (default 1)")
     p.add_argument("--loop", action="store_true", help="play again from --start when the end is reached")
     p.add_argument("--loops", type=number_arg(int, 1), default=None, metavar="N",
                    help="with or without --loop: play N passes in all, then stop")
@@ -346,7 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth", type=number_arg(int, 1, 100000), default=100,
                    help="publisher history depth (default 100)")
     p.add_argument("--wait-subscribers", type=number_arg(float, 0), default=0.0, metavar="S",
-                   help="wait up to S seconds for every topic to have a subscriber before playing")
+                   help="wait up to S seconds until the topics somebody subscribes to (and every other played "
+                        "topic that subscriber takes) are matched before playing")
     p.add_argument("--lockstep", nargs=2, metavar=("ANSWER", "AFTER"), default=None,
                    help="before each message on AFTER wait until topic ANSWER has answered all earlier ones "
                         "(e.g. --lockstep /odom /stereo/left/image_raw: no frame is dropped by a slow node)")
@@ -356,12 +398,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prime", nargs="+", default=(), metavar="TOPIC",
                    help="send the first message of these topics once before playing (e.g. camera_info)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--ros-args", dest="_ros_args", action="store_true",
+                   help="what follows are ROS arguments (e.g. -r __ns:=/robot1, -r /stereo/left/image_raw:=/cam0)")
     return p
 
 
 @cli_main
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
+    from rclpy.utilities import remove_ros_args
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        own = remove_ros_args(["fpc_replay", *argv])[1:]
+    except _impl.RCLError as e:  # a remap rule rcl cannot parse
+        raise InputError(f"invalid ROS arguments: {str(e).split(', at ')[0]}") from None
+    args = build_parser().parse_args(own)
     opts = ReplayOptions(rate=args.rate, loop=args.loop or args.loops is not None, max_loops=args.loops or 0,
                          start_s=args.start, duration_s=args.duration,
                          topics=tuple(args.topics), clock_hz=args.clock or 0.0, qos=args.qos, depth=args.depth,
@@ -374,10 +425,16 @@ def main(argv=None) -> int:
     from rclpy.signals import SignalHandlerOptions
     ctx = rclpy.Context()
     # our own handlers stop the play cleanly; rclpy's would shut the context down under the publishers
-    rclpy.init(args=None, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=["fpc_replay", *argv], context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    except _impl.RCLError as e:  # a bad remap rule, a params file that cannot be read...
+        raise InputError(f"invalid ROS arguments: {str(e).split(', at ')[0]}") from None
     node = None
     try:
-        node = Node("fpc_replay", context=ctx)
+        try:
+            node = Node("fpc_replay", context=ctx)
+        except Exception as e:  # rclpy's InvalidNamespaceException and kin: a bad __ns
+            raise InputError(f"invalid ROS arguments: {str(e).splitlines()[0]}") from None
         player = Player(node, args.bag, opts)
         prev = {}
         if threading.current_thread() is threading.main_thread():

@@ -19,7 +19,7 @@ def test_shipped_yaml_lists_every_core_setting():
     setting that is only a default in config.py would be invisible to a user reading the file)."""
     import yaml
 
-    params = yaml.safe_load((REPO / "config" / "fpc_vo.yaml").read_text())["fpc_vo"]["ros__parameters"]
+    params = yaml.safe_load((REPO / "config" / "fpc_vo.yaml").read_text())["/**"]["ros__parameters"]
 
     def flat(d, pre=""):
         for k, v in d.items():

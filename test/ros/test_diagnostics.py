@@ -26,3 +26,18 @@ def test_right_cx_change_logs_switching_on_moving_and_off_only():
     off = dg.right_cx_change(0.16, _res(0.0, 0.02))
     assert off is not None and "back to the calibration" in off
     assert dg.right_cx_change(0.0, _res(-0.011, -0.011)) is not None  # a small offset switched on is news
+
+
+def test_right_cx_log_waits_for_a_change_to_hold_before_logging():
+    """An estimate at its dead band's edge switching on and off every frame gives no line; a state that
+    holds RIGHT_CX_HOLD_S of stamps gives one (before, '+0.149 px' and 'back to 0' alternated)."""
+    log, ms = dg.RightCxLog(hold_s=2.0), 1_000_000
+    flicker = [log.update(k * 100 * ms, _res(0.149 if k % 2 else 0.0, 0.149)) for k in range(30)]
+    assert flicker == [None] * 30
+    lines = [log.update(k * 100 * ms, _res(0.149, 0.149)) for k in range(30, 60)]
+    # on since frame 29 (the last flicker): logged at frame 49, 2.0 s of stamps later
+    assert [k for k, x in enumerate(lines) if x] == [19] and "+0.149 px" in lines[19]
+    back = [log.update(k * 100 * ms, _res(0.0 if k % 3 else 0.149, 0.06)) for k in range(60, 90)]
+    assert back == [None] * 30                                     # a brief return is no news
+    off = [log.update(k * 100 * ms, _res(0.0, 0.05)) for k in range(90, 120)]
+    assert sum(x is not None for x in off) == 1 and "back to the calibration" in next(x for x in off if x)

@@ -439,6 +439,7 @@ def cv_params():
     ("node.queue", "oldest", r"node.queue': 'oldest' is not 'newest' or 'all'"),
     ("node.base_T_camera", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], r"quaternion .* has zero norm"),
     ("frontend", "surf", r"frontend: must be one of"),
+    ("node.input_namespace", "a b//c", r"'node.input_namespace': 'a b//c' makes no valid topic name"),
 ])
 def test_bad_parameter_fails_at_start_up_with_a_clear_message(name, value, match):
     with ros_context(48) as ctx:
@@ -479,7 +480,7 @@ def test_params_file_node_block_matches_the_declared_defaults():
     import yaml
     from pathlib import Path
     doc = yaml.safe_load((Path(__file__).resolve().parents[2] / "config" / "fpc_vo.yaml").read_text())
-    block = doc["fpc_vo"]["ros__parameters"]["node"]
+    block = doc["/**"]["ros__parameters"]["node"]
     assert {f"node.{k}" for k in block} == set(pm.NODE_PARAMS)
     for k, v in block.items():
         assert v == pm.NODE_PARAMS[f"node.{k}"].default, k

@@ -142,3 +142,18 @@ def test_urdf_mount_on_tf_static_replaces_the_parameter(seq):
         T_ob = cv.pose_to_T([p.position.x, p.position.y, p.position.z],
                             [p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w])
         np.testing.assert_allclose(T_ob[:3, 3], (T_bc @ T_wc @ se3_inverse(T_bc))[:3, 3], atol=0.02)
+
+
+def test_frame_prefix_from_the_namespace_or_the_parameter():
+    assert tfm.frame_prefix("auto", "/robot1") == "robot1/"
+    assert tfm.frame_prefix("auto", "/fleet/robot1") == "fleet/robot1/"
+    assert tfm.frame_prefix("auto", "/") == ""                      # single robot: frames unchanged
+    assert tfm.frame_prefix("", "/robot1") == ""                   # explicitly none
+    assert tfm.frame_prefix("r1", "/robot1") == "r1/" == tfm.frame_prefix("/r1/", "/")
+    f = tfm.Frames("robot1/", "odom", "base_link", "", "")
+    assert (f.odom_id, f.base_id) == ("robot1/odom", "robot1/base_link")
+    assert f.cameras("camera_left_optical", "") == ("robot1/camera_left_optical", "robot1/camera_right_optical")
+    assert f.cameras("robot1/cam_l", "/cam_r") == ("robot1/cam_l", "robot1/cam_r")   # prefixed once
+    f = tfm.Frames("robot1/", "odom", "base_link", "left_cam", "right_cam")
+    assert f.cameras("ignored_l", "ignored_r") == ("robot1/left_cam", "robot1/right_cam")
+    assert tfm.Frames().cameras("", "") == ("camera_left_optical", "camera_right_optical")

@@ -166,8 +166,65 @@ def test_bad_bags_give_clear_errors(tmp_path, ros_ctx, capsys):
         replay.Player(node, odd, replay.ReplayOptions(topics=("/nope",)))
     with pytest.raises(InputError, match=r"--start 9.0 s is past the end"):
         replay.Player(node, odd, replay.ReplayOptions(start_s=9.0, topics=("/chat",)))
-    with pytest.raises(InputError, match=r"--rate must be > 0"):
+    with pytest.raises(InputError, match=r"--rate must be in \[0.001, 1e\+06\], got 0"):
         replay.ReplayOptions(rate=0)
+    with pytest.raises(InputError, match=r"--rate must be in \[0.001, 1e\+06\], got 1e-300"):
+        replay.ReplayOptions(rate=1e-300)
+
+
+def test_a_rate_too_small_to_schedule_is_refused_at_the_command_line(tmp_path, capsys):
+    bag = make_bag(tmp_path / "b", 1_000 * 10 ** 9 + np.arange(2) * 5_000_000)
+    with pytest.raises(SystemExit) as e:
+        replay.main([str(bag), "--rate", "1e-300", "--no-progress"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "argument --rate: must be >= 0.001, got '1e-300'" in err and "Traceback" not in err
+
+
+def test_ros_args_namespace_the_bags_topics(tmp_path, ros_ctx, capsys):
+    """`--ros-args -r __ns:=/robot1`: the bag's /cam/image goes out as /robot1/cam/image."""
+    ctx, make = ros_ctx
+    bag = make_bag(tmp_path / "b", 1_000 * 10 ** 9 + np.arange(5) * 5_000_000)
+    rx = make("rx")
+    got, plain = [], []
+    rx.create_subscription(Image, "/robot1/cam/image", got.append, 100, raw=True)
+    rx.create_subscription(Image, "/cam/image", plain.append, 100, raw=True)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(rx)
+    out = {}
+    t = threading.Thread(target=lambda: out.setdefault("rc", replay.main(
+        [str(bag), "--no-progress", "--wait-subscribers", "20", "--ros-args", "-r", "__ns:=/robot1"])))
+    t.start()
+    end = time.monotonic() + 30
+    while (t.is_alive() or len(got) < 5) and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+    t.join(5)
+    ex.shutdown()
+    assert out.get("rc") == 0 and len(got) == 5 and not plain
+    table = capsys.readouterr().out
+    assert "/robot1/cam/image" in table and "/robot1/chat" in table
+
+
+def test_bad_ros_args_are_a_clear_error(tmp_path, ros_ctx, capsys):
+    bag = make_bag(tmp_path / "b", 1_000 * 10 ** 9 + np.arange(2) * 5_000_000)
+    assert replay.main([str(bag), "--no-progress", "--ros-args", "-r", "__ns:=/a b"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: invalid ROS arguments") and "Traceback" not in err
+
+
+def test_wait_subscribers_waits_for_the_subscribed_topics_only(tmp_path, ros_ctx):
+    """Only /cam/image has a subscriber: the wait ends once it is matched, /chat is reported lonely
+    (before, it waited the whole --wait-subscribers time for /chat)."""
+    ctx, make = ros_ctx
+    bag = make_bag(tmp_path / "b", 1_000 * 10 ** 9 + np.arange(3) * 5_000_000)
+    make("rx").create_subscription(Image, "/cam/image", lambda m: None, 10)
+    player = replay.Player(make("tx"), bag, replay.ReplayOptions(wait_subscribers_s=120.0, progress=False))
+    try:
+        t0 = time.monotonic()
+        assert player.wait_for_subscribers() == ["/chat"]
+        assert time.monotonic() - t0 < 60.0   # not the 120 s timeout: a behaviour check, not a speed one
+        assert player.wanted_topics() == {"/cam/image"}
+    finally:
+        player.close()
 
 
 @pytest.mark.parametrize("damage", ["chunk", "truncated"])
