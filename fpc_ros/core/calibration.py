@@ -22,10 +22,26 @@ DISTORTION_MODELS = {
 }
 
 
+# --- plausibility: bounds no real stereo camera on a robot falls outside -------------------------
 #: sane range of (rectified or undistorted focal length) / (raw focal length): outside it the
-#: distortion coefficients do not describe the lens (k1 = 50 gives ~135x)
+#: distortion coefficients do not describe the lens (k1 = 50 gives ~47x). One rule for every source:
+#: each camera's K, D (CameraCalibration) and a raw pair's rectified P against its K (StereoCalibration).
 FOCAL_RATIO_RANGE = (0.25, 4.0)
-#: smallest baseline (m) accepted between two raw cameras
+#: image width and height (px): smaller than a thermal core's 80x60 by 10x; the largest sensors sold are
+#: ~15000 px wide
+IMAGE_SIDE_RANGE_PX = (8, 32768)
+#: focal length / image side (fx / width, fy / height): 0.02 is a pinhole field of view of 175 deg,
+#: 100 one of 0.6 deg (a long telephoto); fx 1e-6 or 1e12 px are unit or exponent mistakes
+FOCAL_PER_SIDE_RANGE = (0.02, 100.0)
+#: fy / fx: the pixel aspect ratio (square pixels: 1; 2:1 binning or anamorphic optics stay inside)
+PIXEL_ASPECT_RANGE = (0.5, 2.0)
+#: the principal point lies inside the image grown by this fraction of its size on every side
+#: (lenses put it near the centre; stereo rectification of verged cameras moves it, not by half an image)
+PRINCIPAL_POINT_MARGIN = 0.5
+#: rectified baseline (m): 1 mm is below the smallest endoscope and phone stereo pairs, 10 m above the
+#: widest vehicle rigs; a baseline in mm taken as m (537 for 0.537) or a 700 km one is refused
+BASELINE_RANGE_M = (1e-3, 10.0)
+#: smallest baseline (m) accepted between two raw cameras before rectification
 MIN_BASELINE_M = 1e-6
 
 
@@ -83,6 +99,7 @@ class CameraCalibration:
             v.setflags(write=False)
             object.__setattr__(self, k, v)
         object.__setattr__(self, "distortion_model", model)
+        check_camera_plausible(self)
 
     @property
     def is_rectified(self) -> bool:
@@ -116,6 +133,15 @@ class StereoCalibration:
         if not self.baseline_m > 0:
             raise CalibrationError(
                 f"right.P: baseline -P[0,3]/P[0,0] must be > 0 m, got {self.baseline_m:.6g} m")
+        lo, hi = BASELINE_RANGE_M
+        if not lo <= self.baseline_m <= hi:
+            raise CalibrationError(
+                f"right.P: baseline -P[0,3]/P[0,0] = {self.baseline_m:.6g} m is outside {lo:g}..{hi:g} m, the "
+                "range of real stereo rigs (a baseline in mm, or P[0,3] not -fx' * baseline?)")
+        for cam in (L, Rc):
+            if not cam.is_rectified:
+                _check_focal_ratio(f"{cam.name}.P", "rectified", float(cam.P[0, 0]), cam,
+                                   "R, P and K do not describe one rectification of this camera")
 
     # --- rectified geometry -------------------------------------------------------------
     @property
@@ -218,6 +244,22 @@ def _undistorted_focal(size, K, D, model: str) -> float:
     return float(cv2.getOptimalNewCameraMatrix(K, D, size, 0.0)[0][0, 0])
 
 
+def _fov_deg(width: int, fx: float) -> float:
+    return float(np.degrees(2 * np.arctan(width / (2 * fx)))) if fx > 0 else float("nan")
+
+
+def _check_focal_ratio(field: str, what: str, fx_new: float, cam: CameraCalibration, why: str) -> None:
+    """CalibrationError '<field>: <what> focal length fx' = ... is Nx the raw fx' outside FOCAL_RATIO_RANGE."""
+    lo, hi = FOCAL_RATIO_RANGE
+    fx = float(cam.K[0, 0])
+    ratio = fx_new / fx
+    if np.isfinite(ratio) and lo <= ratio <= hi:
+        return
+    raise CalibrationError(
+        f"{field}: {what} focal length fx' = {fx_new:.0f} px is {ratio:.3g}x the raw fx {fx:.0f} px "
+        f"(sane {lo:g}x..{hi:g}x; horizontal field of view {_fov_deg(cam.width, fx_new):.1f} deg): {why}")
+
+
 def _check_rectified_focal(size, Kl, Dl, Kr, Dr, P1, model: str) -> None:
     """CalibrationError when the rectified focal length (so the field of view) is out of a sane range
     for the raw one: the distortion coefficients of the camera named do not describe its lens."""
@@ -234,11 +276,95 @@ def _check_rectified_focal(size, Kl, Dl, Kr, Dr, P1, model: str) -> None:
             r = float("inf")
         if not np.isfinite(r) or abs(np.log(max(r, 1e-12))) > abs(np.log(max(wr, 1e-12))):
             worst, wr, wd = name, r, D
-    fov = float(np.degrees(2 * np.arctan(size[0] / (2 * fx_rect)))) if fx_rect > 0 else float("nan")
     raise CalibrationError(
         f"{worst}.D: rectified focal length fx' = {fx_rect:.0f} px is {ratio:.3g}x the raw fx {float(Kl[0, 0]):.0f} px "
-        f"(sane {lo:g}x..{hi:g}x; horizontal field of view {fov:.1f} deg): the distortion coefficients "
-        f"{np.round(wd, 6).tolist()} do not describe this lens")
+        f"(sane {lo:g}x..{hi:g}x; horizontal field of view {_fov_deg(size[0], fx_rect):.1f} deg): the distortion "
+        f"coefficients {np.round(wd, 6).tolist()} do not describe this lens")
+
+
+def check_camera_plausible(cam: CameraCalibration) -> None:
+    """CalibrationError naming the field, the value and the bound when ``cam`` is no real camera: image
+    size, focal lengths, pixel aspect and principal point of K and of P, and the distortion (an
+    undistorted focal length within FOCAL_RATIO_RANGE of the raw one, no fold inside the image)."""
+    n, w, h = cam.name, cam.width, cam.height
+    lo, hi = IMAGE_SIDE_RANGE_PX
+    if not (lo <= w <= hi and lo <= h <= hi):
+        raise CalibrationError(f"{n}.width/height: {w}x{h} px is outside {lo}..{hi} px per side (real camera sensors)")
+    flo, fhi = FOCAL_PER_SIDE_RANGE
+    alo, ahi = PIXEL_ASPECT_RANGE
+    m = PRINCIPAL_POINT_MARGIN
+    for field, M in (("K", cam.K), ("P", cam.P[:, :3])):
+        fx, fy, cx, cy = (float(M[0, 0]), float(M[1, 1]), float(M[0, 2]), float(M[1, 2]))
+        for axis, f, side, side_name in (("fx", fx, w, "width"), ("fy", fy, h, "height")):
+            if not flo * side <= f <= fhi * side:
+                raise CalibrationError(
+                    f"{n}.{field}: {axis} = {f:.6g} px is outside {flo * side:.6g}..{fhi * side:.6g} px ({flo:g}..{fhi:g} "
+                    f"x the image {side_name} {side} px: a field of view between 0.6 and 175 deg)")
+        if not alo <= fy / fx <= ahi:
+            raise CalibrationError(f"{n}.{field}: fy / fx = {fy:.6g} / {fx:.6g} = {fy / fx:.3g} is outside {alo:g}..{ahi:g} "
+                                   "(the pixel aspect ratio of real sensors)")
+        for axis, c, side in (("cx", cx, w), ("cy", cy, h)):
+            if not -m * side <= c <= (1 + m) * side:
+                raise CalibrationError(
+                    f"{n}.{field}: principal point {axis} = {c:.6g} px is outside {-m * side:g}..{(1 + m) * side:g} px "
+                    f"(the {w}x{h} image grown by {m:g} of its size on each side)")
+    if np.any(cam.D):
+        _check_distortion(cam)
+
+
+def _check_distortion(cam: CameraCalibration) -> None:
+    """The distortion part of check_camera_plausible (cam.D not all zero)."""
+    why = f"the distortion coefficients {np.round(cam.D, 6).tolist()} do not describe this lens"
+    try:
+        f_und = _undistorted_focal((cam.width, cam.height), cam.K, cam.D, cam.distortion_model)
+    except cv2.error:
+        f_und = float("inf")
+    _check_focal_ratio(f"{cam.name}.D", "undistorted", f_und, cam, why)
+    fold = _fold_pixel(cam)
+    if fold is not None:
+        raise CalibrationError(
+            f"{cam.name}.D: the distortion coefficients {np.round(cam.D, 6).tolist()} fold the image: going out from "
+            f"the principal point, the lens model turns back at raw pixel ({fold[0]:.0f}, {fold[1]:.0f}), inside the "
+            f"ellipse inscribed in the {cam.width}x{cam.height} image, so the pixels beyond it would be seen twice (a real lens maps its field "
+            "of view one to one)")
+
+
+#: fold search: rays from the principal point, samples per ray, and how far out (x the corners' radius)
+FOLD_RAYS, FOLD_SAMPLES, FOLD_REACH = 36, 400, FOCAL_RATIO_RANGE[1]
+
+
+def _fold_pixel(cam: CameraCalibration) -> tuple[float, float] | None:
+    """The raw pixel (u, v) where projecting ever farther undistorted points stops moving outward while
+    still inside the ellipse inscribed in the image (the distortion polynomial turns back: k1 = -50), or None."""
+    K, w, h = cam.K, cam.width, cam.height
+    c = np.array([K[0, 2], K[1, 2]])
+    corners = (np.array([[0, 0], [w, 0], [0, h], [w, h]], float) - c) / [K[0, 0], K[1, 1]]
+    reach = FOLD_REACH * float(np.linalg.norm(corners, axis=1).max())
+    a = np.linspace(0, 2 * np.pi, FOLD_RAYS, endpoint=False)
+    d = np.stack([np.cos(a), np.sin(a)], 1)                                   # (R, 2) ray directions
+    t = np.linspace(0, reach, FOLD_SAMPLES)                                   # (S,) undistorted radii
+    X = np.concatenate([d[:, None, :] * t[None, :, None], np.ones((FOLD_RAYS, FOLD_SAMPLES, 1))], 2).reshape(-1, 1, 3)
+    try:
+        if cam.distortion_model == "equidistant":
+            px, _ = cv2.fisheye.projectPoints(X, np.zeros((3, 1)), np.zeros((3, 1)), K, cam.D.reshape(4, 1))
+        else:
+            px, _ = cv2.projectPoints(X, np.zeros(3), np.zeros(3), K, cam.D)
+    except cv2.error:
+        return None  # the focal-ratio check has judged these coefficients already
+    px = px.reshape(FOLD_RAYS, FOLD_SAMPLES, 2)
+    out = np.einsum("rsk,rk->rs", px - c, d * [K[0, 0], K[1, 1]] / np.hypot(*(d * [K[0, 0], K[1, 1]]).T)[:, None])
+    # only the ellipse inscribed in the image around the principal point counts: the corners, where a
+    # calibration has the least data, may hold a fold of a fitted polynomial that no pixel used relies on
+    ax, ay = min(c[0], w - c[0]), min(c[1], h - c[1])
+    if ax <= 0 or ay <= 0:
+        return None
+    inside = (((px[..., 0] - c[0]) / ax) ** 2 + ((px[..., 1] - c[1]) / ay) ** 2 <= 1) & np.isfinite(out)
+    for r in range(FOLD_RAYS):
+        n_in = int(np.argmin(inside[r])) if not inside[r].all() else FOLD_SAMPLES
+        back = np.flatnonzero(np.diff(out[r, :n_in]) <= 0)
+        if back.size:
+            return float(px[r, back[0], 0]), float(px[r, back[0], 1])
+    return None
 
 
 class Rectifier:

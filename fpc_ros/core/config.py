@@ -10,6 +10,7 @@ config/fpc_vo.yaml holds the same defaults (test/core/test_config.py checks it).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,6 +53,13 @@ class Setting:
         if dataclasses.is_dataclass(default):
             typ = type(default)
             return None if isinstance(value, typ) else f"must be a {typ.__name__}"
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            if not isinstance(value, (int, float)):  # bool is an int, as the comparisons always took it
+                return f"must be a number, got {value!r}"
+            # no setting means "off" at infinity (a bound of inf or a NaN makes every comparison
+            # pass or fail silently: pose.ransac_reproj_px .inf counted every match an inlier)
+            if not math.isfinite(value):
+                return f"must be a finite number{' ' + self.bounds_text() if self.bounds_text() else ''}, got {value}"
         if self.lo is None and self.hi is None:
             return None
         if not isinstance(value, (int, float)):  # bool is an int, as the comparisons always took it

@@ -53,6 +53,30 @@ def quat_from_R(R: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
+#: a rotation read from a file: largest |R^T R - I| entry and largest | |q| - 1 | accepted. Files print
+#: 6 or more digits (KITTI, EuRoC, TUM: under 1e-6); a matrix or quaternion scaled by 2 is off by 3 or 1
+ROTATION_TOL = 1e-3
+
+
+def rotation_problem(R: np.ndarray, tol: float = ROTATION_TOL) -> str | None:
+    """Why the (3, 3) matrix ``R`` is no rotation ('R^T R differs from I by 3 (tolerance 0.001)'), or None."""
+    R = np.asarray(R, dtype=float)
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    if not err <= tol:
+        return f"rotation is not orthonormal: R^T R differs from I by {err:.3g} (tolerance {tol:g})"
+    if np.linalg.det(R) < 0:
+        return "rotation is a reflection (det R = -1)"
+    return None
+
+
+def quat_problem(q, tol: float = ROTATION_TOL) -> str | None:
+    """Why the quaternion ``q`` (any order) is not a unit quaternion ('norm 2 (tolerance 0.001)'), or None."""
+    n = float(np.linalg.norm(np.asarray(q, dtype=float)))
+    if not n > 1e-12:
+        return f"quaternion {list(map(float, q))} has zero or non-finite norm"
+    return None if abs(n - 1.0) <= tol else f"quaternion {list(map(float, q))} is not unit: norm {n:.6g} (tolerance {tol:g})"
+
+
 def R_from_quat(q: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z) -> rotation matrix (3, 3). Normalises the input."""
     q = np.asarray(q, dtype=float)

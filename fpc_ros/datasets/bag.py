@@ -24,7 +24,7 @@ from rosbags.typesys import Stores, get_typestore
 from tqdm import tqdm
 
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
-from fpc_ros.core.geometry import R_from_quat, Trajectory, make_T, quat_from_R
+from fpc_ros.core.geometry import R_from_quat, Trajectory, make_T, quat_from_R, quat_problem
 from fpc_ros.core.stamps import ns_to_sec_nanosec, stamp_to_ns
 from fpc_ros.datasets.base import StereoSequence, log
 from fpc_ros.datasets.mcap_safe import SafeWriter as Writer
@@ -175,6 +175,30 @@ def camera_from_info(msg, topic: str, name: str) -> CameraCalibration:
         raise DatasetError(f"{topic}: camera_info is not a usable calibration: {e}") from None
 
 
+#: the CameraInfo fields that define a calibration, in the order a change is reported
+CAMERA_INFO_FIELDS = ("width", "height", "distortion_model", "d", "k", "r", "p", "binning_x", "binning_y")
+
+
+def camera_info_change(old, new) -> str:
+    """'' when two CameraInfo messages hold the same calibration, else the first field that differs
+    ('d[0] -0.28 -> 50'); exact comparison, as the live node's change detection."""
+    for f in CAMERA_INFO_FIELDS:
+        a, b = getattr(old, f), getattr(new, f)
+        if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+            a, b = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
+            if a.shape != b.shape:
+                return f"{f}: {a.size} values -> {b.size}"
+            diff = np.flatnonzero(a != b)
+            if diff.size:
+                k = int(diff[0])
+                return f"{f}[{k}]: {a[k]:.9g} -> {b[k]:.9g}"
+        elif a != b:
+            return f"{f}: {a!r} -> {b!r}"
+    ro, rn = old.roi, new.roi
+    roi = lambda r: (r.x_offset, r.y_offset, r.width, r.height, r.do_rectify)
+    return "" if roi(ro) == roi(rn) else f"roi: {roi(ro)} -> {roi(rn)}"
+
+
 def image_from_msg(msg, topic: str) -> np.ndarray:
     """sensor_msgs/Image mono8 -> (H, W) uint8 (a copy)."""
     if msg.encoding not in MONO8:
@@ -286,6 +310,8 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
 
     Frames are the header stamps present on both image topics; the calibration is the first
     camera_info of each side; ground truth is kept at frame stamps. Unpaired images are reported.
+    A camera_info that differs from its side's first one ends the sequence at its stamp: the frames
+    from there on are left out, with a warning naming the stamp and the field (``skipped``).
     """
     bag = Path(bag)
     reader = open_bag(bag)
@@ -294,10 +320,16 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
         cli, cri = _conns(reader, bag, TOPIC_LEFT_INFO), _conns(reader, bag, TOPIC_RIGHT_INFO)
         cgt = _conns(reader, bag, TOPIC_GT, required=False)
         info, left_s, right_s, gt = {}, [], [], {}
+        changes = {}  # topic -> (stamp_ns, what changed) of its first camera_info unlike its first one
         for conn, _t, raw in read_messages(reader, bag, cl + cr + cli + cri + cgt):
             if conn.topic in (TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO):
+                msg = _deserialize(raw, conn)
                 if conn.topic not in info:
-                    info[conn.topic] = _deserialize(raw, conn)
+                    info[conn.topic] = msg
+                elif conn.topic not in changes:
+                    what = camera_info_change(info[conn.topic], msg)
+                    if what:
+                        changes[conn.topic] = (_stamp_ns(msg.header), what)
                 continue
             msg = _deserialize(raw, conn)
             s = _stamp_ns(msg.header)
@@ -307,6 +339,10 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
                 right_s.append(s)
             else:
                 p, q = msg.pose.position, msg.pose.orientation
+                why = quat_problem([q.w, q.x, q.y, q.z])
+                if why or not np.all(np.isfinite([p.x, p.y, p.z])):
+                    raise DatasetError(f"{bag}: {TOPIC_GT} at stamp {s} ns: "
+                                       f"{why or f'position {[p.x, p.y, p.z]} is not finite'}")
                 gt[s] = make_T(R_from_quat([q.w, q.x, q.y, q.z]), [p.x, p.y, p.z])
     finally:
         reader.close()
@@ -332,8 +368,16 @@ def read_bag_sequence(bag: str | Path, name: str | None = None) -> StereoSequenc
             skipped.append(f"{bag}: {len(only)} {topic} images have no partner at the same stamp (first "
                            f"{min(only)} ns); skipped")
     stamps = np.array(sorted(ls & rs), dtype=np.int64)
+    if changes:
+        topic, (at, what) = min(changes.items(), key=lambda kv: kv[1][0])
+        n_out = int((stamps >= at).sum())
+        skipped.append(f"{bag}: {topic} changes at stamp {at} ns ({what}); a sequence has one calibration, so the "
+                       f"{n_out} frames from that stamp on are left out (the live node re-initialises there with "
+                       f"the new calibration); to evaluate them, cut the bag at {at} ns")
+        stamps = stamps[stamps < at]
     if stamps.size == 0:
-        raise DatasetError(f"{bag}: no stamp has both a {TOPIC_LEFT} and a {TOPIC_RIGHT} image")
+        raise DatasetError(f"{bag}: no stamp has both a {TOPIC_LEFT} and a {TOPIC_RIGHT} image"
+                           + (" before the camera_info change" if changes else ""))
     gt_s = np.array([s for s in stamps if int(s) in gt], dtype=np.int64)
     ground_truth = None
     if gt:

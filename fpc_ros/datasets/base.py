@@ -25,6 +25,8 @@ from fpc_ros.errors import DatasetError
 
 log = logging.getLogger("fpc_ros.datasets")
 
+#: largest int64: stamps in ns are int64 (numpy, ROS time)
+INT64_MAX = 2 ** 63 - 1
 #: PNG compression used by the writers: lossless at any level; 1 is the fastest
 PNG_COMPRESSION = 1
 
@@ -161,6 +163,9 @@ def seconds_to_ns(text: str, path: Path, line: int) -> int:
         raise DatasetError(f"{path} line {line}: '{text.strip()}' is not a number (expected a time in seconds)") from None
     if not d.is_finite():
         raise DatasetError(f"{path} line {line}: '{text.strip()}' is not finite (expected a time in seconds)")
+    if abs(d) > Decimal(INT64_MAX) / 1_000_000_000:
+        raise DatasetError(f"{path} line {line}: time {text.strip()} s is beyond the int64 nanosecond range "
+                           f"(+-{INT64_MAX // 1_000_000_000} s, the year 2262)")
     return int((d * 1_000_000_000).quantize(Decimal(1), rounding=ROUND_HALF_EVEN))
 
 
@@ -175,9 +180,13 @@ def ns_to_seconds(stamp_ns: int) -> str:
 def parse_int(text: str, path: Path, line: int, what: str) -> int:
     """int(text), or a DatasetError naming the file, line and the field expected."""
     try:
-        return int(text.strip())
+        v = int(text.strip())
     except ValueError:
         raise DatasetError(f"{path} line {line}: '{text.strip()}' is not an integer (expected {what})") from None
+    if not -INT64_MAX - 1 <= v <= INT64_MAX:
+        raise DatasetError(f"{path} line {line}: {text.strip()} is outside the int64 range (expected {what}; "
+                           f"at most {INT64_MAX})")
+    return v
 
 
 def read_text(path: Path, what: str = "text") -> str:

@@ -24,7 +24,8 @@ import numpy as np
 import yaml
 
 from fpc_ros.core.calibration import StereoCalibration
-from fpc_ros.core.geometry import R_from_quat, Trajectory, interpolate_poses, make_T, quat_from_R, se3_inverse
+from fpc_ros.core.geometry import (R_from_quat, Trajectory, interpolate_poses, make_T, quat_from_R, quat_problem,
+                                   se3_inverse)
 from fpc_ros.datasets.base import (StereoSequence, as_frame_triples, atomic_dir, check_increasing, log,
                                    parse_float, parse_int, read_gray, read_text, write_png)
 from fpc_ros.errors import CalibrationError, DatasetError, InputError
@@ -181,6 +182,10 @@ def read_image_csv(path: str | Path) -> list[tuple[int, int, str]]:
     for n, f in _csv_rows(path):
         if len(f) != 2:
             raise DatasetError(f"{path} line {n}: expected 2 fields 'timestamp [ns],filename', got {len(f)}")
+        name = Path(f[1])
+        if name.is_absolute() or ".." in name.parts or not name.parts or "\\" in f[1]:
+            raise DatasetError(f"{path} line {n}: file name '{f[1]}' must be a relative path inside the camera's "
+                               "data/ folder (no leading '/', no '..', no '\\')")
         rows.append((n, parse_int(f[0], path, n, "a timestamp in ns"), f[1]))
     check_increasing(np.array([r[1] for r in rows], dtype=np.int64), str(path), [r[0] for r in rows])
     return rows
@@ -197,6 +202,9 @@ def read_groundtruth_csv(path: str | Path) -> Trajectory:
                                f"got {len(f)}")
         stamps.append(parse_int(f[0], path, n, "a timestamp in ns"))
         v = [parse_float(x, path, n, "a position or quaternion component") for x in f[1:8]]
+        why = quat_problem(v[3:7])
+        if why:
+            raise DatasetError(f"{path} line {n}: {why} (expected q_RS w x y z of unit norm)")
         try:
             T.append(make_T(R_from_quat(v[3:7]), v[0:3]))
         except InputError as e:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
-from fpc_ros.core.geometry import Trajectory
+from fpc_ros.core.geometry import Trajectory, rotation_problem
 from fpc_ros.datasets.base import (StereoSequence, as_frame_triples, atomic_dir, check_increasing,
                                    log, ns_to_seconds, parse_floats, read_gray, read_text, seconds_to_ns,
                                    write_png)
@@ -94,6 +94,9 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
     for n, text in _lines(path):
         M = np.eye(4)
         M[:3] = parse_floats(text.split(), 12, path, n, "a 3x4 row-major pose").reshape(3, 4)
+        why = rotation_problem(M[:3, :3])
+        if why:
+            raise DatasetError(f"{path} line {n}: {why} (expected a 3x4 row-major rigid pose [R | t])")
         T.append(M)
     return np.array(T).reshape(-1, 4, 4)
 

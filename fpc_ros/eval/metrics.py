@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
-from fpc_ros.core.geometry import Trajectory, quat_from_R, R_from_quat
+from fpc_ros.core.geometry import R_from_quat, Trajectory, quat_from_R, quat_problem, rotation_problem
 from fpc_ros.errors import DatasetError, InputError
 
 KITTI_LENGTHS_M = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
@@ -295,6 +295,9 @@ def read_tum(path) -> Trajectory:
             raise DatasetError(f"{path}:{lineno}: NaN or inf in {' '.join(f)!r}")
         if stamps and ns <= stamps[-1]:
             raise DatasetError(f"{path}:{lineno}: timestamp {f[0]} is not after the previous one")
+        why = quat_problem(v[3:7])
+        if why:
+            raise DatasetError(f"{path}:{lineno}: {why} (expected qx qy qz qw of unit norm)")
         try:
             R = R_from_quat([v[6], v[3], v[4], v[5]])
         except InputError as e:
@@ -326,6 +329,9 @@ def read_kitti_poses(path, stamps_ns=None) -> Trajectory:
             raise DatasetError(f"{path}:{lineno}: NaN or inf in pose")
         T = np.eye(4)
         T[:3, :4] = v.reshape(3, 4)
+        why = rotation_problem(T[:3, :3])
+        if why:
+            raise DatasetError(f"{path}:{lineno}: {why} (expected a 3x4 row-major rigid pose [R | t])")
         Ts.append(T)
     if not Ts:
         raise DatasetError(f"{path}: no poses in KITTI file")

@@ -102,6 +102,19 @@ def run_offline(seq, cfg: OdometryConfig, progress: bool = True, frontend=None) 
     return run
 
 
+def run_failure(run: Run) -> str | None:
+    """Why ``run`` failed (no pose at all, or not one frame TRACKING while others were processed), or None.
+    A run whose frames are all INITIALIZING or LOST holds the start pose or an extrapolation: its
+    trajectory scores like a stationary estimate and says nothing about the odometry."""
+    if run.est is None or run.n_frames == 0:
+        return f"no pose produced ({run.n_input} frames in the input)"
+    if run.status and not any(v == "TRACKING" for v in run.status.values()):
+        counts = {k: sum(v == k for v in run.status.values()) for k in sorted(set(run.status.values()))}
+        return (f"no frame tracked: {len(run.status)} of {run.n_input} frames processed, none TRACKING ("
+                + ", ".join(f"{n} {k}" for k, n in counts.items()) + ")")
+    return None
+
+
 def rpe_distance(gt: Trajectory) -> float | None:
     """The RPE distance (m) used for a ground truth: the largest candidate fitting 3 times in its path."""
     length = gt.path_length_m()
@@ -213,7 +226,8 @@ def _jsonable(x):
 
 def write_report(out_dir, name: str, seq, runs: list[Run], comparisons: list[dict], extra_md: str = "",
                  plots: bool = True, command: str = "", pairs: dict | None = None) -> dict:
-    """Trajectory files of every run, results.json, results.md and the PNG plots in ``out_dir``.
+    """Trajectory files of every run, results.json, results.md and the PNG plots in ``out_dir``; then an
+    FpcError naming every run that failed (run_failure), so the command exits non-zero.
 
     ``pairs``: the output of fpc_ros.eval.pairs.evaluate_pairs (table, JSON rows and its plot).
     """
@@ -223,6 +237,8 @@ def write_report(out_dir, name: str, seq, runs: list[Run], comparisons: list[dic
     gt = seq.ground_truth
     rows, doc = [], {"sequence": name, "frames": len(seq), "command": command, "runs": [], "comparisons": comparisons}
     files = []
+    failures = [f"{run.label}: {why}" for run in runs for why in [run_failure(run)] if why]
+    doc["failures"] = failures
     for run in runs:
         s = None
         if run.est is not None:
@@ -239,7 +255,7 @@ def write_report(out_dir, name: str, seq, runs: list[Run], comparisons: list[dic
                             "wall_s": run.wall_s, "counters": run.counters, "notes": run.notes, "metrics": s})
     if gt is not None:
         files.append(str(M.write_tum(out / "ground_truth.tum", gt)))
-    md = [f"## {name}", "", markdown_table(rows, f"{name}: {len(seq)} frames, ground-truth path "
+    md = [f"## {name}", ""] + [f"**FAILED** {f}" for f in failures] + [""] * bool(failures) + [markdown_table(rows, f"{name}: {len(seq)} frames, ground-truth path "
                                            f"{gt.path_length_m() if gt is not None else float('nan'):.3f} m")]
     if comparisons:
         md += ["| compared | common frames | only in first / second | max position diff (mm) | "
@@ -276,4 +292,6 @@ def write_report(out_dir, name: str, seq, runs: list[Run], comparisons: list[dic
     write_text_atomic(out / "results.md", "\n".join(md) + "\n")
     write_text_atomic(out / "results.json", json.dumps(_jsonable(doc), indent=1) + "\n")
     doc["markdown"] = "\n".join(md)
+    if failures:  # the report is written, and the run is not counted a success (non-zero exit)
+        raise FpcError(f"{'; '.join(failures)} (report: {out / 'results.md'})")
     return doc

@@ -145,7 +145,8 @@ def test_missing_times(kitti_root):
     ("P0: " + "1 " * 12 + "\n", r"calib.txt: no 'P1' line"),
     ("P0: " + "1 " * 12 + "\n" + "1 " * 12 + "\n", r"calib.txt line 2: expected a label such as 'P1:'"),
     ("1 " * 12 + "\n" + "1 " * 11, r"calib.txt line 2: expected 12 numbers for the 3x4 matrix 'P1', got 11"),
-    ("P0: 700 0 600 0 0 700 180 0 0 0 1 0\nP1: 700 0 600 378 0 700 180 0 0 0 1 0\n", r"calib.txt: P0/P1 do not form a rectified stereo pair: .*baseline"),
+    # the sequence's images are 64x48: a plausible K with a negative baseline
+    ("P0: 50 0 32 0 0 50 24 0 0 0 1 0\nP1: 50 0 32 27 0 50 24 0 0 0 1 0\n", r"calib.txt: P0/P1 do not form a rectified stereo pair: .*baseline"),
 ])
 def test_malformed_calib(kitti_root, text, match):
     root, _, _ = kitti_root
