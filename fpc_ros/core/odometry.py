@@ -31,7 +31,7 @@ from fpc_ros.core.pose import (PoseEstimate, estimate_pose, pose_covariance, ref
                                reprojection_residuals)
 from fpc_ros.core.stereo import (StereoMatches, match_descriptors, match_epipolar, match_keypoints,
                                  shift_disparities)
-from fpc_ros.core.tracking import associate_descriptors, associate_proximity, project, refine_klt
+from fpc_ros.core.tracking import associate_descriptors, associate_proximity, patch_ncc, project, refine_klt
 from fpc_ros.errors import CalibrationError, InputError
 
 __all__ = ["TrackingStatus", "FrameResult", "StereoOdometry", "FRONTEND_FIELDS", "OdometryConfig", "load_config",
@@ -52,6 +52,15 @@ class TrackingStatus(str, enum.Enum):
 #: OdometryConfig fields make_frontend builds the front end from (besides keypoints, which re-wraps it)
 FRONTEND_FIELDS = ("frontend", "model_path", "providers", "threads", "input_scale")
 
+
+#: a tracked pose with fewer inliers than this fraction of its candidates is checked against the previous
+#: frame's patches (generated car / drone / highway, both front ends: at least 0.37 when tracking, 0.14-0.28
+#: on a pose fitted after the stream jumped back to earlier images)
+SUSPECT_INLIER_FRACTION = 0.5
+#: ... and rejected when the median NCC of its inliers' patches against the previous frame is below this
+MIN_PATCH_NCC = 0.5
+#: half size of those patches, pixels (7 x 7)
+NCC_HALF_PX = 3
 
 #: keypoint_state values
 KP_NEW, KP_TRACKED, KP_INLIER = 0, 1, 2
@@ -414,6 +423,9 @@ class StereoOdometry:
         if trk is None:
             return self._on_lost(f, T_pred, why)
         trk = self._refine_guided(f, trk)
+        why = self._contradicted(f, trk)
+        if why:
+            return self._on_lost(f, T_pred, why)
         self._report(f, trk)
         self._T_world_rect = se3_inverse(trk.T_cam_world)
         self._delta = se3_inverse(T_prev) @ self._T_world_rect
@@ -458,6 +470,26 @@ class StereoOdometry:
                 break
         e, li, kj = est
         return _Track(e.T_cam_world, li, kj, e.inliers, f.feats.xy[kj].astype(np.float64)), ""
+
+    def _contradicted(self, f: _Frame, trk: _Track) -> str:
+        """'' unless the images contradict the motion held: few of the candidates agree with the pose
+        (under SUSPECT_INLIER_FRACTION) and the inliers' patches do not look like the previous frame's
+        there (median NCC under MIN_PATCH_NCC): a pose fitted to chance neighbours of the predictions, as
+        when the stream jumps back to earlier images. Else why, for the LOST reason."""
+        n_inl, n_cand = int(trk.inliers.sum()), max(f.n_candidates, len(trk.li), 1)
+        if n_inl >= SUSPECT_INLIER_FRACTION * n_cand or self._prev_left is None:
+            return ""
+        t = time.perf_counter()
+        rows = trk.li[trk.inliers]
+        ncc = patch_ncc(self._prev_left, self.map.last_xy[rows], f.left, trk.xy[trk.inliers], NCC_HALF_PX)
+        f.t_pose_s += time.perf_counter() - t
+        ncc = ncc[np.isfinite(ncc)]
+        med = float(np.median(ncc)) if len(ncc) else float("nan")
+        if len(ncc) and med >= MIN_PATCH_NCC:
+            return ""
+        return (f"images contradict the motion held: {n_inl} of {n_cand} predicted landmarks agree "
+                f"(< {SUSPECT_INLIER_FRACTION:.0%}) and their patches do not match the previous frame's "
+                f"(median NCC {med:.2f} < {MIN_PATCH_NCC})")
 
     def _on_lost(self, f: _Frame, T_pred: np.ndarray, why: str) -> tuple[TrackingStatus, str, bool]:
         """No pose: extrapolate (or hold), re-initialise from stereo there so tracking resumes next frame."""

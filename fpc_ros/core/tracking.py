@@ -218,3 +218,30 @@ def associate_descriptors(pred_xy: np.ndarray, lm_desc: np.ndarray, kp_xy: np.nd
     mutual = kbest[K] == L
     sel = good & mutual
     return L[sel].astype(np.int64), K[sel].astype(np.int64)
+
+
+def patch_ncc(img0: np.ndarray, xy0: np.ndarray, img1: np.ndarray, xy1: np.ndarray, half_px: int) -> np.ndarray:
+    """Normalised cross-correlation (K,) of the (2 half_px + 1)^2 patches of img0 at xy0 (K, 2) and img1 at
+    xy1 (K, 2) (pixels rounded to the nearest; images (H, W) uint8). NaN where a patch leaves its image,
+    a point is not finite, or a patch is flat."""
+    out = np.full(len(xy0), np.nan)
+    ok = np.isfinite(xy0).all(axis=1) & np.isfinite(xy1).all(axis=1)
+    p0, p1 = np.zeros((len(xy0), 2), np.int64), np.zeros((len(xy1), 2), np.int64)
+    p0[ok], p1[ok] = np.rint(xy0[ok]).astype(np.int64), np.rint(xy1[ok]).astype(np.int64)
+    for p, img in ((p0, img0), (p1, img1)):
+        h, w = img.shape
+        ok &= (p[:, 0] >= half_px) & (p[:, 0] < w - half_px) & (p[:, 1] >= half_px) & (p[:, 1] < h - half_px)
+    idx = np.nonzero(ok)[0]
+    if len(idx) == 0:
+        return out
+    o = np.arange(-half_px, half_px + 1)
+    a = img0[p0[idx, 1, None, None] + o[None, :, None], p0[idx, 0, None, None] + o[None, None, :]].astype(np.float64)
+    b = img1[p1[idx, 1, None, None] + o[None, :, None], p1[idx, 0, None, None] + o[None, None, :]].astype(np.float64)
+    a = a.reshape(len(idx), -1)
+    b = b.reshape(len(idx), -1)
+    a -= a.mean(axis=1, keepdims=True)
+    b -= b.mean(axis=1, keepdims=True)
+    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out[idx] = np.where(den > 1e-9, (a * b).sum(axis=1) / den, np.nan)
+    return out

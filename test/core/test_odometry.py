@@ -320,3 +320,31 @@ def test_landmark_sigma_is_the_stereo_slide_along_its_birth_ray(box_run):
     np.testing.assert_allclose(m.birth_sigma_ray, expect, rtol=1e-12)
     off_axis = np.linalg.norm(X, axis=1) / X[:, 2] > 1.05
     assert off_axis.any() and np.all(m.birth_sigma_ray[off_axis] > 1.04 * (X[off_axis, 2] ** 2 * sd / (FX * B)))
+
+
+@pytest.mark.parametrize("frontend", ["classical", "fpc_net"])
+def test_images_jumping_back_while_stamps_advance_are_lost_with_a_reason(box_run, frontend):
+    """The stream goes back to earlier images (a looped bag) while the stamps keep increasing: a pose
+    fitted to chance neighbours of the predictions must not be called TRACKING (it was, 5 m off)."""
+    cal, Ts, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend=frontend))
+    res = run(vo, frames[:20] + frames[:6])
+    assert all(r.status == TrackingStatus.TRACKING for r in res[1:20]), [r.reason for r in res[:20]]
+    r = res[20]
+    assert r.status == TrackingStatus.LOST, r.reason
+    assert r.reason.startswith("images contradict the motion held: "), r.reason
+    assert "median NCC" in r.reason
+    # tracking resumes on the re-initialised map (the pose is the held motion's, as the reason says)
+    assert all(x.status == TrackingStatus.TRACKING for x in res[22:]), [x.reason for x in res[21:]]
+
+
+def test_patch_ncc_of_a_patch_with_itself_is_one_and_off_image_is_nan():
+    from fpc_ros.core.tracking import patch_ncc
+    img = np.random.default_rng(1).integers(0, 255, (40, 50)).astype(np.uint8)
+    xy = np.array([[10.2, 12.0], [2.0, 20.0], [np.nan, 5.0], [30.0, 30.0]])
+    ncc = patch_ncc(img, xy, img, xy, 3)
+    assert np.allclose(ncc[[0, 3]], 1.0) and np.isnan(ncc[1]) and np.isnan(ncc[2])
+    shifted = patch_ncc(img, xy[[0]], img, xy[[0]] + [9, 9], 3)
+    assert abs(shifted[0]) < 0.6
+    flat = np.full((40, 50), 7, np.uint8)
+    assert np.isnan(patch_ncc(flat, xy[[0]], img, xy[[0]], 3)[0])
