@@ -1,9 +1,14 @@
 """ROS 2 launch file for a full ROS 2 Jazzy install (colcon build of fpc_ros):
 
     ros2 launch fpc_ros fpc_vo.launch.py
-    ros2 launch fpc_ros fpc_vo.launch.py params_file:=/path/to/my.yaml namespace:=robot \\
+    ros2 launch fpc_ros fpc_vo.launch.py params_file:=/path/to/my.yaml namespace:=robot1 \\
         left_image:=/cam0/image_raw right_image:=/cam1/image_raw \\
         left_info:=/cam0/camera_info right_info:=/cam1/camera_info
+
+The params file goes to the node as it is: the shipped presets are keyed '/**', so they apply in any
+namespace. With namespace:=robot1 the node's topics are /robot1/odom ..., its inputs
+/robot1/stereo/..., and its frames robot1/odom, robot1/base_link, ... (node.frame_prefix 'auto'; set
+it in the params file to change it) on the global /tf and /tf_static.
 
 Without a ROS install use launch_scripts/fpc_vo.sh (the project's venv) instead.
 """
@@ -27,7 +32,7 @@ def generate_launch_description() -> LaunchDescription:
     args = [
         DeclareLaunchArgument("params_file", default_value=_default_params(),
                               description="ROS params file for fpc_vo"),
-        DeclareLaunchArgument("namespace", default_value="", description="namespace of the node"),
+        DeclareLaunchArgument("namespace", default_value="", description="namespace of the node (a robot's name)"),
         DeclareLaunchArgument("left_image", default_value="stereo/left/image_raw"),
         DeclareLaunchArgument("right_image", default_value="stereo/right/image_raw"),
         DeclareLaunchArgument("left_info", default_value="stereo/left/camera_info"),

@@ -442,8 +442,10 @@ def main(argv=None) -> int:
         try:
             if opts.wait_subscribers_s > 0:
                 lonely = player.wait_for_subscribers()
-                if lonely:
+                if len(lonely) == len(player.publishers):
                     print(f"warning: no subscriber after {opts.wait_subscribers_s} s on {lonely}", file=sys.stderr)
+                elif lonely:
+                    print(f"note: nobody subscribes to {lonely}; played all the same", file=sys.stderr)
             summary = player.run()
         finally:
             for n, h in prev.items():
