@@ -23,11 +23,13 @@ import numpy as np
 
 from fpc_ros.core.fileio import write_text_atomic
 from fpc_ros.core.stamps import stamp_to_ns
-from fpc_ros.errors import InputError, cli_main
+from fpc_ros.errors import InputError, cli_main, number_arg
 
 PRESETS = {"euroc": ("drone", 752, 480, 20.0), "kitti": ("car", 1241, 376, 10.0)}
 #: real sequences from --data (../shared/data by default): name -> (reader, sub-folder, camera Hz)
 REAL = {"kitti06": ("kitti", "kitti", 10.0), "euroc_v101": ("euroc", "euroc/V1_01_easy", 20.0)}
+#: the largest ROS domain id Fast DDS takes with its default ports
+MAX_DOMAIN_ID = 232
 DEFAULT_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 
 
@@ -239,16 +241,34 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=None,
                    help="frames per preset, fed ping-pong (default: 20 rendered; every pair of a real sequence)")
     p.add_argument("--seed", type=int, default=3)
-    p.add_argument("--domain-id", type=int, default=58, help="ROS_DOMAIN_ID of the benchmark (default 58)")
+    p.add_argument("--domain-id", type=number_arg(int, 0, MAX_DOMAIN_ID), default=None,
+                   help="ROS domain of the benchmark (default: ROS_DOMAIN_ID, or 0 when it is unset, as for any "
+                        "ROS program)")
     p.add_argument("--node-param", action="append", default=[], metavar="NAME:=VALUE",
                    help="extra parameter for the node, e.g. node.image_qos:=reliable (repeatable)")
     p.add_argument("--json", type=Path, help="also write the results here (atomically)")
     return p
 
 
+def domain_from_env(env=None) -> int:
+    """The ROS domain ROS_DOMAIN_ID names (0 when unset or empty); InputError for anything else."""
+    text = (os.environ if env is None else env).get("ROS_DOMAIN_ID", "").strip()
+    if not text:
+        return 0
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= MAX_DOMAIN_ID:
+        raise InputError(f"ROS_DOMAIN_ID '{text}': expected an integer in [0, {MAX_DOMAIN_ID}] (or --domain-id)")
+    return value
+
+
 @cli_main
 def main(argv=None) -> int:
     a = _parser().parse_args(argv)
+    if a.domain_id is None:
+        a.domain_id = domain_from_env()
     if a.seconds <= 0 or (a.frames is not None and a.frames < 3) or a.threads < 1:
         raise InputError("--seconds must be > 0, --frames >= 3 and --threads >= 1")
     for p in a.node_param:

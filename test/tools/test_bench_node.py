@@ -46,3 +46,18 @@ def test_real_sequence_with_the_recorder_reports_delivery(tmp_path, capsys, monk
     assert 0 < r["delivered_share"] <= 1 and 0 < r["processed_share"] <= 1
     assert r["recorded_poses"] > 0 and r["latency_ms_p99"] >= r["latency_ms_p50"] > 0
     assert r["node_processed"] >= r["recorded_poses"] - 1
+
+
+def test_domain_follows_ros_domain_id():
+    """Before, the benchmark ran in its own domain 58 whatever ROS_DOMAIN_ID said."""
+    assert bench_node.domain_from_env({"ROS_DOMAIN_ID": "17"}) == 17
+    assert bench_node.domain_from_env({}) == 0 == bench_node.domain_from_env({"ROS_DOMAIN_ID": " "})
+    for bad in ("x", "-1", "999"):
+        with pytest.raises(bench_node.InputError, match=rf"ROS_DOMAIN_ID '{bad}': expected an integer in \[0, 232\]"):
+            bench_node.domain_from_env({"ROS_DOMAIN_ID": bad})
+
+
+def test_bad_ros_domain_id_is_a_clear_error(capsys, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", "abc")
+    assert bench_node.main(["--frontend", "classical", "--frames", "3"]) == 2
+    assert "error: ROS_DOMAIN_ID 'abc': expected an integer" in capsys.readouterr().err
