@@ -8,7 +8,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 ruff check --quiet . || { echo "[fpc_ros] ruff check failed" >&2; exit 1; }
 set +e
 # -rxX names every xfail and xpass in the summary, so an expected failure never hides in a count.
-python -m pytest -q -rxX -p no:cacheprovider "$@"
+python -m pytest -q -rsxX -p no:cacheprovider "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then
