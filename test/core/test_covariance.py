@@ -5,7 +5,8 @@ band on most frames."""
 import numpy as np
 import pytest
 
-from fpc_ros.core.covariance import CovarianceConfig, DriftCovariance, adjoint, position_nees, transport
+from fpc_ros.core.covariance import (CovarianceConfig, DriftCovariance, adjoint, frame_inputs, offset_scale_sensitivity,
+                                     position_nees, transport)
 from fpc_ros.core.geometry import make_T, se3_inverse
 from fpc_ros.errors import InputError
 
@@ -74,6 +75,84 @@ def test_config_refuses_non_positive_values(field):
         CovarianceConfig(**{field: 0})
 
 
+@pytest.mark.parametrize("value", [-0.5, float("nan"), True])
+def test_config_refuses_a_bad_principal_point_sigma(value):
+    with pytest.raises(InputError, match="covariance.principal_point_sigma_px: must be a finite number >= 0"):
+        CovarianceConfig(principal_point_sigma_px=value)
+
+
+def test_config_refuses_a_non_bool_offset_scale_and_a_boresight_without_focal_length():
+    with pytest.raises(InputError, match="covariance.offset_scale: must be true or false, got 'yes'"):
+        CovarianceConfig(offset_scale="yes")
+    with pytest.raises(InputError, match="principal_point_sigma_px > 0 needs focal_px"):
+        DriftCovariance(CovarianceConfig(principal_point_sigma_px=1.0))
+    with pytest.raises(InputError, match="DriftCovariance.focal_px: expected two finite numbers > 0"):
+        DriftCovariance(focal_px=(500.0, 0.0))
+
+
+def test_offset_scale_sensitivity_is_depth_over_f_b():
+    """Landmarks all at depth Z: a 1 px offset scales their depths, and the motion, by Z / (f b)."""
+    rng = np.random.default_rng(0)
+    X = np.c_[rng.uniform(-5, 5, (50, 2)), np.full(50, 20.0)]
+    assert offset_scale_sensitivity(X, 700.0, 700.0 * 0.5) == pytest.approx(20.0 / 350.0)
+    # near landmarks say more about a translation than far ones: the sensitivity lies between, nearer the near
+    X2 = np.r_[np.c_[X[:, :2], np.full(50, 5.0)], X]
+    k = offset_scale_sensitivity(X2, 700.0, 350.0)
+    assert 5.0 / 350 < k < 0.5 * (5.0 + 20.0) / 350
+    assert np.isnan(offset_scale_sensitivity(np.zeros((0, 3)), 700.0, 350.0))
+    assert np.isnan(offset_scale_sensitivity(-X, 700.0, 350.0))  # behind the camera: none
+
+
+def _straight_run(dc, n=50, step_m=1.0, right_cx=(0.0, 0.0, 0.0), k=0.01):
+    C = np.diag([1e-8] * 3 + [1e-12] * 3)
+    dc.update(np.eye(4), np.full((6, 6), np.nan), True)
+    for i in range(1, n + 1):
+        S, m = dc.update(make_T(np.eye(3), [0, 0, step_m * i]), C, i % 5 == 0, right_cx=right_cx, scale_per_px=k)
+    return S, m
+
+
+def test_the_offset_uncertainty_is_a_scale_error_along_the_path():
+    """50 m along the optical axis at 0.01 / px: an offset known to +-0.1 px is a 0.1 % scale error, 0.05 m
+    along z at the end; one estimated at 0.2 px but not applied adds its 0.2 px (0.1 m); the path's
+    sideways directions stay as they were; and without the offset's inputs, or with offset_scale off,
+    nothing is added."""
+    S0, _ = _straight_run(DriftCovariance(CovarianceConfig(offset_scale=False)), right_cx=(0.1, 0.1, 0.1))
+    S1, m1 = _straight_run(DriftCovariance(), right_cx=(0.1, 0.1, 0.1))
+    assert np.sqrt(S1[2, 2] - S0[2, 2]) == pytest.approx(0.05, rel=1e-6)
+    np.testing.assert_allclose(S1[:2, :2], S0[:2, :2], atol=1e-15)
+    S2, _ = _straight_run(DriftCovariance(), right_cx=(0.0, 0.2, 0.1))
+    assert np.sqrt(S2[2, 2] - S0[2, 2]) == pytest.approx(np.hypot(0.1, 0.05), rel=1e-6)
+    S3, m3 = _straight_run(DriftCovariance(), right_cx=None)
+    np.testing.assert_array_equal(S3, S0)
+    np.testing.assert_array_equal(m1, m3)  # the motion between two frames: unchanged (its scale error is second order)
+    S4, _ = _straight_run(DriftCovariance(), right_cx=(0.1, 0.1, 0.1), k=float("nan"))
+    np.testing.assert_allclose(S4, S0, atol=1e-15)
+
+
+def test_the_principal_point_sigma_turns_the_path_about_the_start():
+    """sigma 1 px at f 500 px is a 2 mrad boresight error: 0.1 m sideways and vertically after 50 m along
+    the view, nothing along it; and it does not enter the chain (a lost frame carries the chain only)."""
+    S0, _ = _straight_run(DriftCovariance(CovarianceConfig(offset_scale=False)))
+    dc = DriftCovariance(CovarianceConfig(offset_scale=False, principal_point_sigma_px=1.0), focal_px=(500.0, 500.0))
+    S1, _ = _straight_run(dc)
+    d = np.sqrt(np.diag(S1 - S0)[:3])
+    np.testing.assert_allclose(d, [0.1, 0.1, 0.0], atol=1e-9)
+    # expressed in the current camera: after a 90 deg turn about y the sideways error is along the camera's z
+    T = make_T(np.array([[0, 0, 1.0], [0, 1, 0], [-1, 0, 0]]), [0, 0, 50.0])
+    S2, _ = dc.update(T, np.diag([1e-8] * 3 + [1e-12] * 3), False)
+    assert S2[2, 2] == pytest.approx(0.01, rel=1e-3) and S2[0, 0] < 1e-3
+
+
+def test_frame_inputs_read_a_frame_result():
+    from types import SimpleNamespace
+    r = SimpleNamespace(landmarks_cam=np.array([[1.0, 0.5, 10.0], [-2.0, 1.0, 10.0]], np.float32),
+                        right_cx_offset_px=0.125, right_cx_estimate_px=0.13, right_cx_sigma_px=0.02)
+    K = np.array([[700.0, 0, 600], [0, 700, 180], [0, 0, 1]])
+    out = frame_inputs(r, K, 0.5)
+    assert out["right_cx"] == (0.125, pytest.approx(0.13), pytest.approx(0.02))
+    assert out["scale_per_px"] == pytest.approx(10.0 / 350.0, rel=1e-6)
+
+
 def test_position_nees_of_a_known_error():
     S = np.diag([0.01, 0.04, 0.09, 1, 1, 1])
     T = make_T(_rz(90), [1.0, 0, 0])  # camera x -> world y
@@ -124,12 +203,14 @@ def nees_run(kind: str, frontend: str = "fpc_net", seed: int = 3, model_path: st
 
     calib, stamps, gt, frames = sequence(kind, "clean", seed)
     vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, model_path=model_path, threads=2))
-    dc = DriftCovariance(cov)
+    dc = DriftCovariance(cov, (vo.K[0, 0], vo.K[1, 1]))
     g = se3_inverse(gt[0]) @ gt
     out = []
     for k, (s, (lf, rf)) in enumerate(zip(stamps, frames)):
         r = vo.step(int(s), lf, rf)
-        S, _m = dc.update(r.T_world_cam, r.covariance, r.is_keyframe, r.status != TrackingStatus.LOST)
+        # with the right camera offset's uncertainty, as fpc_ros.eval.nees feeds it
+        S, _m = dc.update(r.T_world_cam, r.covariance, r.is_keyframe, r.status != TrackingStatus.LOST,
+                          **frame_inputs(r, vo.K, vo.baseline_m, vo.calib.left.R))
         if k > 0:
             out.append(position_nees(r.T_world_cam, S, g[k][:3, 3]))
     return np.array(out)

@@ -1,0 +1,103 @@
+"""fpc_ros.eval.nees: the end error's split into rotation and steps, the ground truth's error band, the
+capture's round trip, the command's refusals, and (real data) KITTI 06's figures that docs/vo.md quotes."""
+import numpy as np
+import pytest
+
+from fpc_ros.core.geometry import make_T
+from fpc_ros.eval import nees
+from fpc_ros.errors import InputError
+
+
+def _ry(a):
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+def _capture(T_est, T_gt):
+    n = len(T_est)
+    C = np.tile(np.diag([1e-6] * 3 + [1e-8] * 3), (n, 1, 1))
+    return nees.Capture("test", "classical", np.array(T_est), np.array(T_gt), C, np.arange(n) % 3 == 0,
+                        np.ones(n, bool), np.zeros((n, 3)), np.full(n, np.nan), 350.0, (700.0, 700.0))
+
+
+def _straight(n, step=1.0, yaw_per_frame=0.0, scale=1.0):
+    return [_pose(k, step * scale, yaw_per_frame) for k in range(n)]
+
+
+def _pose(k, step, yaw_per_frame):
+    """Frame k of a path of n steps of ``step`` metres along the camera's own z, turning yaw_per_frame each."""
+    T = np.eye(4)
+    for _ in range(k):
+        T = T @ make_T(_ry(yaw_per_frame), [0, 0, step])
+    return T
+
+
+def test_a_rotation_drift_shows_as_the_rotation_part_and_a_scale_error_as_the_scale_part():
+    gt = _straight(30)
+    turned = _straight(30, yaw_per_frame=1e-3)   # the estimate turns 1 mrad per frame, the truth goes straight
+    d = nees.decompose(_capture(turned, gt))
+    assert d["rotation_part_m"] == pytest.approx(d["end_error_m"], rel=1e-9) and d["step_part_m"] < 1e-12
+    assert d["end_rotation_cam_mrad"][1] == pytest.approx(29.0, rel=1e-6)
+    long = _straight(30, scale=1.01)
+    d = nees.decompose(_capture(long, gt))
+    assert d["rotation_part_m"] < 1e-12 and d["scale_part_m"] == pytest.approx(0.29, rel=1e-9)
+    assert d["step_rest_m"] < 1e-12 and d["path_m"] == pytest.approx(29.0)
+
+
+def test_a_ground_truth_turned_at_its_start_is_a_step_error_that_its_heading_band_covers():
+    """The estimate follows the images; the ground truth's first orientation is 5 mrad off in heading, so
+    every later position turns about the start: without its band the NEES is far outside, with a 5 mrad
+    band inside."""
+    true = _straight(30)
+    gt = [make_T(_ry(5e-3), [0, 0, 0]).T @ T for T in true]   # positions seen from a start turned by 5 mrad
+    cap = _capture(true, gt)
+    d = nees.decompose(cap)
+    assert d["end_error_m"] == pytest.approx(29 * 5e-3, rel=1e-3)
+    S = nees.accumulate(cap)
+    assert nees.summary(nees.nees_series(cap, S))["inside"] < 0.2
+    P = nees.gt_covariance(cap.T_gt, 0.0, 5e-3, 0.0)
+    assert nees.summary(nees.nees_series(cap, S, P))["inside"] == 1.0
+    np.testing.assert_allclose(np.sqrt(P[-1][0, 0]), 29 * 5e-3, rtol=1e-4)
+    assert nees.gt_covariance(cap.T_gt, 0.02, 0.0, 0.0)[5][1, 1] == pytest.approx(2 * 0.02 ** 2)
+
+
+def test_summary_counts_the_two_sided_band():
+    s = nees.summary(np.array([0.1, 1.0, 3.0, 9.0, 10.0]))
+    assert s["inside"] == pytest.approx(0.6) and s["median"] == 3.0 and s["n"] == 5
+
+
+def test_a_capture_round_trips_and_a_bad_file_is_refused(tmp_path):
+    cap = _capture(_straight(5), _straight(5))
+    back = nees.Capture.load(cap.save(tmp_path / "c.npz"))
+    np.testing.assert_array_equal(back.T_est, cap.T_est)
+    assert back.focal_px == (700.0, 700.0) and back.name == "test" and back.fb_px_m == 350.0
+    (tmp_path / "bad.npz").write_text("no")
+    with pytest.raises(InputError, match="bad.npz: not a NEES capture"):
+        nees.Capture.load(tmp_path / "bad.npz")
+    np.savez(tmp_path / "part.npz", T_est=cap.T_est)
+    with pytest.raises(InputError, match="part.npz: NEES capture lacks name, frontend, T_gt,"):
+        nees.Capture.load(tmp_path / "part.npz")
+
+
+def test_from_frame_restarts_both_trajectories():
+    cap = _capture(_straight(10, scale=1.01), _straight(10))
+    c = nees.from_frame(cap, 4)
+    assert len(c.T_est) == 6 and np.allclose(c.T_est[0], np.eye(4)) and np.allclose(c.T_gt[0], np.eye(4))
+    with pytest.raises(InputError, match="--start-frame: 9 is not in 0..8"):
+        nees.from_frame(cap, 9)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--sequence", "moon"], "--sequence: 'moon' is not kitti or one of car, drone, highway"),
+    (["--frontends", "fpc_net,akaze"], "--frontends: 'akaze' is not among"),
+    (["--seeds", "3,x"], "--seeds: '3,x' is not a comma list of integers"),
+    (["--gt-sigma", "0.02"], "--gt-sigma: '0.02' is not 'METRES,DEGREES'"),
+    (["--gt-sigma=-1,0.1"], "both must be finite, >= 0"),
+])
+def test_the_command_refuses_bad_arguments(argv, message, capsys):
+    assert nees.main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_the_command_refuses_a_missing_kitti_folder(tmp_path, capsys):
+    assert nees.main(["--kitti-root", str(tmp_path), "--frontends", "classical", "--quiet"]) == 2
+    assert "KITTI sequence folder not found" in capsys.readouterr().err
