@@ -215,3 +215,51 @@ def phase2_loss(l1: torch.Tensor, l2: torch.Tensor, teacher1: torch.Tensor, teac
     total = cfg.w_teacher * focal_t + cfg.w_huber * huber + cfg.w_kl * kl + cfg.w_consistent * focal_c
     return {"loss": total, "focal": focal_t.detach(), "huber": huber.detach(), "kl": kl.detach(),
             "focal_consistent": focal_c.detach(), "n_consistent": n_cons}
+
+
+def self_repeatable_targets(p1: torch.Tensor, p2: torch.Tensor, map12: torch.Tensor, k: int, nms: int,
+                            eps_px: float, sigma_px: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The network's own peaks that are repeatable under a known correspondence, as Gaussian blobs (peak 1).
+
+    p1, p2 (B, 1, H, W) detached probabilities; map12 (B, H, W, 2) pixels of view 2 shown by each pixel of
+    view 1 (NaN: none). A top-k NMS peak of view 1 counts when its correspondence's nearest view-2 peak
+    is within eps_px and has it as its own nearest (mutual). Returns (t1, t2, mean count per image).
+    """
+    b, _, h, w = p1.shape
+    xy1, s1 = _peaks(p1, k, nms)
+    xy2, s2 = _peaks(p2, k, nms)
+    i1 = (xy1[..., 1] * w + xy1[..., 0]).long()
+    w12 = map12.reshape(b, -1, 2).gather(1, i1[..., None].expand(-1, -1, 2))
+    has = torch.isfinite(w12[..., 0])
+    w12 = torch.where(has[..., None], w12, torch.full_like(w12, -1e6))
+    d = torch.cdist(w12, xy2)
+    nn12, nn21 = d.argmin(2), d.argmin(1)
+    mutual = nn21.gather(1, nn12) == torch.arange(d.shape[1], device=d.device)[None]
+    ok = mutual & has & (d.gather(2, nn12[..., None])[..., 0] <= eps_px) & (s1 > 0) & (s2.gather(1, nn12) > 0)
+    x2 = xy2.gather(1, nn12[..., None].expand(-1, -1, 2))
+    i2 = (x2[..., 1] * w + x2[..., 0]).long()
+    # amax: a peak that is not repeatable must not erase one that is at the same pixel
+    m1 = torch.zeros(b, h * w, device=p1.device).scatter_reduce_(1, i1, ok.float(), reduce="amax")
+    m2 = torch.zeros(b, h * w, device=p1.device).scatter_reduce_(1, i2, ok.float(), reduce="amax")
+    r = max(1, int(round(3 * sigma_px)))
+    g = torch.exp(-torch.arange(-r, r + 1, dtype=torch.float32, device=p1.device) ** 2 / (2 * sigma_px ** 2))
+    ker = (g[:, None] * g[None, :])[None, None]
+    blur = lambda m: F.conv2d(m.reshape(b, 1, h, w), ker, padding=r).clamp(max=1.0)
+    return blur(m1), blur(m2), ok.float().sum(1).mean()
+
+
+def geometry_loss(l1: torch.Tensor, l2: torch.Tensor, t1: torch.Tensor, m1: torch.Tensor, t2: torch.Tensor,
+                  m2: torch.Tensor, map12: torch.Tensor, cfg: LossConfig = LossConfig(), self_k: int = 0,
+                  eps_px: float = 2.0, sigma_px: float = 1.5, nms: int = 9) -> dict[str, torch.Tensor]:
+    """Focal loss of both views against repeatable targets, inside the masks of pixels with a known
+    correspondence (fpc_ros.train.geometry). With self_k > 0 the targets also hold the network's own
+    top-self_k peaks that are repeatable under map12 (self_repeatable_targets)."""
+    n_self = torch.zeros(())
+    if self_k > 0:
+        with torch.no_grad():
+            s1, s2, n_self = self_repeatable_targets(torch.sigmoid(l1), torch.sigmoid(l2), map12, self_k, nms,
+                                                     eps_px, sigma_px)
+        t1, t2 = torch.maximum(t1, s1), torch.maximum(t2, s2)
+    f1 = focal_loss(l1, t1, cfg, mask=m1)
+    f2 = focal_loss(l2, t2, cfg, mask=m2)
+    return {"loss": f1 + f2, "focal": (f1 + f2).detach(), "n_self": n_self}

@@ -118,12 +118,13 @@ class InvertedResidual(nn.Module):
 class MobileNetV3SmallFeatures(nn.Module):
     """torchvision ``mobilenet_v3_small().features`` (13 modules), returning the tapped maps."""
 
-    def __init__(self):
+    def __init__(self, levels: int = 4):
         super().__init__()
         layers: list[nn.Module] = [Conv2dNormActivation(3, 16, 3, 2, activation=nn.Hardswish)]
         layers += [InvertedResidual(*cfg) for cfg in MOBILENET_V3_SMALL]
         layers.append(Conv2dNormActivation(96, 576, 1, activation=nn.Hardswish))
-        self.features = nn.Sequential(*layers)
+        # levels < 4 ends the backbone at its last tap: the stride-32 stages are never computed
+        self.features = nn.Sequential(*layers[:TAPS[levels - 1] + 1])
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
         taps = []
@@ -147,12 +148,17 @@ class NetConfig:
     variant: str = "paper"
     #: 'plus' only: channels of the head's middle 1x1 conv
     head_channels: int = 32
+    #: FPN levels: 4 (strides 4-32, the paper's) or 3 (strides 4-16: the backbone ends at features.4,
+    #: which drops the stride-16 and stride-32 stages that cost about 40 % of the network)
+    levels: int = 4
 
     def __post_init__(self):
         if self.variant not in VARIANTS:
             raise ValueError(f"NetConfig.variant: '{self.variant}' is not one of {', '.join(VARIANTS)}")
         if self.upsample not in UPSAMPLE_MODES:
             raise ValueError(f"NetConfig.upsample: '{self.upsample}' is not 'nearest', 'bilinear' or 'bicubic'")
+        if self.levels not in (3, 4):
+            raise ValueError(f"NetConfig.levels: must be 3 or 4, got {self.levels}")
         if self.fpn_channels < 1 or self.head_channels < 1:
             raise ValueError(f"NetConfig: fpn_channels ({self.fpn_channels}) and head_channels "
                              f"({self.head_channels}) must be >= 1")
@@ -165,6 +171,8 @@ class NetConfig:
 
 #: FPC-Net+ as shipped: FPN at 64 channels, bilinear top-down, nonlinear full-resolution head
 PLUS = NetConfig(fpn_channels=64, upsample="bilinear", variant="plus")
+#: FPC-Net lite: FPC-Net+ without the stride-32 level (backbone up to features.4, three FPN levels)
+LITE = NetConfig(fpn_channels=64, upsample="bilinear", variant="plus", levels=3)
 
 
 def plus_head(cin: int, mid: int, stride: int = HEAD_STRIDE) -> nn.Sequential:
@@ -187,9 +195,9 @@ class FPCNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.stem = nn.Conv2d(1, 3, 1)
-        self.backbone = MobileNetV3SmallFeatures()
+        self.backbone = MobileNetV3SmallFeatures(cfg.levels)
         c = cfg.fpn_channels
-        self.lateral = nn.ModuleList(nn.Conv2d(ci, c, 1) for ci in TAP_CHANNELS)
+        self.lateral = nn.ModuleList(nn.Conv2d(ci, c, 1) for ci in TAP_CHANNELS[:cfg.levels])
         if cfg.variant == "paper":
             self.head = nn.Sequential(nn.Conv2d(c, 1, 1, bias=False), nn.BatchNorm2d(1))
         else:
@@ -227,9 +235,10 @@ def upsample2(x: torch.Tensor, mode: str) -> torch.Tensor:
 
 
 def top_down(taps: list[torch.Tensor], lateral: nn.ModuleList, mode: str) -> torch.Tensor:
-    """FPN top-down path: lateral[3](tap 3), then for levels 2, 1, 0: upsample x2 and add lateral[i](tap i)."""
-    y = lateral[3](taps[3])
-    for i in (2, 1, 0):
+    """FPN top-down path: lateral[-1](the coarsest tap), then for each finer level i: upsample x2 and add
+    lateral[i](tap i)."""
+    y = lateral[len(taps) - 1](taps[-1])
+    for i in range(len(taps) - 2, -1, -1):
         y = upsample2(y, mode) + lateral[i](taps[i])
     return y
 

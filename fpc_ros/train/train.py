@@ -36,7 +36,9 @@ from fpc_ros.eval.repeatability import mean_repeatability as pooled_repeatabilit
 from fpc_ros.eval.repeatability import repeatability as pair_repeatability
 from fpc_ros.train.data import CropConfig, TeacherCrops, WarpedPairs
 from fpc_ros.train.losses import LossConfig, phase2_loss, teacher_loss
-from fpc_ros.train.network import PLUS, UPSAMPLE_MODES, VARIANTS, FPCNet, NetConfig, upsample_logits
+from fpc_ros.train.geometry import GeoConfig, GeoPairs, PhotoRepeatPairs
+from fpc_ros.train.losses import geometry_loss
+from fpc_ros.train.network import LITE, PLUS, UPSAMPLE_MODES, FPCNet, NetConfig, upsample_logits
 from fpc_ros.train.repeatability import (classical_detectors, heatmap_detector, make_val_pairs,
                                          mean_repeatability)
 from fpc_ros.train.teacher import TeacherConfig, TeacherDetector, load_labels, load_soft_maps
@@ -113,6 +115,19 @@ def baselines(pairs, out: Path, key: str, teacher: TeacherConfig) -> dict[str, f
     return rep
 
 
+class EpochConcat(torch.utils.data.ConcatDataset):
+    """A ConcatDataset whose ``epoch`` reaches every part (their samples are seeded by epoch)."""
+
+    @property
+    def epoch(self) -> int:
+        return self.datasets[0].epoch
+
+    @epoch.setter
+    def epoch(self, value: int) -> None:
+        for d in self.datasets:
+            d.epoch = value
+
+
 @torch.no_grad()
 def ema_pairs(ema: torch.nn.Module, model: torch.nn.Module) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """(average, model) tensor pairs for update_ema, built once per run: state_dict() values share
@@ -145,7 +160,8 @@ def load_checkpoint(path: str | Path) -> dict:
     if not path.is_file():
         raise InputError(f"{path}: checkpoint not found")
     try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
+        # weights_only: a checkpoint is data (tensors, numbers, strings); loading one never runs its code
+        ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
         raise InputError(f"{path}: not a torch checkpoint ({e})") from e
     if not isinstance(ck, dict) or "model" not in ck:
@@ -153,12 +169,26 @@ def load_checkpoint(path: str | Path) -> dict:
     return ck
 
 
+#: the networks a new model can be: the paper's, FPC-Net+ and FPC-Net lite (network.py)
+PRESETS = {"paper": NetConfig(), "plus": PLUS, "lite": LITE}
+
+
 def net_config(variant: str, **overrides) -> NetConfig:
-    """The NetConfig a new model of ``variant`` gets ('paper': NetConfig(); 'plus': network.PLUS)."""
-    if variant not in VARIANTS:
-        raise InputError(f"--variant: '{variant}' is not one of {', '.join(VARIANTS)}")
-    base = asdict(PLUS) if variant == "plus" else asdict(NetConfig())
-    return NetConfig(**{**base, **overrides})
+    """The NetConfig a new model of ``variant`` gets (PRESETS: 'paper', 'plus', 'lite')."""
+    if variant not in PRESETS:
+        raise InputError(f"--variant: '{variant}' is not one of {', '.join(PRESETS)}")
+    return NetConfig(**{**asdict(PRESETS[variant]), **overrides})
+
+
+def load_matching(model: FPCNet, state: dict) -> tuple[int, int]:
+    """Copy the tensors of ``state`` whose name and shape match into ``model`` (a warm start of another
+    network from a trained one); returns (tensors copied, tensors of the model left as initialised)."""
+    own = model.state_dict()
+    take = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+    if not take:
+        raise InputError("--init: no tensor of the checkpoint fits the new network")
+    model.load_state_dict(take, strict=False)
+    return len(take), len(own) - len(take)
 
 
 def model_from_checkpoint(ck: dict, **net_overrides) -> FPCNet:
@@ -233,10 +263,17 @@ def main(argv: list[str] | None = None) -> int:
                "--out runs/p1 --phase 1 --epochs 30 --max-minutes 40")
     ap.add_argument("--data", required=True, help="photo folder (train split trains, val split validates)")
     ap.add_argument("--out", required=True, help="output folder (checkpoints, train.log)")
-    ap.add_argument("--phase", type=int, choices=(1, 2), required=True)
-    ap.add_argument("--variant", choices=VARIANTS, default="paper",
-                    help="network for a new model: 'paper' (the reference: linear head at stride 4) or "
-                         "'plus' (FPC-Net+: nonlinear full-resolution head); --resume / --init keep theirs")
+    ap.add_argument("--phase", type=int, choices=(1, 2, 3), required=True,
+                    help="1: teacher targets; 2: + homography consistency; 3: geometry (repeatable corners on "
+                         "rendered pairs with exact depth and poses and on photo pairs under homographies)")
+    ap.add_argument("--variant", choices=tuple(PRESETS), default=None,
+                    help="network: 'paper' (the reference: linear head at stride 4), 'plus' (FPC-Net+: nonlinear "
+                         "full-resolution head) or 'lite' (plus without the stride-32 level); default 'paper', or "
+                         "the --init checkpoint's. With --init and another variant, the tensors that fit are copied")
+    ap.add_argument("--geo-data", action="append", default=[],
+                    help="phase 3: a folder of rendered sequences (python -m fpc_ros.train.geometry render)")
+    ap.add_argument("--self-k", type=int, default=0,
+                    help="phase 3: also take the network's own top-K repeatable peaks per crop as targets")
     ap.add_argument("--labels", default=DEFAULT_LABELS, help=f"teacher label cache (default {DEFAULT_LABELS})")
     ap.add_argument("--resume", help="continue a run: model, optimiser and epoch from this checkpoint")
     ap.add_argument("--init", help="start from these model weights (e.g. phase 1's best.ckpt for phase 2)")
@@ -320,6 +357,10 @@ def _train(args) -> int:
     lo, hi = INPUT_SCALE_RANGE
     if not lo <= args.val_input_scale <= hi:
         raise InputError(f"--val-input-scale: must be in [{lo}, {hi}], got {args.val_input_scale}")
+    if args.phase == 3 and not args.geo_data:
+        raise InputError("--phase 3 needs --geo-data (rendered sequences: python -m fpc_ros.train.geometry render)")
+    if args.self_k < 0:
+        raise InputError(f"--self-k: must be >= 0, got {args.self_k}")
     if args.distill_scale is not None and not args.init:
         raise InputError("--distill-scale needs --init (the model whose enlarged-input heatmaps are the targets)")
     out = Path(args.out)
@@ -347,14 +388,21 @@ def _train(args) -> int:
     crop = CropConfig(height=ch, width=cw, target_sigma_px=args.target_sigma, soft_blur_px=args.soft_blur,
                       scale_range=scale_range, crop_density=args.crop_density,
                       target_source="crop_harris" if args.target == "crop-harris" else "labels")
-    ds_cls = TeacherCrops if args.phase == 1 else WarpedPairs
-    ds = ds_cls(images, kps, crop, seed=args.seed, soft_maps=soft)
+    if args.phase == 3:
+        geo_files = sorted(f for d in args.geo_data for f in Path(d).glob("*.npz"))
+        if not geo_files:
+            raise DatasetError(f"--geo-data {', '.join(args.geo_data)}: no rendered sequences (*.npz)")
+        ds = EpochConcat([GeoPairs(geo_files, len(images), crop, GeoConfig(), seed=args.seed),
+                          PhotoRepeatPairs(images, crop, GeoConfig(), seed=args.seed)])
+    else:
+        ds_cls = TeacherCrops if args.phase == 1 else WarpedPairs
+        ds = ds_cls(images, kps, crop, seed=args.seed, soft_maps=soft)
     # The shuffle is re-seeded from (seed, epoch) every epoch, so a resumed run sees the order it would have.
     shuffle_gen = torch.Generator()
     loader = DataLoader(ds, batch_size=args.batch, shuffle=True, drop_last=True, num_workers=args.workers,
                         generator=shuffle_gen, persistent_workers=False)
     net_over = {"upsample": args.fpn_upsample} if args.fpn_upsample else {}
-    model = FPCNet(net_config(args.variant, **net_over))
+    model = FPCNet(net_config(args.variant or "paper", **net_over))
     opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     loss_cfg = LossConfig(teacher_loss=args.loss, w_teacher=args.w_teacher)
     start_epoch, best, elapsed0 = 0, -1.0, 0.0
@@ -367,6 +415,12 @@ def _train(args) -> int:
             g["lr"] = args.lr
         start_epoch, best, elapsed0 = ck["epoch"] + 1, ck.get("best_rep", -1.0), ck.get("wall_s", 0.0)
         iters_done = ck.get("iters_total", 0)
+    elif args.init and args.variant is not None and asdict(net_config(args.variant, **net_over)) != \
+            asdict(NetConfig(**{**load_checkpoint(args.init).get("net", {}), **net_over})):
+        copied, fresh = load_matching(model, load_checkpoint(args.init)["model"])
+        print(f"--init {args.init}: {copied} tensors copied into the '{args.variant}' network, {fresh} initialised",
+              file=sys.stderr)
+        opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     elif args.init:
         model = model_from_checkpoint(load_checkpoint(args.init), **net_over)
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
@@ -425,7 +479,12 @@ def _train(args) -> int:
             if it >= iters_per_epoch:
                 break
             set_lr(epoch * iters_per_epoch + it)
-            if args.phase == 1:
+            if args.phase == 3:
+                x1, t1, m1, x2, t2, m2, map12 = (b.to(device, non_blocking=True) for b in batch)
+                lg = upsample_logits(model(torch.cat([x1, x2])), stride)
+                terms = geometry_loss(lg[:len(x1)], lg[len(x1):], t1, m1, t2, m2, map12, loss_cfg,
+                                      self_k=args.self_k, sigma_px=args.target_sigma)
+            elif args.phase == 1:
                 x, t = (b.to(device, non_blocking=True) for b in batch)
                 if teacher_net is not None:
                     t = distill_targets(teacher_net, x, args.distill_scale)
