@@ -343,3 +343,21 @@ def test_report_of_a_run_without_tracking_is_written_and_fails(tmp_path):
     md = (tmp_path / "out/results.md").read_text()
     assert "**FAILED** classical offline: no frame tracked" in md
     assert (tmp_path / "out/results.json").is_file() and (tmp_path / "out/offline_classical.tum").is_file()
+
+
+def test_fpc_eval_offline_exits_non_zero_when_nothing_tracks(tmp_path, capsys):
+    """Left = right (zero disparity everywhere): no landmark, no tracked frame; the report is written."""
+    from fpc_ros.tools import evaluate
+    rng = np.random.default_rng(0)
+    imgs = [rng.integers(0, 256, (H, W), dtype=np.uint8) for _ in STAMPS]
+    T = np.repeat(np.eye(4)[None], len(STAMPS), 0)
+    T[:, 0, 3] = 0.1 * np.arange(len(STAMPS))
+    seq = in_memory_sequence("flat", _rect(), STAMPS, imgs, imgs, Trajectory(STAMPS, T))
+    bag = write_bag(seq, tmp_path / "flat")
+    rc = evaluate.main(["offline", str(bag), "--out", str(tmp_path / "out"), "--frontend", "classical",
+                        "--no-plots", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert f"error: classical offline: no frame tracked: {len(STAMPS)} of {len(STAMPS)} frames processed, none " \
+           f"TRACKING ({len(STAMPS)} LOST) (report: {tmp_path / 'out' / 'results.md'})" in err
+    assert "**FAILED** classical offline" in (tmp_path / "out/results.md").read_text()
