@@ -189,6 +189,36 @@ def decompose(cap: Capture) -> dict:
             "end_rotation_cam_mrad": (1e3 * w).tolist()}
 
 
+def per_frame(cap: Capture, S: np.ndarray) -> list[dict]:
+    """Per step k-1 -> k: the rotation (mrad, about the camera's x / y / z) of the estimate and of the
+    ground truth, the step's direction in its own camera (mrad: heading atan(x / z), pitch atan(y / z))
+    for both, and the frame's position NEES. A camera fixed to a car sees its steps in a nearly constant
+    direction (the mount; a car's side slip is a few mrad at most on a gentle curve), so a drift of the
+    ground truth's direction against its own camera is the ground truth's."""
+    out = []
+    for k in range(1, len(cap.T_est)):
+        de, dg = se3_inverse(cap.T_est[k - 1]) @ cap.T_est[k], se3_inverse(cap.T_gt[k - 1]) @ cap.T_gt[k]
+        row = {"frame": k, "nees": position_nees(cap.T_est[k], S[k], cap.T_gt[k][:3, 3])}
+        for who, d in (("est", de), ("gt", dg)):
+            t = d[:3, 3]
+            row[f"rot_{who}_mrad"] = (1e3 * _log(d[:3, :3])).tolist()
+            row[f"heading_{who}_mrad"] = 1e3 * float(np.arctan2(t[0], t[2]))
+            row[f"pitch_{who}_mrad"] = 1e3 * float(np.arctan2(t[1], t[2]))
+        out.append(row)
+    return out
+
+
+def _per_frame_table(name: str, rows: list[dict]) -> str:
+    lines = [f"{name}: per step (mrad; rotation about camera x / y / z, step direction heading / pitch)", "",
+             "| frame | rotation est | rotation GT | direction est | direction GT | NEES |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['frame']} | " + " / ".join(f"{v:+.2f}" for v in r["rot_est_mrad"]) + " | "
+                     + " / ".join(f"{v:+.2f}" for v in r["rot_gt_mrad"])
+                     + f" | {r['heading_est_mrad']:+.1f} / {r['pitch_est_mrad']:+.1f} | "
+                     f"{r['heading_gt_mrad']:+.1f} / {r['pitch_gt_mrad']:+.1f} | {r['nees']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 def _log(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of a rotation matrix (3, 3)."""
     a = rotation_angle(R)
@@ -212,7 +242,11 @@ def score_capture(cap: Capture, cov: CovarianceConfig, gt_sigma: tuple[float, fl
     """NEES summary (against the ground truth; with ``gt_sigma`` (m, deg) also against it with that
     error band), the end error's decomposition and the end position sigma (m, camera x / y / z)."""
     S = accumulate(cap, cov)
+    steps = per_frame(cap, S)
     out = {"run": cap.name, "frontend": cap.frontend, "nees": summary(nees_series(cap, S)),
+           "mean_direction_mrad": {w: [float(np.mean([r[f"{a}_{w}_mrad"] for r in steps])) for a in ("heading", "pitch")]
+                                   for w in ("est", "gt")},
+           "per_frame": steps,
            "end_sigma_m": np.sqrt(np.diag(S[-1][:3, :3])).tolist(), "decomposition": decompose(cap),
            "right_cx_end_px": cap.right_cx[-1].tolist()}
     if gt_sigma is not None:
@@ -293,6 +327,8 @@ def _parse(argv):
                    "covariance restarted there (a diagnostic)")
     p.add_argument("--captures", default=None, help="folder to keep captures in and reuse them from (NAME_FRONTEND.npz)")
     p.add_argument("--out", default=None, help="write the figures as JSON here")
+    p.add_argument("--per-frame", action="store_true", help="also print each step's rotation and direction, "
+                   "estimate and ground truth")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.sequence != "kitti" and args.sequence not in GENERATED:
@@ -325,6 +361,14 @@ def main(argv=None) -> int:
     rows = [score_capture(from_frame(c, args.start_frame) if args.start_frame else c, cov, args.gt_sigma)
             for c in caps]
     print(_table(rows, args.gt_sigma is not None), end="")
+    for r in rows:
+        m = r["mean_direction_mrad"]
+        print(f"{r['run']} {r['frontend']}: mean step direction in the camera (heading / pitch, mrad): estimate "
+              f"{m['est'][0]:+.2f} / {m['est'][1]:+.2f}, ground truth {m['gt'][0]:+.2f} / {m['gt'][1]:+.2f}; "
+              f"end rotation error about camera x / y / z "
+              + " / ".join(f"{v:+.2f}" for v in r["decomposition"]["end_rotation_cam_mrad"]) + " mrad")
+        if args.per_frame:
+            print(_per_frame_table(f"{r['run']} {r['frontend']}", r["per_frame"]))
     if args.out:
         doc = {"command": "python -m fpc_ros.eval.nees " + " ".join(sys.argv[1:] if argv is None else argv),
                "covariance": dataclasses.asdict(cov), "runs": rows}
