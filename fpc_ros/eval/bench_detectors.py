@@ -111,11 +111,12 @@ def _git(*args: str) -> str | None:
 
 
 def model_info(method) -> dict:
-    """Path, size, sha256 and last git commit of the FPC-Net model a method loaded."""
+    """Path, size, sha256 and last git commit (hash and date only: a commit subject is history, not a
+    description of the model) of the FPC-Net model a method loaded."""
     path = Path(method.model.path)
     data = path.read_bytes()
     return {"path": str(path), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()[:16],
-            "git_commit": _git("log", "-1", "--format=%h %cI %s", "--", str(path))}
+            "git_commit": _git("log", "-1", "--format=%h %cI", "--", str(path))}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,11 +1,14 @@
 """fpc_bench_detectors end to end on generated photos (CI) and on the shared HPatches copy."""
 import json
+import re
+from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
 import pytest
 
-from fpc_ros.eval.bench_detectors import main
+from fpc_ros.eval.bench_detectors import main, model_info
 from fpc_ros.eval.detector_report import BEGIN, END
 
 
@@ -157,3 +160,11 @@ def test_cli_input_scale_adds_a_scaled_fpc_net_method(tmp_path):
     block = json.loads((out / "benchmark_detectors.json").read_text())["blocks"][0]
     assert {r["method"] for r in block["pairs"]} >= {"fpc_net", "fpc_net_x1.5", "harris"}
     assert ("fpc_net_x1.5", "proximity") in {(r["method"], r["matcher"]) for r in block["homography"]}
+
+
+def test_the_model_is_named_by_its_commit_hash_and_date_without_the_subject():
+    """The report's model line quotes no commit subject (git messages hold the history)."""
+    onnx = Path(__file__).resolve().parents[2] / "fpc_ros" / "models" / "fpc_net.onnx"
+    info = model_info(SimpleNamespace(model=SimpleNamespace(path=onnx)))
+    assert info["git_commit"] is None or re.fullmatch(r"[0-9a-f]{7,40} \d{4}-\d\d-\d\dT\S+", info["git_commit"]), \
+        info["git_commit"]
