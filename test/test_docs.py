@@ -3,7 +3,8 @@ comment or test name speaks of the order in which the work was done or of files 
 
 Commands are read from README.md and docs/**/*.md: console scripts (a code span or code-block line that
 starts with an ``fpc_*`` name) must be entry points in setup.py, and every ``python -m fpc_ros.*`` module
-must exist; each is run once with --help in a subprocess of this interpreter and must exit 0.
+must exist; each is run once with --help in a subprocess of this interpreter and must exit 0. Relative
+Markdown links in README.md and docs/ must point to files that exist.
 
 Paths outside the repository: the real data is not redistributed, so ``../shared/data`` (the default of
 ``$FPC_SHARED_DATA``, see test/conftest.py) is the one outside location the project may name, in code
@@ -102,6 +103,18 @@ def test_a_named_module_exists_and_answers_help(module):
     r = subprocess.run([sys.executable, "-m", module, "--help"], cwd=REPO, capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, f"python -m {module} --help: exit {r.returncode}: {r.stderr[-500:]}"
+
+
+def test_the_docs_link_to_files_that_exist():
+    bad = []
+    for doc in _docs():
+        for target in re.findall(r"\]\(([^)\s]+)\)", doc.read_text()):
+            path = target.split("#")[0]
+            if not path or re.match(r"[a-z]+:", path):
+                continue
+            if not (doc.parent / path).exists():
+                bad.append(f"{doc.relative_to(REPO)}: ({target})")
+    assert not bad, "links to missing files:\n" + "\n".join(bad)
 
 
 def _offences(patterns) -> list[str]:
