@@ -330,7 +330,7 @@ def _check_distortion(cam: CameraCalibration) -> None:
 
 
 #: fold search: rays from the principal point, samples per ray, and how far out (x the corners' radius)
-FOLD_RAYS, FOLD_SAMPLES, FOLD_REACH = 36, 400, FOCAL_RATIO_RANGE[1]
+FOLD_RAYS, FOLD_SAMPLES, FOLD_REACH = 24, 160, FOCAL_RATIO_RANGE[1]
 
 
 def _fold_pixel(cam: CameraCalibration) -> tuple[float, float] | None:
