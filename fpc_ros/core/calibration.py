@@ -201,6 +201,7 @@ class StereoCalibration:
         for name, K in (("left.K", Kl), ("right.K", Kr)):
             if K[0, 0] <= 0 or K[1, 1] <= 0:
                 raise CalibrationError(f"{name}: fx, fy must be > 0, got {K.ravel().tolist()}")
+            check_intrinsics_plausible(name, K, *size)  # before OpenCV turns an absurd K into a NaN or a zoom
         try:
             if distortion_model == "equidistant":
                 R1, R2, P1, P2, _Q = cv2.fisheye.stereoRectify(
@@ -286,30 +287,36 @@ def check_camera_plausible(cam: CameraCalibration) -> None:
     """CalibrationError naming the field, the value and the bound when ``cam`` is no real camera: image
     size, focal lengths, pixel aspect and principal point of K and of P, and the distortion (an
     undistorted focal length within FOCAL_RATIO_RANGE of the raw one, no fold inside the image)."""
-    n, w, h = cam.name, cam.width, cam.height
+    for field, M in (("K", cam.K), ("P", cam.P[:, :3])):
+        check_intrinsics_plausible(f"{cam.name}.{field}", M, cam.width, cam.height)
+    if np.any(cam.D):
+        _check_distortion(cam)
+
+
+def check_intrinsics_plausible(field: str, M: np.ndarray, w: int, h: int) -> None:
+    """The image size and the intrinsics ``M`` (3, 3) (K, or P's 3x3) part of check_camera_plausible;
+    CalibrationError naming ``field`` ('left.K')."""
     lo, hi = IMAGE_SIDE_RANGE_PX
     if not (lo <= w <= hi and lo <= h <= hi):
-        raise CalibrationError(f"{n}.width/height: {w}x{h} px is outside {lo}..{hi} px per side (real camera sensors)")
+        raise CalibrationError(f"{field.split('.')[0]}.width/height: {w}x{h} px is outside {lo}..{hi} px per side "
+                               "(real camera sensors)")
     flo, fhi = FOCAL_PER_SIDE_RANGE
     alo, ahi = PIXEL_ASPECT_RANGE
     m = PRINCIPAL_POINT_MARGIN
-    for field, M in (("K", cam.K), ("P", cam.P[:, :3])):
-        fx, fy, cx, cy = (float(M[0, 0]), float(M[1, 1]), float(M[0, 2]), float(M[1, 2]))
-        for axis, f, side, side_name in (("fx", fx, w, "width"), ("fy", fy, h, "height")):
-            if not flo * side <= f <= fhi * side:
-                raise CalibrationError(
-                    f"{n}.{field}: {axis} = {f:.6g} px is outside {flo * side:.6g}..{fhi * side:.6g} px ({flo:g}..{fhi:g} "
-                    f"x the image {side_name} {side} px: a field of view between 0.6 and 175 deg)")
-        if not alo <= fy / fx <= ahi:
-            raise CalibrationError(f"{n}.{field}: fy / fx = {fy:.6g} / {fx:.6g} = {fy / fx:.3g} is outside {alo:g}..{ahi:g} "
-                                   "(the pixel aspect ratio of real sensors)")
-        for axis, c, side in (("cx", cx, w), ("cy", cy, h)):
-            if not -m * side <= c <= (1 + m) * side:
-                raise CalibrationError(
-                    f"{n}.{field}: principal point {axis} = {c:.6g} px is outside {-m * side:g}..{(1 + m) * side:g} px "
-                    f"(the {w}x{h} image grown by {m:g} of its size on each side)")
-    if np.any(cam.D):
-        _check_distortion(cam)
+    fx, fy, cx, cy = (float(M[0, 0]), float(M[1, 1]), float(M[0, 2]), float(M[1, 2]))
+    for axis, f, side, side_name in (("fx", fx, w, "width"), ("fy", fy, h, "height")):
+        if not flo * side <= f <= fhi * side:
+            raise CalibrationError(
+                f"{field}: {axis} = {f:.6g} px is outside {flo * side:.6g}..{fhi * side:.6g} px ({flo:g}..{fhi:g} "
+                f"x the image {side_name} {side} px: a field of view between 0.6 and 175 deg)")
+    if not alo <= fy / fx <= ahi:
+        raise CalibrationError(f"{field}: fy / fx = {fy:.6g} / {fx:.6g} = {fy / fx:.3g} is outside {alo:g}..{ahi:g} "
+                               "(the pixel aspect ratio of real sensors)")
+    for axis, c, side in (("cx", cx, w), ("cy", cy, h)):
+        if not -m * side <= c <= (1 + m) * side:
+            raise CalibrationError(
+                f"{field}: principal point {axis} = {c:.6g} px is outside {-m * side:g}..{(1 + m) * side:g} px "
+                f"(the {w}x{h} image grown by {m:g} of its size on each side)")
 
 
 def _check_distortion(cam: CameraCalibration) -> None:

@@ -268,12 +268,16 @@ def read_euroc(root: str | Path, pair_tol_ns: int = PAIR_TOL_NS, gt_tol_ns: int 
                            f"cam0 in {yamls['cam0']}); a stereo pair needs two positions")
     try:
         calib = euroc_calibration(cams[0], cams[1], at("cam1", "resolution"))
-    except DatasetError as e:  # name the camera whose distortion coefficients are absurd
-        m = re.search(r"stereo pair: (left|right)\.D: (.*)", str(e))
+    except DatasetError as e:  # name the camera and the line whose values are implausible
+        b = re.search(r"stereo pair: (right\.P: baseline .*)", str(e))
+        if b is not None:
+            raise DatasetError(f"{at('cam1', 'T_BS')}: T_BS (cam0 in {yamls['cam0']}): {b.group(1)}") from None
+        m = re.search(r"stereo pair: (left|right)\.(D|K|width/height): (.*)", str(e))
         if m is None:
             raise
         cam = "cam0" if m.group(1) == "left" else "cam1"
-        raise DatasetError(f"{at(cam, 'distortion_coefficients')}: distortion_coefficients: {m.group(2)}") from None
+        key = {"D": "distortion_coefficients", "K": "intrinsics", "width/height": "resolution"}[m.group(2)]
+        raise DatasetError(f"{at(cam, key)}: {key}: {m.group(3)}") from None
 
     skipped: list[str] = []
     counts = {"cam0 missing": 0, "cam1 missing": 0, "unpaired": 0}

@@ -361,3 +361,27 @@ def test_fpc_eval_offline_exits_non_zero_when_nothing_tracks(tmp_path, capsys):
     assert f"error: classical offline: no frame tracked: {len(STAMPS)} of {len(STAMPS)} frames processed, none " \
            f"TRACKING ({len(STAMPS)} LOST) (report: {tmp_path / 'out' / 'results.md'})" in err
     assert "**FAILED** classical offline" in (tmp_path / "out/results.md").read_text()
+
+
+@pytest.mark.parametrize("K, match", [
+    ([[1e-6, 0, 32], [0, 1e-6, 24], [0, 0, 1]], r"cam0/sensor.yaml line \d+: intrinsics: fx = 1e-06 px is outside "
+                                                r"1.28..6400 px"),
+    ([[1e12, 0, 32], [0, 1e12, 24], [0, 0, 1]], r"cam0/sensor.yaml line \d+: intrinsics: fx = 1e\+12 px"),
+    ([[40, 0, 1e5], [0, 40, 24], [0, 0, 1]], r"cam0/sensor.yaml line \d+: intrinsics: principal point cx = "
+                                             r"100000 px is outside -32..96 px"),
+])
+def test_euroc_sensor_yaml_absurd_intrinsics_name_the_line(tmp_path, K, match):
+    c0 = EurocCamera(W, H, np.array(K, float), D_EUROC, np.eye(4))
+    c1 = EurocCamera(W, H, K_EUROC * [[W / 752], [H / 480], [1]], D_EUROC, make_T(np.eye(3), [0.11, 0, 0]))
+    root = write_euroc(tmp_path / "e", c0, c1, _frames())
+    with pytest.raises(DatasetError, match=match):
+        read_euroc(root)
+
+
+def test_euroc_700_km_baseline(tmp_path):
+    K = K_EUROC * [[W / 752], [H / 480], [1]]
+    root = write_euroc(tmp_path / "e", EurocCamera(W, H, K, D_EUROC, np.eye(4)),
+                       EurocCamera(W, H, K, D_EUROC, make_T(np.eye(3), [7e5, 0, 0])), _frames())
+    with pytest.raises(DatasetError, match=r"cam1/sensor.yaml line \d+: T_BS \(cam0 in .*cam0/sensor.yaml\): right.P: "
+                                           r"baseline .* = 700000 m is outside 0.001..10 m"):
+        read_euroc(root)
