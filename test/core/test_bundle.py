@@ -265,16 +265,25 @@ def _box_run(bundle_enabled: bool, n=14, estimate_right_cx: bool = True, prepare
 
 
 def test_odometry_with_bundle_adjustment_tracks_and_writes_the_window_back():
-    res, gt, vo = _box_run(True)
+    same = []   # at every step that ran BA: is the current pose the adjusted newest keyframe's?
+
+    def watch(vo):
+        step = vo.step
+
+        def checked(*a):
+            r = step(*a)
+            if "bundle" in r.timings_ms:
+                same.append(np.allclose(vo.map.keyframe(vo.map.keyframe_ids[-1]).T_world_rect, vo._T_world_rect))
+            return r
+        vo.step = checked
+
+    res, gt, vo = _box_run(True, prepare=watch)
     assert all(r.status.name != "LOST" for r in res)
     ran = [r for r in res if "bundle" in r.timings_ms]
     # BA runs at tracking keyframes once the map holds two keyframes, never on other frames
     assert len(ran) >= 2 and all(r.is_keyframe for r in ran)
     # the current pose of a keyframe step is the adjusted newest keyframe's
-    lm = vo.map
-    last_kf = max(i for i, r in enumerate(res) if r.is_keyframe)
-    if last_kf == len(res) - 1:
-        assert np.allclose(lm.keyframe(lm.keyframe_ids[-1]).T_world_rect, vo._T_world_rect)
+    assert len(same) == len(ran) and all(same), same
     # and it stays on the track: end-point error within a few cm over 3 m
     est = np.array([r.T_world_cam for r in res])
     err = np.linalg.norm((se3_inverse(gt[0]) @ gt[-1])[:3, 3] - (se3_inverse(est[0]) @ est[-1])[:3, 3])

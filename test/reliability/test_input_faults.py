@@ -1,6 +1,7 @@
 """Input faults: damaged text and image files, degenerate stereo geometry, absurd distortion, stamp
 jumps and repeats in bags, non-finite and out-of-range CLI numbers, unwritable outputs. Each checks
 the exit code, the one-line message (what, where, which value) and what is left on disk."""
+import contextlib
 import re
 import shutil
 import subprocess
@@ -246,23 +247,48 @@ def test_read_only_outputs_are_refused_before_reading(kitti_src, read_only_dir, 
     assert rc == 2 and re.fullmatch(r"error: .*ro/bag: folder .*ro is not writable \(.*\)", err), err
     rc = evaluate.main(["offline", str(tmp_path / "nobag"), "--out", str(read_only_dir / "ev")])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and "--out" in err and "cannot create folder" in err or "not writable" in err, err
+    assert rc == 2 and "--out" in err and ("cannot create folder" in err or "not writable" in err), err
     assert list(read_only_dir.iterdir()) == []
 
 
-def test_full_disk_in_fpc_convert_leaves_nothing_half_written(kitti_src, tmp_path, capsys):
-    mnt = tmp_path / "tmpfs"
+@contextlib.contextmanager
+def small_disk(tmp_path, how: str, size: str, limit_bytes: int, in_process: bool):
+    """A folder that fills up. how 'tmpfs': a tmpfs of ``size`` where mount works (ENOSPC; root only), else as
+    'rlimit': a plain folder and RLIMIT_FSIZE at ``limit_bytes`` (EFBIG 'File too large'; Python ignores
+    SIGXFSZ; no root needed), set on this process for the block when ``in_process``, else through the
+    returned preexec_fn for a subprocess. Yields (folder, the failed write's strerror, preexec_fn or None)."""
+    import resource
+    mnt = tmp_path / "disk"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True).returncode:
-        pytest.skip("cannot mount a tmpfs here (not root)")
+    if how == "tmpfs" and subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
+                                         capture_output=True).returncode == 0:
+        try:
+            yield mnt, "No space left on device", None
+        finally:
+            subprocess.run(["umount", "-l", str(mnt)], check=False)
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, hard))
+    if not in_process:
+        yield mnt, "File too large", limit
+        return
+    limit()
     try:
+        yield mnt, "File too large", None
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+
+
+@pytest.mark.parametrize("how", ["tmpfs", "rlimit"])
+def test_full_disk_in_fpc_convert_leaves_nothing_half_written(kitti_src, tmp_path, capsys, how):
+    with small_disk(tmp_path, how, "1m", 2**20, in_process=True) as (mnt, why, _):
         rc = convert.main(["kitti", str(kitti_src), str(mnt / "bag"), "--no-progress"])
         err = capsys.readouterr().err.strip()
-        assert rc == 2 and re.fullmatch(r"error: .*/bag: cannot write the bag: No space left on device "
+        assert rc == 2 and re.fullmatch(rf"error: .*/bag: cannot write the bag: {why} "
                                         r"\(nothing was left at .*/bag\)", err), err
         assert list(mnt.iterdir()) == []
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 # --- CLI numbers -----------------------------------------------------------------------------------
@@ -303,22 +329,17 @@ def test_decode_errors_name_line_and_byte(tmp_path):
         read_text(p)
 
 
-def test_fpc_render_on_a_full_disk_leaves_nothing_half_written(tmp_path):
-    mnt = tmp_path / "tmpfs"
-    mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True).returncode:
-        pytest.skip("cannot mount a tmpfs here (not root)")
-    try:
+@pytest.mark.parametrize("how", ["tmpfs", "rlimit"])
+def test_fpc_render_on_a_full_disk_leaves_nothing_half_written(tmp_path, how):
+    with small_disk(tmp_path, how, "64k", 16384, in_process=False) as (mnt, why, preexec):
         r = subprocess.run([sys.executable, "-m", "fpc_ros.datasets.synthetic", "car", str(mnt / "seq"), "--frames", "4",
                             "--noise", "30", "--width", "320", "--height", "128", "--no-progress"],
-                           capture_output=True, text=True, timeout=300)
+                           capture_output=True, text=True, timeout=300, preexec_fn=preexec)
         err = r.stderr.strip()
         assert r.returncode == 2 and "Traceback" not in err, err
-        assert re.fullmatch(r"error: .*/seq: cannot write: No space left on device \(nothing was left at .*/seq\)",
+        assert re.fullmatch(rf"error: .*/seq: cannot write: {why} \(nothing was left at .*/seq\)",
                             err.splitlines()[-1]), err
         assert list(mnt.iterdir()) == []
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 def test_written_datasets_and_bags_honour_the_umask(car_seq_small, tmp_path):

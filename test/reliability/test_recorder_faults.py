@@ -125,22 +125,37 @@ def test_full_disk_injected_stops_with_one_line_and_keeps_the_chunks(tmp_path, m
         assert 100 <= rd.message_count < 1000 and sum(1 for _ in rd.messages()) == rd.message_count
 
 
-@pytest.fixture
-def tiny_tmpfs(tmp_path):
+@pytest.fixture(params=["tmpfs", "rlimit"])
+def tiny_tmpfs(tmp_path, request):
+    """A folder that fills at 2 MB: a 2 MB tmpfs where mount works (ENOSPC, root only), else (and for 'rlimit')
+    this process's RLIMIT_FSIZE at 2 MB for the test (EFBIG; Python ignores SIGXFSZ; no root needed).
+    Yields (folder, the errno a failed write gives)."""
+    import resource
     mnt = tmp_path / "tmpfs"
     mnt.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True)
-    if r.returncode != 0:
-        pytest.skip("cannot mount a tmpfs here (not root)")
-    yield mnt
-    subprocess.run(["umount", "-l", str(mnt)], check=False)
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)], capture_output=True) \
+        if request.param == "tmpfs" else None
+    if r is not None and r.returncode == 0:
+        try:
+            yield mnt, errno.ENOSPC
+        finally:
+            subprocess.run(["umount", "-l", str(mnt)], check=False)
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (2 * 2**20, hard))
+    try:
+        yield mnt, errno.EFBIG
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
 
 
 def test_full_disk_for_real_on_a_2mb_tmpfs(tiny_tmpfs):
+    tiny_tmpfs, code = tiny_tmpfs
     rec = record.Recorder(None, tiny_tmpfs / "bag", record.RecordOptions(topics=("/chat",)))
     _fill(rec, 1000)
-    assert rec.failure is not None and rec.failure.errno == errno.ENOSPC
-    with pytest.raises(DatasetError, match=r"disk full .* the bag keeps \d+ messages in \d+ complete chunks"):
+    assert rec.failure is not None and rec.failure.errno == code
+    with pytest.raises(DatasetError, match=r"(disk full|write failed) .* the bag keeps \d+ messages in \d+ "
+                                           r"complete chunks"):
         rec.close()
     with Reader(tiny_tmpfs / "bag") as rd:
         assert rd.message_count > 0 and sum(1 for _ in rd.messages()) == rd.message_count
