@@ -76,7 +76,9 @@ def test_records_odometry_and_topics_then_replays(tmp_path, ros_ctx):
     ex.add_node(rec_node)
     _spin(ex, rec, 3.0, until=lambda: len(rec.subs) == 2)
     assert set(rec.subs) == {"/chat", "/odom"}
-    time.sleep(0.3)  # let the subscriptions match
+    # wait until both publishers are matched with the recorder's subscriptions (not a fixed sleep)
+    _spin(ex, rec, 10.0, until=lambda: odom_pub.get_subscription_count() >= 1 and chat_pub.get_subscription_count() >= 1)
+    assert odom_pub.get_subscription_count() >= 1 and chat_pub.get_subscription_count() >= 1
     # camera poses T_world_cam along a curve; the node publishes T_odom_base = T_bc T_wc T_bc^-1
     x, y, z, qx, qy, qz, qw = record.DEFAULT_BASE_T_CAMERA
     from fpc_ros.core.geometry import R_from_quat
@@ -127,7 +129,10 @@ def test_records_a_replayed_bag_and_refuses_existing_output(tmp_path, ros_ctx):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(rec_node)
     _spin(ex, rec, 3.0, until=lambda: len(rec.subs) == 2)
-    time.sleep(0.3)
+    # wait until the player's publishers are matched with the recorder's subscriptions (not a fixed sleep)
+    matched = lambda: all(player.publishers[t].get_subscription_count() >= 1 for t in ("/cam/image", "/chat"))  # noqa: E731
+    _spin(ex, rec, 10.0, until=matched)
+    assert matched()
     import threading
     t = threading.Thread(target=player.run)
     t.start()
