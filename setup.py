@@ -47,6 +47,8 @@ setup(
         "train": ["torch==2.13.0", "onnx>=1.16,<2", "onnxscript>=0.1"],
         # ruff: the lint gate in launch_scripts/test.sh; mutmut: python -m fpc_ros.eval.mutation (not CI)
         "dev": ["pytest>=7", "evo>=1.28,<2", "ruff>=0.6,<1", "mutmut>=3.3,<4"],
+        # fpc_sweep on Ray (docs/evaluation.md); without it the sweep runs in a local process pool
+        "sweep": ["ray[default]==2.60.0"],
     },
     zip_safe=False,
     entry_points={
@@ -65,6 +67,7 @@ setup(
             "fpc_replay = fpc_ros.tools.replay:main",
             "fpc_record = fpc_ros.tools.record:main",
             "fpc_eval = fpc_ros.tools.evaluate:main",
+            "fpc_sweep = fpc_ros.tools.sweep:main",
         ],
     },
 )
