@@ -59,6 +59,16 @@ def _path_so_far(g: np.ndarray) -> np.ndarray:
     return np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(g[:, :3, 3], axis=0), axis=1))))
 
 
+def ground_truth(kind: str, seed: int = 3, n_frames: int = N_FRAMES) -> np.ndarray:
+    """The ground truth T_world_cam (N, 4, 4) of ``render(kind, ..., seed, n_frames)`` without rendering a frame
+    (the path does not depend on the case)."""
+    if kind not in SIZES:
+        raise InputError(f"kind: '{kind}' is not one of {sorted(SIZES)}")
+    w, h = SIZES[kind]
+    cfg = synthetic.SyntheticConfig(kind=kind, n_frames=n_frames, width=w, height=h, seed=seed, supersample=1)
+    return synthetic.render_sequence(cfg).ground_truth.T_world_cam
+
+
 def drift(est: np.ndarray, gt: np.ndarray) -> tuple[float, float, float]:
     """Endpoint figures: (final translation error / path length, final rotation error deg / path m, path m).
 

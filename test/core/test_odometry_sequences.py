@@ -1,8 +1,11 @@
 """Acceptance: 200-frame generated sequences (fpc_ros.datasets.synthetic) tracked on every frame.
 
 Car: KITTI-like, rectified; drone: EuRoC-like with radial-tangential distortion (raw input,
-rectified by the pipeline). Clean, and with noise + brightness changes within 2 %. Final
-translation drift < 1 % of the path length and rotation drift < 0.01 deg/m (issue 5).
+rectified by the pipeline). Clean, and with noise + brightness changes within 2 %. Judged on the
+whole trajectory (fpc_ros.eval.sequence_drift.SEQUENCE_BOUNDS): translation error under 1 % of the
+path travelled so far at every frame past a tenth of the path, mean scale error under 1 %, and
+endpoint rotation drift < 0.01 deg/m (issue 5). The same bounds reject each trivial estimate of
+fpc_ros.eval.trivial on every sequence's ground truth (test_bounds_reject_the_trivial_estimates).
 
 Runtime: the car at half resolution (620x188 of 1241x376), the drone at full resolution (752x480:
 at 376x240 the rotation drift was 0.014..0.026 deg/m, above the bound), one ray per pixel
@@ -26,7 +29,8 @@ from fpc_ros.core.heatmap import default_model_path
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 
 pytest.importorskip("fpc_ros.datasets.synthetic")
-from fpc_ros.eval.sequence_drift import drift, render  # noqa: E402
+from fpc_ros.eval import trivial  # noqa: E402
+from fpc_ros.eval.sequence_drift import SEQUENCE_BOUNDS, drift, ground_truth, judge, render  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -93,10 +97,13 @@ def test_generated_sequence_drift(kind, case, frontend):
     assert res[0].status == TrackingStatus.INITIALIZING
     bad = [(i, r.status.name, r.reason) for i, r in enumerate(res[1:], 1) if r.status != TrackingStatus.TRACKING]
     assert not bad, bad[:5]
-    t_frac, r_deg_m, path = drift(np.array([r.T_world_cam for r in res]), gt)
-    print(f"{kind}/{case}/{frontend}: path {path:.1f} m, translation drift {100 * t_frac:.3f} %, "
+    fig, bad = judge(np.array([r.T_world_cam for r in res]), gt,
+                     {k: b for k, b in SEQUENCE_BOUNDS.items() if k != "rot_deg_per_m"})
+    r_deg_m, path = fig["rot_deg_per_m"], fig["path_m"]
+    print(f"{kind}/{case}/{frontend}: path {path:.1f} m, translation drift {fig['trans_pct']:.3f} % (max over the "
+          f"run {fig['trans_max_pct']:.3f} %), scale error mean {fig['scale_mean_pct']:.3f} %, "
           f"rotation drift {r_deg_m:.4f} deg/m, keyframes {sum(r.is_keyframe for r in res)}")
-    assert t_frac < 0.01, f"translation drift {100 * t_frac:.3f} % of {path:.1f} m"
+    assert not bad, (bad, f"over {path:.1f} m")
     if kind == "drone" and frontend == "fpc_net":
         # Known miss (issue 5): this seed's FPC-Net drone runs land on either side of the bound from
         # one export (or machine) to the next, so the bound itself is judged on the seed mean below
@@ -109,6 +116,19 @@ def test_generated_sequence_drift(kind, case, frontend):
 
 
 SEEDS = (3, 4, 5)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("kind", ["car", "drone"])
+def test_bounds_reject_the_trivial_estimates(kind, seed):
+    """Stationary, constant velocity, one frame late and a 2 % scale error each miss SEQUENCE_BOUNDS on the
+    sequences' ground truth (the endpoint alone passes some of them: the drone's scaled estimate ends 0.95 %
+    off, one frame late 0.5 %)."""
+    gt = ground_truth(kind, seed)
+    assert not judge(gt, gt)[1]
+    for name, est in trivial.trivial_estimates(gt).items():
+        fig, bad = judge(est, gt)
+        assert bad, (kind, seed, name, fig)
 
 
 @pytest.mark.parametrize("frontend", SEED_MEAN_FRONTENDS)

@@ -114,3 +114,12 @@ def test_the_estimate_is_taken_from_its_own_first_pose():
 def test_trajectory_errors_rejects_bad_input(est, gt, message):
     with pytest.raises(InputError, match=f"trajectory_errors: .*{message}"):
         trajectory_errors(est, gt)
+
+
+@pytest.mark.parametrize("kind", ["car", "drone", "highway"])
+def test_ground_truth_without_rendering_is_the_rendered_one(kind):
+    from fpc_ros.eval.sequence_drift import ground_truth, render
+    gt = ground_truth(kind, seed=1, n_frames=4)
+    assert gt.shape == (4, 4, 4) and np.array_equal(gt, render(kind, "clean", seed=1, n_frames=4)[2])
+    with pytest.raises(InputError, match="kind: 'boat' is not one of"):
+        ground_truth("boat")
