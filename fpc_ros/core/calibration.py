@@ -4,6 +4,10 @@ A ``CameraCalibration`` holds exactly what sensor_msgs/CameraInfo holds (K, D,
 distortion_model, R, P, width, height). A ``StereoCalibration`` pairs two of them; its
 rectified geometry is read from the two P matrices, as a ROS stereo pipeline does:
 P_left = [K' | 0], P_right = [K' | (-fx' * baseline, 0, 0)].
+
+Both constructors also refuse a calibration no real camera has (check_camera_plausible, the baseline
+range): every source of a calibration (calib.txt, sensor.yaml, camera_info in a bag or on a topic)
+builds one of these, so every source meets the same bounds (docs/reliability.md lists them).
 """
 from __future__ import annotations
 
