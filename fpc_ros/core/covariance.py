@@ -16,7 +16,7 @@ camera frame:
 
 where C_c is the frame's own covariance and s = ``frame_scale`` = 0.7, fitted on the generated car
 and drone sequences, seeds 3 and 4, FPC-Net and classical, with the windowed bundle adjustment on
-(docs/vo.md, sixth session). C_c takes each landmark at its birth keyframe's stereo sigma (along
+(docs/vo.md, "Pose covariance"). C_c takes each landmark at its birth keyframe's stereo sigma (along
 its ray) and knows nothing of the adjustment, which refines each new keyframe's pose and the
 landmarks it sees with the stereo of two keyframes: the estimate is now better than C_c says, more
 than the part C_c leaves out (the gross disparity tail, errors shared by consecutive keyframes)
@@ -28,6 +28,13 @@ rotation part of S_k, carried through Ad over the lever arm, makes the position 
 with the distance travelled. The motion between consecutive frames b -> c (the twist) has
 covariance s * C_c + Ad(T_bc^-1) s * C_b Ad(T_bc^-1)^T: their anchor's uncertainty cancels in the
 difference (the landmark errors b and c share are counted in both: an upper bound).
+
+On top of the chain, errors the whole run shares (so the chain, which passes each keyframe's
+covariance on, must not carry them): the right camera's offset uncertainty (core/bundle.py
+RightCxEstimate: its mean and sigma against the offset each step was measured with) times each
+frame's scale sensitivity c Z / (f b), a scale error along the path (``offset_scale``); and a
+principal point known to ``principal_point_sigma_px``, which turns the trajectory about its start by
+sigma / f (a boresight). The motion covariance leaves both out (second order over one step).
 
 Plain numpy; the node publishes S (pose) and the motion covariance / dt^2 (twist).
 """
@@ -67,7 +74,7 @@ class CovarianceConfig:
     @classmethod
     def for_bundle(cls, bundle_enabled: bool) -> "CovarianceConfig":
         """The defaults for an odometry with the windowed bundle adjustment on (frame_scale 0.7) or off (2.0),
-        each fitted on the generated car and drone sequences (docs/vo.md, "Sixth session: NEES")."""
+        each fitted on the generated car and drone sequences (docs/vo.md, "Pose covariance")."""
         return cls(frame_scale=FRAME_SCALE_BUNDLE if bundle_enabled else FRAME_SCALE_NO_BUNDLE)
 
     def __post_init__(self):

@@ -154,6 +154,19 @@ def nees_series(cap: Capture, S: np.ndarray, P_gt: np.ndarray | None = None) -> 
     return np.array(out)
 
 
+def rotation_nees_series(cap: Capture, S: np.ndarray) -> np.ndarray:
+    """Rotation NEES of frames 1..N-1 (N-1,): w^T S_rr^-1 w, w the rotation error log(R_gt^T R_est) in the
+    camera (the right perturbation S is written for)."""
+    out = []
+    for k in range(1, len(cap.T_est)):
+        w = _log(cap.T_gt[k][:3, :3].T @ cap.T_est[k][:3, :3])
+        try:
+            out.append(float(w @ np.linalg.solve(S[k][3:, 3:], w)))
+        except np.linalg.LinAlgError:
+            out.append(float("inf"))
+    return np.array(out)
+
+
 def summary(ne: np.ndarray) -> dict:
     """Share of frames inside the 95 % chi-square(3) band, mean and median NEES."""
     ne = np.asarray(ne, np.float64)
@@ -244,6 +257,7 @@ def score_capture(cap: Capture, cov: CovarianceConfig, gt_sigma: tuple[float, fl
     S = accumulate(cap, cov)
     steps = per_frame(cap, S)
     out = {"run": cap.name, "frontend": cap.frontend, "nees": summary(nees_series(cap, S)),
+           "rotation_nees": summary(rotation_nees_series(cap, S)),
            "mean_direction_mrad": {w: [float(np.mean([r[f"{a}_{w}_mrad"] for r in steps])) for a in ("heading", "pitch")]
                                    for w in ("est", "gt")},
            "per_frame": steps,
@@ -366,7 +380,8 @@ def main(argv=None) -> int:
         print(f"{r['run']} {r['frontend']}: mean step direction in the camera (heading / pitch, mrad): estimate "
               f"{m['est'][0]:+.2f} / {m['est'][1]:+.2f}, ground truth {m['gt'][0]:+.2f} / {m['gt'][1]:+.2f}; "
               f"end rotation error about camera x / y / z "
-              + " / ".join(f"{v:+.2f}" for v in r["decomposition"]["end_rotation_cam_mrad"]) + " mrad")
+              + " / ".join(f"{v:+.2f}" for v in r["decomposition"]["end_rotation_cam_mrad"]) + " mrad; rotation NEES "
+              f"inside {100 * r['rotation_nees']['inside']:.0f} %, median {r['rotation_nees']['median']:.1f}")
         if args.per_frame:
             print(_per_frame_table(f"{r['run']} {r['frontend']}", r["per_frame"]))
     if args.out:

@@ -230,10 +230,10 @@ def _model_sha() -> str | None:
 
 
 #: Known misses: (kind, front end, model sha256 prefix or None) -> (fraction of frames inside the band, median
-#: NEES), each a strict xfail under an enforced ceiling. None with the bundle adjustment on and frame_scale 0.7:
-#: the shipped e153 and classical pass on car and drone (seeds 3 and 4), and so does the fifth session's
-#: FPC-Net+ a721ab19, whose car seed 3 miss with the adjustment off (64 %, median 0.38 at frame_scale 2.5) is
-#: now 97 %, 2.61 (docs/vo.md, sixth session, "Re-fit with bundle adjustment on").
+#: NEES), each a strict xfail under an enforced ceiling. None with the bundle adjustment on, frame_scale 0.7 and
+#: the offset's scale term: the shipped e153 and classical pass on car and drone (seeds 3 and 4; docs/vo.md,
+#: "Pose covariance"), and so does the earlier FPC-Net+ a721ab19, whose car seed 3 miss with the adjustment off
+#: (64 %, median 0.38 at frame_scale 2.5) was 97 %, 2.61 with it on (without the offset term).
 KNOWN_NEES_MISSES: dict = {}
 
 _NO_MODEL = pytest.mark.skipif(_model_sha() is None, reason="FPC-Net model not shipped")

@@ -40,6 +40,9 @@ def test_a_rotation_drift_shows_as_the_rotation_part_and_a_scale_error_as_the_sc
     d = nees.decompose(_capture(turned, gt))
     assert d["rotation_part_m"] == pytest.approx(d["end_error_m"], rel=1e-9) and d["step_part_m"] < 1e-12
     assert d["end_rotation_cam_mrad"][1] == pytest.approx(29.0, rel=1e-6)
+    cap = _capture(turned, gt)
+    rn = nees.rotation_nees_series(cap, nees.accumulate(cap))
+    assert rn[0] == pytest.approx(1.0 / (0.7 * 1e-8) * 1e-6, rel=1e-6)  # 1 mrad against sigma^2 0.7e-8
     long = _straight(30, scale=1.01)
     d = nees.decompose(_capture(long, gt))
     assert d["rotation_part_m"] < 1e-12 and d["scale_part_m"] == pytest.approx(0.29, rel=1e-9)
