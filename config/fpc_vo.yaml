@@ -80,7 +80,7 @@
       input_namespace: stereo      # inputs <ns>/{left,right}/{image_raw,camera_info}: fpc_convert's topics
       rectified_input: false       # true: subscribe to image_rect, use only camera_info's P
       image_transport: raw         # raw (sensor_msgs/Image) | compressed (CompressedImage on .../image_raw/compressed)
-      image_qos: sensor_data       # sensor_data (best effort) | reliable
+      image_qos: auto              # auto (the publishers' reliability) | sensor_data (best effort) | reliable
       qos_depth: 5
       pair_tolerance_ms: 0.0       # 0: left/right stamps must be equal
       queue: newest                # newest (live: drop what waited) | all (bag: every pair, in order)

@@ -54,9 +54,11 @@ NODE_PARAMS: dict[str, ParamSpec] = dict([
           "'raw': sensor_msgs/Image on <ns>/{left,right}/image_raw; 'compressed': sensor_msgs/CompressedImage "
           "(jpeg, png) on <ns>/{left,right}/image_raw/compressed, decoded with OpenCV",
           choices=("raw", "compressed")),
-    _node("node.image_qos", "sensor_data",
-          "QoS of the image and camera_info subscriptions: 'sensor_data' (best effort, receives from any "
-          "publisher) or 'reliable'", choices=("sensor_data", "reliable")),
+    _node("node.image_qos", "auto",
+          "QoS of the image subscriptions: 'auto' (best effort until the publishers are seen, then reliable while "
+          "every publisher of the topic is reliable: a best-effort reader loses large images a reliable driver "
+          "would repeat), 'sensor_data' (best effort, receives from any publisher) or 'reliable'; camera_info "
+          "follows 'sensor_data' or 'reliable' (best effort with 'auto')", choices=("auto", "sensor_data", "reliable")),
     _node("node.qos_depth", 5, "history depth of the input subscriptions (messages)", (1, 100)),
     _node("node.pair_tolerance_ms", 0.0,
           "largest left/right stamp difference that still pairs, ms (0: exact stamps)", (0.0, 1000.0), False),

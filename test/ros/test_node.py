@@ -435,7 +435,7 @@ def cv_params():
     ("keypoints.top_k", 0, r"parameter 'keypoints.top_k': value refused \(must be >= 1\)"),
     ("keypoints.top_k", 2.5, r"parameter 'keypoints.top_k': wrong type .* expected int"),
     ("stereo.max_disparity_px", 101.0, r"stereo.max_disparity_px: must be > min_disparity_px \+ 2"),
-    ("node.image_qos", "fast", r"node.image_qos': 'fast' is not 'sensor_data' or 'reliable'"),
+    ("node.image_qos", "fast", r"node.image_qos': 'fast' is not 'auto' or 'sensor_data' or 'reliable'"),
     ("node.queue", "oldest", r"node.queue': 'oldest' is not 'newest' or 'all'"),
     ("node.base_T_camera", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], r"quaternion .* has zero norm"),
     ("frontend", "surf", r"frontend: must be one of"),
