@@ -27,6 +27,7 @@ from fpc_ros.core.frontends import Features, HeatmapFrontend, make_frontend
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.heatmap import check_gray
 from fpc_ros.core.landmarks import LandmarkMap
+from fpc_ros.core.relocalise import KeptMap, RelocaliseOptions, agree, candidate_poses, keep, radii_px
 from fpc_ros.core.pose import (PoseEstimate, estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
                                reprojection_residuals)
 from fpc_ros.core.stereo import (StereoMatches, match_descriptors, match_epipolar, match_keypoints,
@@ -53,12 +54,13 @@ class TrackingStatus(str, enum.Enum):
 FRONTEND_FIELDS = ("frontend", "model_path", "providers", "threads", "input_scale")
 
 
-#: a tracked pose with fewer inliers than this fraction of its candidates is checked against the previous
-#: frame's patches (generated car / drone / highway, both front ends: at least 0.37 when tracking, 0.14-0.28
-#: on a pose fitted after the stream jumped back to earlier images)
-SUSPECT_INLIER_FRACTION = 0.5
-#: ... and rejected when the median NCC of its inliers' patches against the previous frame is below this
+#: a tracked pose is rejected (LOST) when the median NCC of its inliers' patches against the previous frame
+#: is below this (generated car / drone / highway seed 3, 120 frames, both front ends: >= 0.86 on every tracked
+#: frame, -0.33..0.19 on a pose fitted after the stream jumped back to earlier images; FPC-Net's keypoints on
+#: a black frame, a grid, give a pose with no measurable patch)
 MIN_PATCH_NCC = 0.5
+#: ... measured on this many of the inliers at most, spread over them (the check's cost stays fixed)
+NCC_SAMPLE = 48
 #: half size of those patches, pixels (7 x 7)
 NCC_HALF_PX = 3
 
@@ -77,6 +79,10 @@ class FrameResult:
     right_cx_offset_px: the right camera's self-calibrated offset in use (px; 0 until it is clear of
     the dead band, core/bundle.py RightCxEstimate); right_cx_estimate_px / right_cx_sigma_px: its
     running estimate and standard deviation.
+    relocalised: this frame's pose was found against the map kept since tracking was lost (same odometry
+    frame, core/relocalise.py); lost_s: seconds since the last tracked frame while lost (0 when tracking);
+    n_relocalised / n_relocalise_given_up: this odometry's relocalisations so far, and the times it gave
+    up and re-initialised (a new map from the extrapolated pose).
     """
 
     stamp_ns: int
@@ -99,6 +105,10 @@ class FrameResult:
     right_cx_offset_px: float = 0.0
     right_cx_estimate_px: float = 0.0
     right_cx_sigma_px: float = 0.0
+    relocalised: bool = False
+    lost_s: float = 0.0
+    n_relocalised: int = 0
+    n_relocalise_given_up: int = 0
 
 
 class _Lazy:
@@ -255,10 +265,15 @@ def _association(frontend, cfg: OdometryConfig):
 class StereoOdometry:
     """Stereo visual odometry over rectified (or raw, rectified here) image pairs."""
 
-    def __init__(self, calib: StereoCalibration, config: OdometryConfig = OdometryConfig(), frontend=None):
+    def __init__(self, calib: StereoCalibration, config: OdometryConfig = OdometryConfig(), frontend=None,
+                 relocalise: RelocaliseOptions = RelocaliseOptions()):
         _check_calibration(calib)
         if not isinstance(config, OdometryConfig):
             raise InputError(f"config: expected an OdometryConfig, got {type(config).__name__}")
+        if not isinstance(relocalise, RelocaliseOptions):
+            raise InputError(f"relocalise: expected a RelocaliseOptions, got {type(relocalise).__name__}")
+        self.reloc = relocalise
+        self.n_relocalised = self.n_relocalise_given_up = 0
         self._use_calibration(calib)
         self.cfg = config
         self.frontend = frontend if frontend is not None else make_frontend(config)
@@ -340,6 +355,7 @@ class StereoOdometry:
         self._dt_prev_ns = None
         self._last_stamp = None
         self._prev_left = None
+        self._kept: KeptMap | None = None     # the map kept while lost (relocalisation), else None
 
     def reset(self) -> None:
         """Forget landmarks and motion; the next step re-initialises from stereo at the current pose."""
@@ -359,7 +375,11 @@ class StereoOdometry:
         prefix = self._reset_on_stamp(stamp_ns)
         # rectify the left image, run the front end on it (the right image waits for a keyframe)
         frame = self._begin(stamp_ns, left, right)
-        if len(self.map) == 0:
+        relocalised = False
+        if self._kept is not None:
+            # lost: relocalise against the kept map (or, after relocalise.max_lost_s, give up and start over)
+            status, reason, is_kf, relocalised = self._relocalise(frame)
+        elif len(self.map) == 0:
             # no map: initialise it from stereo at the current pose
             status, reason, is_kf = self._initialise(frame)
         else:
@@ -371,7 +391,8 @@ class StereoOdometry:
             self._dt_prev_ns = frame.dt_ns
         self._prev_left = self._left_rect = frame.left
         frame.timings["total"] = (time.perf_counter() - t_start) * 1e3
-        return self._result(frame, status, prefix + reason, is_kf, want_heatmap)
+        lost_s = 0.0 if self._kept is None else (stamp_ns - self._kept.stamp_ns) * 1e-9
+        return self._result(frame, status, prefix + reason, is_kf, want_heatmap, relocalised, lost_s)
 
     # --- stages -------------------------------------------------------------------------------
     def _check_input(self, stamp_ns, left, right) -> tuple[int, np.ndarray, np.ndarray]:
@@ -433,18 +454,24 @@ class StereoOdometry:
         is_kf = self._keyframe_decision(f, trk, seen_ids)
         return TrackingStatus.TRACKING, f"tracked {f.n_inliers} inliers of {len(trk.li)} candidates", is_kf
 
-    def _estimate(self, f: _Frame, T_pred: np.ndarray) -> tuple[_Track | None, str]:
+    def _estimate(self, f: _Frame, T_pred: np.ndarray, tries=None, klt: bool | None = None,
+                  dt_ns: int | None = None) -> tuple[_Track | None, str]:
         """Associate around the prediction (then, if that fails, the last pose) and solve; proximity
         association is biased towards its guess, so re-associate around the new pose with the
-        normal radius until the pose stops moving (in pixels). (None, why) when no pose is trusted."""
+        normal radius until the pose stops moving (in pixels). (None, why) when no pose is trusted.
+        Relocalisation passes its own ``tries`` [(T_world_rect guess, radius px)], ``klt`` and the
+        ``dt_ns`` since the last good frame (the speed gates' interval)."""
         tc = self.cfg.tracking
+        dt_ns = f.dt_ns if dt_ns is None else dt_ns
         # Without a motion prior (first frame after (re-)initialisation) the zero-motion guess can
         # be far off at speed, and nearest-neighbour association is biased towards its guess:
         # bootstrap with LK-refined predictions unless switched off.
-        klt = tc.refine == "klt" or (self._delta is None and tc.bootstrap_klt)
-        tries = [(T_pred, tc.radius_px)]
-        if self._delta is not None or tc.fallback_radius_px > tc.radius_px:
-            tries.append((self._T_world_rect, tc.fallback_radius_px))
+        if klt is None:
+            klt = tc.refine == "klt" or (self._delta is None and tc.bootstrap_klt)
+        if tries is None:
+            tries = [(T_pred, tc.radius_px)]
+            if self._delta is not None or tc.fallback_radius_px > tc.radius_px:
+                tries.append((self._T_world_rect, tc.fallback_radius_px))
         est, why = None, "no landmarks"
         for T_guess, radius in tries:
             e, li, kj = self._associate_and_solve(f, se3_inverse(T_guess), radius, klt)
@@ -452,7 +479,7 @@ class StereoOdometry:
             if not e.ok:
                 why = e.reason
                 continue
-            why = self._plausible(se3_inverse(e.T_cam_world), f.dt_ns)
+            why = self._plausible(se3_inverse(e.T_cam_world), dt_ns)
             if not why:
                 est = (e, li, kj)
                 break
@@ -460,7 +487,7 @@ class StereoOdometry:
             return None, why
         for _ in range(self._assoc.rounds):
             e, li, kj = self._associate_and_solve(f, est[0].T_cam_world, tc.radius_px, False)
-            if not e.ok or self._plausible(se3_inverse(e.T_cam_world), f.dt_ns):
+            if not e.ok or self._plausible(se3_inverse(e.T_cam_world), dt_ns):
                 break
             P = self.map.xyz_world[li]
             shift = float(np.median(np.linalg.norm(project(P, e.T_cam_world, self.K)[0]
@@ -472,28 +499,35 @@ class StereoOdometry:
         return _Track(e.T_cam_world, li, kj, e.inliers, f.feats.xy[kj].astype(np.float64)), ""
 
     def _contradicted(self, f: _Frame, trk: _Track) -> str:
-        """'' unless the images contradict the motion held: few of the candidates agree with the pose
-        (under SUSPECT_INLIER_FRACTION) and the inliers' patches do not look like the previous frame's
-        there (median NCC under MIN_PATCH_NCC): a pose fitted to chance neighbours of the predictions, as
-        when the stream jumps back to earlier images. Else why, for the LOST reason."""
+        """'' unless the images contradict the motion held: the inliers' patches do not look like the
+        previous frame's there (median NCC of up to NCC_SAMPLE of them under MIN_PATCH_NCC, or none
+        measurable): a pose fitted to chance neighbours of the predictions, as when the stream jumps
+        back to earlier images, or to keypoints on a frame without texture. Else why (the LOST reason)."""
         n_inl, n_cand = int(trk.inliers.sum()), max(f.n_candidates, len(trk.li), 1)
-        if n_inl >= SUSPECT_INLIER_FRACTION * n_cand or self._prev_left is None:
+        if self._prev_left is None or n_inl == 0:
             return ""
         t = time.perf_counter()
-        rows = trk.li[trk.inliers]
-        ncc = patch_ncc(self._prev_left, self.map.last_xy[rows], f.left, trk.xy[trk.inliers], NCC_HALF_PX)
+        rows = np.nonzero(trk.inliers)[0]
+        rows = rows[np.linspace(0, len(rows) - 1, min(NCC_SAMPLE, len(rows))).astype(np.int64)]
+        ncc = patch_ncc(self._prev_left, self.map.last_xy[trk.li[rows]], f.left, trk.xy[rows], NCC_HALF_PX)
         f.t_pose_s += time.perf_counter() - t
         ncc = ncc[np.isfinite(ncc)]
         med = float(np.median(ncc)) if len(ncc) else float("nan")
         if len(ncc) and med >= MIN_PATCH_NCC:
             return ""
-        return (f"images contradict the motion held: {n_inl} of {n_cand} predicted landmarks agree "
-                f"(< {SUSPECT_INLIER_FRACTION:.0%}) and their patches do not match the previous frame's "
-                f"(median NCC {med:.2f} < {MIN_PATCH_NCC})")
+        return (f"images contradict the motion held: the patches of {n_inl} inliers (of {n_cand} candidates) "
+                f"do not match the previous frame's (median NCC {med:.2f} < {MIN_PATCH_NCC})")
 
     def _on_lost(self, f: _Frame, T_pred: np.ndarray, why: str) -> tuple[TrackingStatus, str, bool]:
-        """No pose: extrapolate (or hold), re-initialise from stereo there so tracking resumes next frame."""
+        """No pose: extrapolate (or hold); keep the map to relocalise against (relocalise.enabled, a map
+        that can give a pose), else re-initialise from stereo there so tracking resumes next frame."""
         f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3
+        if self.reloc.enabled and len(self.map) >= self.cfg.pose.min_inliers and self._last_stamp is not None:
+            self._kept = KeptMap(keep(self.map, self.reloc.max_landmarks), self._T_world_rect.copy(), self._delta,
+                                 self._dt_prev_ns, self._prev_left, int(self._last_stamp), f.stamp_ns)
+            self.map = LandmarkMap()
+            self._coast(f.stamp_ns)
+            return TrackingStatus.LOST, f"{why}; relocalising against the {len(self._kept.map)} landmarks kept", False
         if self.cfg.pose.lost_motion == "constant_velocity":
             self._T_world_rect = T_pred
         self.map.clear()
@@ -502,6 +536,63 @@ class StereoOdometry:
         if n_new < self.cfg.pose.min_inliers:
             self.map.clear()
         return TrackingStatus.LOST, f"{why}; re-initialised {n_new} landmarks", True
+
+    def _coast(self, stamp_ns: int) -> None:
+        """While lost: the pose extrapolated from the kept motion over the time lost (or held)."""
+        k = self._kept
+        if self.cfg.pose.lost_motion == "constant_velocity" and k.delta is not None and k.dt_prev_ns:
+            self._T_world_rect = k.T_world_rect @ _scale_motion(k.delta, (stamp_ns - k.stamp_ns) / k.dt_prev_ns)
+        else:
+            self._T_world_rect = k.T_world_rect.copy()
+
+    def _relocalise(self, f: _Frame) -> tuple[TrackingStatus, str, bool, bool]:
+        """One frame while lost: the kept landmarks predicted from each candidate pose, associated under
+        the widening radii, P3P-RANSAC, guided refinement and the tracking gates; accepted when every
+        candidate that gives a pose gives the same one. (status, reason, is_keyframe, relocalised)."""
+        k = self._kept
+        lost_s = (f.stamp_ns - k.stamp_ns) * 1e-9
+        if lost_s > self.reloc.max_lost_s:
+            self._kept = None
+            self.n_relocalise_given_up += 1
+            status, reason, is_kf = self._initialise(f)
+            return status, (f"relocalisation gave up after {lost_s:.2f} s lost ({k.tries} frame{'' if k.tries == 1 else 's'} "
+                            "tried); "
+                            f"{reason}"), is_kf, False
+        k.tries += 1
+        # the attempts run on the kept state: its map, its last good pose (gates), its last good image (LK, NCC)
+        self.map, self._T_world_rect, self._prev_left = k.map, k.T_world_rect, k.left
+        found, why = [], "no candidate pose"
+        dt_ns = f.stamp_ns - k.stamp_ns
+        for name, T_cand in candidate_poses(k, f.stamp_ns, self.reloc, _scale_motion):
+            for i, r in enumerate(radii_px(lost_s, self.reloc)):
+                trk, why = self._estimate(f, T_cand, [(T_cand, r)], klt=(i == 0), dt_ns=dt_ns)
+                if trk is None:
+                    continue
+                trk = self._refine_guided(f, trk)
+                why = self._contradicted(f, trk)
+                if not why and int(trk.inliers.sum()) < self.cfg.pose.min_inliers:
+                    why = f"{int(trk.inliers.sum())} inliers < pose.min_inliers {self.cfg.pose.min_inliers}"
+                if not why:
+                    found.append((name, r, trk))
+                    break
+        if found and not agree([se3_inverse(t.T_cam_world) for _n, _r, t in found], self.reloc):
+            why = "ambiguous: " + ", ".join(f"{n} at {r:.0f} px" for n, r, _t in found) + " give different poses"
+            found = []
+        if not found:
+            self.map = LandmarkMap()
+            self._coast(f.stamp_ns)
+            f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3
+            return TrackingStatus.LOST, f"relocalising ({lost_s:.2f} s lost): {why}", False, False
+        name, r, trk = max(found, key=lambda x: int(x[2].inliers.sum()))
+        self._kept = None
+        self.n_relocalised += 1
+        self._report(f, trk)
+        self._T_world_rect = se3_inverse(trk.T_cam_world)
+        self._delta, self._kf_ref = None, None  # the next frame bootstraps its motion from this pose
+        seen_ids = self._update_map(f, trk)
+        is_kf = self._keyframe_decision(f, trk, seen_ids)
+        return TrackingStatus.TRACKING, (f"relocalised after {lost_s:.2f} s lost ({name}, {r:.0f} px): "
+                                         f"{f.n_inliers} inliers of {len(trk.li)} candidates"), is_kf, True
 
     def _refine_guided(self, f: _Frame, trk: _Track) -> _Track:
         """Re-associate within guided_radius_px around the estimated pose, measure (keyframe LK), and
@@ -727,7 +818,8 @@ class StereoOdometry:
             return f"pose jump rejected: {wdeg:.0f} deg/s > pose.max_angular_deg_s {self.cfg.pose.max_angular_deg_s}"
         return ""
 
-    def _result(self, f: _Frame, status: TrackingStatus, reason: str, is_kf: bool, want_heatmap: bool) -> FrameResult:
+    def _result(self, f: _Frame, status: TrackingStatus, reason: str, is_kf: bool, want_heatmap: bool,
+                relocalised: bool = False, lost_s: float = 0.0) -> FrameResult:
         B = np.zeros((6, 6))
         B[:3, :3] = B[3:, 3:] = self.calib.left.R.T
         return FrameResult(
@@ -738,4 +830,5 @@ class StereoOdometry:
             keypoints_xy=f.feats.xy.astype(np.float32), matches_xy=f.matches_xy, landmarks_cam=f.landmarks_cam,
             heatmap=f.feats.heatmap if want_heatmap else None, is_keyframe=is_kf,
             right_cx_offset_px=self.right_cx_offset_px, right_cx_estimate_px=self.right_cx.mean_px,
-            right_cx_sigma_px=self.right_cx.sigma_px)
+            right_cx_sigma_px=self.right_cx.sigma_px, relocalised=relocalised, lost_s=float(lost_s),
+            n_relocalised=self.n_relocalised, n_relocalise_given_up=self.n_relocalise_given_up)

@@ -6,6 +6,7 @@ from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.config import OdometryConfig
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.odometry import FrameResult, StereoOdometry, TrackingStatus
+from fpc_ros.core.relocalise import RelocaliseOptions
 from fpc_ros.errors import CalibrationError, InputError
 
 import vo_scene as scene  # test/core is on sys.path (pytest prepend import mode)
@@ -141,8 +142,9 @@ def test_raw_calibration_reports_the_raw_left_camera(model):
 
 
 def test_lost_then_recovery_keeps_the_trajectory_continuous(box_run):
+    """Without relocalisation: a new map at the extrapolated pose on the lost frame's next one."""
     cal, Ts, frames = box_run
-    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"), relocalise=RelocaliseOptions(enabled=False))
     res = [vo.step(k * DT, *frames[k]) for k in range(4)]
     black = np.zeros((H, W), np.uint8)
     lost = vo.step(4 * DT, black, black)
@@ -334,8 +336,12 @@ def test_images_jumping_back_while_stamps_advance_are_lost_with_a_reason(box_run
     assert r.status == TrackingStatus.LOST, r.reason
     assert r.reason.startswith("images contradict the motion held: "), r.reason
     assert "median NCC" in r.reason
-    # tracking resumes on the re-initialised map (the pose is the held motion's, as the reason says)
-    assert all(x.status == TrackingStatus.TRACKING for x in res[22:]), [x.reason for x in res[21:]]
+    # relocalised against the kept map once the speed gate allows the jump: at the earlier images' true pose
+    assert any(x.relocalised for x in res[21:24]), [x.reason for x in res[21:24]]
+    assert all(x.status == TrackingStatus.TRACKING for x in res[24:]), [x.reason for x in res[21:]]
+    gt = se3_inverse(Ts[0]) @ Ts[5]
+    assert np.linalg.norm(res[-1].T_world_cam[:3, 3] - gt[:3, 3]) < 0.05
+    assert res[-1].n_relocalised == 1 and res[-1].n_relocalise_given_up == 0
 
 
 def test_patch_ncc_of_a_patch_with_itself_is_one_and_off_image_is_nan():
@@ -348,3 +354,50 @@ def test_patch_ncc_of_a_patch_with_itself_is_one_and_off_image_is_nan():
     assert abs(shifted[0]) < 0.6
     flat = np.full((40, 50), 7, np.uint8)
     assert np.isnan(patch_ncc(flat, xy[[0]], img, xy[[0]], 3)[0])
+
+
+@pytest.mark.parametrize("frontend", ["classical", "fpc_net"])
+def test_black_frames_then_relocalised_in_the_same_frame(box_run, frontend):
+    """Three black frames: LOST (the map kept, the pose coasting, lost_s counting), then relocalised on
+    the first frame back, at the ground truth in the same odometry frame (no re-initialisation)."""
+    cal, Ts, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend=frontend))
+    black = np.zeros((H, W), np.uint8)
+    res = run(vo, frames[:8] + [(black, black)] * 3 + frames[11:16])
+    lost = res[8:11]
+    assert all(r.status == TrackingStatus.LOST for r in lost), [r.reason for r in lost]
+    assert "relocalising against the" in lost[0].reason and lost[1].reason.startswith("relocalising (")
+    assert [round(r.lost_s, 2) for r in lost] == [0.05, 0.10, 0.15]
+    back = res[11]
+    assert back.status == TrackingStatus.TRACKING and back.relocalised, back.reason
+    assert back.reason.startswith("relocalised after 0.20 s lost")
+    assert back.n_relocalised == 1 and back.lost_s == 0.0 and np.all(np.isfinite(back.covariance))
+    assert all(r.status == TrackingStatus.TRACKING and not r.relocalised for r in res[12:])
+    for k in (11, 15):
+        gt = se3_inverse(Ts[0]) @ Ts[k]
+        assert np.linalg.norm(res[k].T_world_cam[:3, 3] - gt[:3, 3]) < 0.05, k
+
+
+def test_relocalisation_gives_up_after_max_lost_s_and_reinitialises(box_run):
+    cal, _Ts, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"), relocalise=RelocaliseOptions(max_lost_s=0.12))
+    black = np.zeros((H, W), np.uint8)
+    res = run(vo, frames[:6] + [(black, black)] * 3 + frames[9:11])
+    assert [r.status.value for r in res[6:9]] == ["LOST"] * 3
+    # 0.15 s lost > 0.12: the kept map is dropped; the black frame cannot initialise, the next frame does
+    assert res[8].reason.startswith("relocalisation gave up after 0.15 s lost (1 frame tried); cannot initialise")
+    assert res[8].n_relocalise_given_up == 1 and res[8].n_relocalised == 0
+    assert res[9].status == TrackingStatus.INITIALIZING and not res[9].relocalised
+    assert res[10].status == TrackingStatus.TRACKING
+
+
+def test_relocalise_options_are_checked():
+    with pytest.raises(InputError, match="relocalise.max_lost_s: must be a finite number > 0, got nan"):
+        RelocaliseOptions(max_lost_s=float("nan"))
+    with pytest.raises(InputError, match="relocalise.max_radius_px: must be >= radius_px 12.0, got 5"):
+        RelocaliseOptions(max_radius_px=5)
+    with pytest.raises(InputError, match="relocalise.keyframe_candidates: must be an integer >= 1, got 0"):
+        RelocaliseOptions(keyframe_candidates=0)
+    cal = StereoCalibration.rectified(W, H, FX, FX, W / 2, H / 2, B)
+    with pytest.raises(InputError, match="relocalise: expected a RelocaliseOptions, got dict"):
+        StereoOdometry(cal, OdometryConfig(frontend="classical"), relocalise={})
