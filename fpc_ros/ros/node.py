@@ -62,7 +62,6 @@ class FpcVoNode(Node):
             for line in pm.unknown_overrides(getattr(self, "_parameter_overrides", {}), self.params):
                 self.get_logger().warning(line)
             self.config = pm.core_config(self.params, "ROS parameters")
-            self._frontend = frontend_factory(self.config)
         except BaseException:
             self.destroy_node()
             raise
@@ -92,6 +91,11 @@ class FpcVoNode(Node):
         self.inputs = StereoInput(self, s, self.counters)
         self.topics = self.inputs.topics
         self._make_io()
+        try:  # after the subscriptions: DDS discovers a streaming camera while the model loads
+            self._frontend = frontend_factory(self.config)
+        except BaseException:
+            self.destroy_node()
+            raise
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._work, name="fpc_vo_worker", daemon=True)
