@@ -112,3 +112,18 @@ def test_shipped_params_files_apply_in_any_namespace():
     import yaml
     for f in sorted((REPO / "config").glob("*.yaml")):
         assert list(yaml.safe_load(f.read_text())) == ["/**"], f.name
+
+
+def test_tf_remapped_into_the_namespace_for_per_robot_tf_topics():
+    """The alternative layout (nav2's multi-robot one): `-r /tf:=tf -r /tf_static:=tf_static` under
+    /robot1 publishes and reads /robot1/tf and /robot1/tf_static."""
+    from fpc_ros.ros.node import FpcVoNode
+    with ros_context(59) as ctx:
+        node = FpcVoNode(context=ctx, cli_args=["--ros-args", "-r", "__ns:=/robot1", "-r", "/tf:=tf",
+                                                "-r", "/tf_static:=tf_static", "-p", "frontend:=classical"])
+        try:
+            assert (node._out.tf.topic_name, node._out.tf_static.topic_name) == ("/robot1/tf", "/robot1/tf_static")
+            assert node.get_fully_qualified_name() == "/robot1/fpc_vo" and node.frames.base_id == "robot1/base_link"
+        finally:
+            node.close()
+            node.destroy_node()
