@@ -1,7 +1,9 @@
-"""Mutation benchmark: how many one-token bugs in the core and metric modules do their own tests catch?
+"""Mutation benchmark: how many one-token bugs in a module do the tests written for it catch?
 
+MODULES covers every module of core/, ros/, tools/ and datasets/, plus eval/metrics, eval/align,
+eval/repeatability, train/losses and train/teacher, each with the test files that exercise it.
 Each module is mutated by mutmut (the ``dev`` extra) in a private copy of the tree (never in the
-checkout: other work goes on there), against its own test file only, and the killed / survived
+checkout: other work goes on there), against those test files only, and the killed / survived
 counts and the names of the survivors are printed. Not part of CI (minutes per module on two
 cores): run it before a release, under ``nice``. docs/testing.md quotes its tables.
 
@@ -42,6 +44,65 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py", "test/core/test_heatmap_mutants.py")),
     "metrics": ("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py", "test/eval/test_metrics_mutants.py")),
     "repeatability": ("fpc_ros/eval/repeatability.py", ("test/eval/test_repeatability.py",)),
+    # every other module of core/, ros/, tools/ and datasets/, plus eval/align, train/losses and train/teacher:
+    # key 'package.module'; the tests are the ones that exercise it (its own file(s), the behaviour tests
+    # written against its classes of bugs, and the callers' tests where it has no file of its own)
+    **{f"core.{m}": (f"fpc_ros/core/{m}.py", t) for m, t in {
+        "bundle": ("test/core/test_bundle.py", "test/core/test_right_cx_birge.py"),
+        "calibration": ("test/core/test_calibration.py", "test/core/test_calibration_is_rectified.py"),
+        "config": ("test/core/test_config.py",),
+        "covariance": ("test/core/test_covariance.py", "test/core/test_motion_covariance.py"),
+        "fileio": ("test/core/test_fileio.py",),
+        "frontends": ("test/core/test_frontends.py",),
+        "geometry": ("test/core/test_geometry.py", "test/train/test_geometry.py"),
+        "homography": ("test/train/test_geometry.py", "test/eval/test_repeatability.py"),
+        "landmarks": ("test/core/test_landmarks.py", "test/core/test_landmark_pruning.py"),
+        "odometry": ("test/core/test_odometry.py", "test/core/test_odometry_gates.py"),
+        "relocalise": ("test/core/test_odometry.py",),
+        "stamps": ("test/ros/test_ros_convert.py",),
+    }.items()},
+    **{f"ros.{m}": (f"fpc_ros/ros/{m}.py", t) for m, t in {
+        "convert": ("test/ros/test_ros_convert.py",),
+        "diagnostics": ("test/ros/test_diagnostics.py",),
+        "fifo": ("test/ros/test_pairing.py", "test/ros/test_transport.py"),
+        "inputs": ("test/ros/test_inputs_tolerance.py", "test/ros/test_input_qos.py"),
+        "node": ("test/ros/test_node.py", "test/ros/test_node_logs.py"),
+        "outputs": ("test/ros/test_node.py",),
+        "pairing": ("test/ros/test_pairing.py", "test/ros/test_pairing_stamp.py"),
+        "params": ("test/ros/test_node.py", "test/ros/test_inputs_tolerance.py"),
+        "stats": ("test/ros/test_pairing.py",),
+        "tf": ("test/ros/test_tf.py", "test/ros/test_tf_second_parent.py"),
+        "transport": ("test/ros/test_transport.py",),
+    }.items()},
+    **{f"tools.{m}": (f"fpc_ros/tools/{m}.py", t) for m, t in {
+        "bench_delivery": ("test/tools/test_bench_node.py",),
+        "bench_node": ("test/tools/test_bench_node.py",),
+        "bench_startup": ("test/tools/test_bench_node.py",),
+        "evaluate": ("test/tools/test_evaluate.py",),
+        "record": ("test/tools/test_record.py", "test/tools/test_record_durability.py",
+                   "test/reliability/test_recorder_faults.py"),
+        "replay": ("test/tools/test_replay.py",),
+        "results_doc": ("test/tools/test_evaluate.py",),
+        "sweep": ("test/tools/test_sweep.py",),
+    }.items()},
+    **{f"datasets.{m}": (f"fpc_ros/datasets/{m}.py", t) for m, t in {
+        "bag": ("test/datasets/test_bag.py", "test/datasets/test_bag_compressed.py",
+                "test/datasets/test_bag_first_calibration.py"),
+        "base": ("test/datasets/test_kitti.py", "test/datasets/test_euroc.py"),
+        "convert": ("test/datasets/test_convert.py",),
+        "euroc": ("test/datasets/test_euroc.py",),
+        "kitti": ("test/datasets/test_kitti.py",),
+        "mcap_safe": ("test/tools/test_record_durability.py", "test/reliability/test_recorder_faults.py"),
+        "photos": ("test/train/test_geometry.py",),
+        "raycast": ("test/datasets/test_synthetic.py",),
+        "scenes": ("test/datasets/test_synthetic.py",),
+        "synthetic": ("test/datasets/test_synthetic.py",),
+        "textures": ("test/datasets/test_synthetic.py",),
+        "world": ("test/datasets/test_synthetic.py",),
+    }.items()},
+    "eval.align": ("fpc_ros/eval/align.py", ("test/eval/test_align.py", "test/eval/test_align_angles.py")),
+    "train.losses": ("fpc_ros/train/losses.py", ("test/train/test_losses.py", "test/train/test_kl_direction.py")),
+    "train.teacher": ("fpc_ros/train/teacher.py", ("test/train/test_teacher_floor.py", "test/eval/test_detectors.py")),
 }
 
 #: module key -> tests of its files left out of the benchmark (the full suite still runs them).

@@ -75,3 +75,12 @@ def test_resume_keeps_a_work_copy_with_the_same_config(tmp_path):
     # another config (string mutants on) is a new run: the copy is made again
     mu.prepare("pose", tmp_path, strings=True, resume=True)
     assert not (work / "mutants").exists()
+
+
+def test_every_module_of_core_ros_tools_datasets_and_the_named_eval_train_ones_is_benchmarked():
+    listed = {p for p, _ in mu.MODULES.values()}
+    want = {str(f.relative_to(mu.REPO)) for pkg in ("core", "ros", "tools", "datasets")
+            for f in (mu.REPO / "fpc_ros" / pkg).glob("*.py") if f.name != "__init__.py"}
+    want |= {"fpc_ros/eval/metrics.py", "fpc_ros/eval/align.py", "fpc_ros/train/losses.py", "fpc_ros/train/teacher.py"}
+    assert want - listed == set()
+    assert all(tests for _, tests in mu.MODULES.values())
