@@ -68,3 +68,32 @@ def cli_main(body):
         return run_cli(body, argv)
 
     return main
+
+
+def path_arg(text: str):
+    """An argparse ``type=`` for a path: an empty (or blank) value stops the command at parse time
+    (``Path('')`` is the current folder, which no output or input option means)."""
+    import argparse
+    from pathlib import Path
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a path, got an empty value {text!r}")
+    return Path(text)
+
+
+path_arg.__name__ = "path"
+
+
+def name_arg(text: str) -> str:
+    """An argparse ``type=`` for a name that becomes one path component (a sequence): letters, digits,
+    '_', '-' and '.', 1-64 characters, not '.' or '..': it cannot lead out of the folder it names into."""
+    import argparse
+    import re
+
+    if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", text) or set(text) == {"."}:
+        raise argparse.ArgumentTypeError(f"expected a plain name (letters, digits, '_', '-', '.'; no '/', "
+                                         f"not '.' or '..'), got {text!r}")
+    return text
+
+
+name_arg.__name__ = "name"

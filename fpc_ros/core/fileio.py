@@ -81,3 +81,67 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically; returns the path."""
     return write_bytes_atomic(path, text.encode("utf-8"))
+
+
+#: the file a folder output of this project carries (a rendered dataset): ``--overwrite`` replaces a
+#: folder only when it holds this file or is a rosbag2 bag (metadata.yaml and its storage files)
+OUTPUT_MARKER = ".fpc_output"
+#: storage files of a rosbag2 bag
+BAG_STORAGE_SUFFIXES = (".mcap", ".db3")
+
+
+def check_not_overlapping(out: str | os.PathLike, sources, what: str) -> None:
+    """DatasetError when ``out`` (symlinks resolved) is one of ``sources``, holds one, or lies inside one."""
+    o = Path(os.path.realpath(out))
+    for src in sources:
+        s = Path(os.path.realpath(src))
+        rel = ("is" if o == s else "contains" if o in s.parents else "lies inside" if s in o.parents else None)
+        if rel:
+            raise DatasetError(f"{what}: the output {out} {rel} the source {src}; give an output path outside it")
+
+
+def _bag_files(folder: Path) -> set[str] | None:
+    """The names a rosbag2 bag folder may hold (metadata.yaml and its storage files), None if not a bag."""
+    if not (folder / "metadata.yaml").is_file():
+        return None
+    names = {"metadata.yaml"}
+    try:
+        import yaml
+        info = (yaml.safe_load((folder / "metadata.yaml").read_text()) or {}).get("rosbag2_bagfile_information") or {}
+        names.update(str(p) for p in info.get("relative_file_paths") or ())
+    except Exception:  # noqa: BLE001 - an unreadable metadata.yaml: the storage suffixes still tell
+        pass
+    return names
+
+
+def check_replaceable(out: str | os.PathLike, what: str) -> None:
+    """Before ``--overwrite`` deletes ``out``: DatasetError unless it is a folder this project wrote: a
+    rosbag2 bag (only metadata.yaml and its storage files, no sub-folder), a folder holding
+    OUTPUT_MARKER, or an empty folder. A file or a symbolic link is never replaced."""
+    out = Path(out)
+    if not (out.exists() or out.is_symlink()):
+        return
+    why = None
+    if out.is_symlink():
+        why = "it is a symbolic link"
+    elif not out.is_dir():
+        why = "it is a file, not a folder"
+    elif not (out / OUTPUT_MARKER).is_file():
+        entries = sorted(out.iterdir())
+        allowed = _bag_files(out) if entries else set()
+        if allowed is None:
+            why = f"it holds no metadata.yaml and no {OUTPUT_MARKER}"
+        else:
+            other = [e.name for e in entries if e.is_symlink() or not e.is_file()
+                     or not (e.name in allowed or e.name.endswith(BAG_STORAGE_SUFFIXES))]
+            if other:
+                why = f"it holds {other[0]!r}, which is not a file of the bag" + (
+                    f" (and {len(other) - 1} more)" if len(other) > 1 else "")
+    if why:
+        raise DatasetError(f"{what}: --overwrite replaces only a folder this tool wrote (a rosbag2 bag, or one "
+                           f"holding {OUTPUT_MARKER}), and {out} is not one: {why}; remove it yourself or give a new path")
+
+
+def write_marker(folder: str | os.PathLike, tool: str) -> None:
+    """Leave OUTPUT_MARKER in ``folder``: ``tool`` wrote it, so a later ``--overwrite`` may replace it."""
+    write_text_atomic(Path(folder) / OUTPUT_MARKER, f"written by {tool}; --overwrite may replace this folder\n")

@@ -16,7 +16,7 @@ from fpc_ros.datasets.bag import STORAGES, write_bag
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.euroc import read_euroc
 from fpc_ros.datasets.kitti import read_kitti, sequence_name
-from fpc_ros.errors import DatasetError, cli_main, number_arg
+from fpc_ros.errors import DatasetError, cli_main, name_arg, number_arg, path_arg
 
 #: how many skip reports the summary prints before it only counts
 SHOW_SKIPPED = 5
@@ -57,13 +57,16 @@ def build_parser() -> argparse.ArgumentParser:
                                 epilog="\n".join(__doc__.split("\n")[2:]),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("kind", choices=["kitti", "euroc", "synthetic"], help="source layout")
-    p.add_argument("src", type=Path, help="KITTI root (holds sequences/), EuRoC root (holds mav0/), or a rendered folder")
-    p.add_argument("out", type=Path, help="bag folder to create (must not exist unless --overwrite)")
+    p.add_argument("src", type=path_arg, help="KITTI root (holds sequences/), EuRoC root (holds mav0/), or a rendered folder")
+    p.add_argument("out", type=path_arg, help="bag folder to create (must not exist unless --overwrite; never SRC, "
+                                              "inside it or holding it)")
     p.add_argument("--storage", choices=sorted(STORAGES), default="mcap", help="rosbag2 storage (default mcap)")
     p.add_argument("--start", type=number_arg(int, 0), default=0, help="first frame index (default 0)")
     p.add_argument("--count", type=number_arg(int, 1), default=None, help="number of frames (default: all)")
-    p.add_argument("--sequence", default=None, help="KITTI sequence (default: the only one in SRC/sequences/, else 06)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing OUT")
+    p.add_argument("--sequence", type=name_arg, default=None,
+                   help="KITTI sequence (default: the only one in SRC/sequences/, else 06)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing OUT when it is a rosbag2 bag (metadata.yaml and its storage files only)")
     p.add_argument("--compressed", nargs="?", const="jpeg", choices=("jpeg", "png"), default=None,
                    help="images as sensor_msgs/CompressedImage on <topic>/compressed (default format jpeg); "
                         "fpc_vo reads them with -p node.image_transport:=compressed")
@@ -78,8 +81,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     if (args.out.exists() or args.out.is_symlink()) and not args.overwrite:
         raise DatasetError(f"{args.out}: output path exists (expected a new path; pass --overwrite to replace it)")
-    from fpc_ros.core.fileio import check_output_dir
-    check_output_dir(args.out.parent, str(args.out))  # before reading anything
+    from fpc_ros.core.fileio import check_not_overlapping, check_output_dir, check_replaceable
+    check_not_overlapping(args.out, [args.src], str(args.out))  # before reading or deleting anything
+    if args.overwrite:
+        check_replaceable(args.out, str(args.out))
+    check_output_dir(args.out.parent, str(args.out))
     seq = load_source(args.kind, args.src, args.sequence)
     a, b = seq.index_range(args.start, args.count)
     from fpc_ros.datasets.bag import stamp_notes

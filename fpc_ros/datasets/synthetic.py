@@ -39,11 +39,12 @@ import cv2
 import numpy as np
 
 from fpc_ros.core.calibration import StereoCalibration
+from fpc_ros.core.fileio import OUTPUT_MARKER
 from fpc_ros.core.geometry import Trajectory, make_T, se3_inverse
 from fpc_ros.datasets.base import StereoSequence
 from fpc_ros.datasets.scenes import HIGHWAY_SPEED_MPS, make_car_world, make_drone_world, make_highway_world
 from fpc_ros.datasets.raycast import RayGrid, render_view
-from fpc_ros.errors import DatasetError, InputError, cli_main, number_arg
+from fpc_ros.errors import DatasetError, InputError, cli_main, name_arg, number_arg, path_arg
 
 KINDS = ("car", "drone", "highway")
 #: fastest speed of each kind's path, m/s (sizes the road)
@@ -346,6 +347,10 @@ def write_sequence(seq_or_cfg: SyntheticSequence | SyntheticConfig, out_dir: str
 
 
 # --- command line -------------------------------------------------------------------------------
+#: most frames fpc_render renders in one call (KITTI's longest sequence has 4661)
+MAX_FRAMES = 100_000
+
+
 @cli_main
 def main(argv=None) -> int:
     """fpc_render: render a generated stereo sequence to a KITTI or EuRoC folder."""
@@ -354,8 +359,9 @@ def main(argv=None) -> int:
         epilog="example: fpc_render drone /tmp/drone --frames 200 --width 376 --height 240 --noise 2 --brightness 0.1",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("kind", choices=KINDS)
-    ap.add_argument("out", type=Path, help="output folder (must not exist unless --overwrite)")
-    ap.add_argument("--frames", type=number_arg(int, 1), default=100)
+    ap.add_argument("out", type=path_arg, help="output folder (must not exist unless --overwrite)")
+    ap.add_argument("--frames", type=number_arg(int, 1, MAX_FRAMES), default=100,
+                    help=f"number of frames (default 100, at most {MAX_FRAMES})")
     ap.add_argument("--width", type=number_arg(int, 16, 8192))
     ap.add_argument("--height", type=number_arg(int, 16, 8192))
     ap.add_argument("--seed", type=number_arg(int, 0), default=0)
@@ -367,10 +373,17 @@ def main(argv=None) -> int:
     ap.add_argument("--supersample", type=number_arg(int, 1, 8), default=2,
                     help="s x s sub-rays in pixels on surface boundaries (default 2; 1: no antialiasing)")
     ap.add_argument("--layout", choices=LAYOUTS, help="default: kitti for car, euroc for drone")
-    ap.add_argument("--sequence", default="00", help="KITTI sequence number (default 00)")
-    ap.add_argument("--overwrite", action="store_true")
+    ap.add_argument("--sequence", type=name_arg, default="00", help="KITTI sequence number (default 00)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help=f"replace OUT if an earlier fpc_render wrote it (it holds {OUTPUT_MARKER})")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
+    from fpc_ros.core.fileio import check_output_dir, check_replaceable, write_marker
+    if a.overwrite:  # before rendering: only a folder fpc_render wrote is replaced
+        check_replaceable(a.out, str(a.out))
+    elif a.out.exists() or a.out.is_symlink():
+        raise DatasetError(f"{a.out}: output path exists (expected a new path; pass --overwrite to replace it)")
+    check_output_dir(a.out.parent, str(a.out))
     cfg = SyntheticConfig(kind=a.kind, n_frames=a.frames, width=a.width, height=a.height, seed=a.seed,
                           noise_sigma=a.noise, brightness_jitter=a.brightness,
                           brightness_per_camera=a.brightness_per_camera,
@@ -378,6 +391,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     seq = render_sequence(cfg)
     out = write_sequence(seq, a.out, a.layout, a.sequence, overwrite=a.overwrite, progress=not a.no_progress)
+    write_marker(out, "fpc_render")
     dt = time.perf_counter() - t0
     w, h = cfg.size
     print(f"{out}: {len(seq)} frames {w}x{h} ({a.kind}, seed {a.seed}), {seq.ground_truth.path_length_m():.1f} m, "

@@ -23,7 +23,7 @@ import numpy as np
 
 from fpc_ros.core.geometry import Trajectory, make_T, R_from_quat, se3_inverse
 from fpc_ros.core.stamps import stamp_to_ns
-from fpc_ros.errors import DatasetError, FpcError, InputError, cli_main, number_arg
+from fpc_ros.errors import DatasetError, FpcError, InputError, cli_main, number_arg, path_arg
 from fpc_ros.eval.metrics import write_kitti_poses, write_tum
 
 EXAMPLE = """example:
@@ -32,6 +32,10 @@ EXAMPLE = """example:
 """
 TRAJECTORY_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseStamped")
 SKIP_BY_DEFAULT = ("/rosout", "/parameter_events")
+#: why recording refuses sqlite3 (reading sqlite3 bags stays supported everywhere)
+SQLITE3_REFUSED = ("--storage sqlite3: refused for recording: rosbags' sqlite3 writer commits the bag only when it "
+                   "closes, so a kill keeps no message and a full disk leaves an empty bag; record with --storage "
+                   "mcap (the default), whose chunks are on disk within a second")
 #: pose of the left camera optical frame in base_link, x y z qx qy qz qw: the node's default (REP-103)
 DEFAULT_BASE_T_CAMERA = (0.0, 0.0, 0.0, -0.5, 0.5, -0.5, 0.5)
 
@@ -52,8 +56,10 @@ class RecordOptions:
     def __post_init__(self):
         if self.frame not in ("camera", "base"):
             raise InputError(f"--frame must be 'camera' or 'base', got {self.frame!r}")
-        if self.storage not in ("mcap", "sqlite3"):
-            raise InputError(f"--storage must be 'mcap' or 'sqlite3', got {self.storage!r}")
+        if self.storage == "sqlite3":
+            raise InputError(SQLITE3_REFUSED)
+        if self.storage != "mcap":
+            raise InputError(f"--storage must be 'mcap', got {self.storage!r}")
         if self.qos not in ("reliable", "best_effort"):
             raise InputError(f"--qos must be 'reliable' or 'best_effort', got {self.qos!r}")
         if len(self.base_T_camera) != 7 or not np.all(np.isfinite(self.base_T_camera)):
@@ -96,17 +102,17 @@ class Recorder:
         from rosbags.rosbag2 import StoragePlugin
         from rosbags.typesys import Stores, get_typestore
 
-        from fpc_ros.core.fileio import check_output_dir
+        from fpc_ros.core.fileio import check_output_dir, check_replaceable
         from fpc_ros.datasets.mcap_safe import SafeWriter
         self.node, self.opts, self.out = node, opts, Path(out)
         if (self.out.exists() or self.out.is_symlink()) and not opts.overwrite:
             raise DatasetError(f"{self.out}: output exists (give a new path or --overwrite)")
+        check_replaceable(self.out, f"{self.out}")
         check_output_dir(self.out.parent, f"{self.out}")
         if self.out.exists() or self.out.is_symlink():  # --overwrite: the old bag goes before recording starts
             shutil.rmtree(self.out) if self.out.is_dir() and not self.out.is_symlink() else self.out.unlink()
         self.typestore = get_typestore(Stores.ROS2_JAZZY)
-        plugin = StoragePlugin.MCAP if opts.storage == "mcap" else StoragePlugin.SQLITE3
-        self.writer = SafeWriter(self.out, version=8, storage_plugin=plugin)
+        self.writer = SafeWriter(self.out, version=8, storage_plugin=StoragePlugin.MCAP)
         try:
             self.writer.open()
         except OSError as e:
@@ -239,11 +245,11 @@ class Recorder:
             return
         why = "disk full" if problem.errno == errno.ENOSPC else "write failed"
         try:
-            kept = repair_bag(self.out, own_metadata=True) if self.opts.storage == "mcap" else None
+            kept = repair_bag(self.out, own_metadata=True)
         except FpcError as e:
             raise DatasetError(f"{self.out}: {why} ({problem.strerror or problem}); the complete chunks stay in "
                                f"{self.out}, but it could not be closed: {e}") from None
-        what = f"{kept.messages} messages in {kept.chunks} complete chunks" if kept else "what was committed"
+        what = f"{kept.messages} messages in {kept.chunks} complete chunks"
         raise DatasetError(f"{self.out}: {why} ({problem.strerror or problem}) after "
                            f"{sum(self.summary.counts.values())} messages; recording stopped, the bag keeps "
                            f"{what} and opens")
@@ -269,7 +275,11 @@ class Recorder:
                 self.warnings.append(f"no poses on {self.opts.trajectory_topic}: {path} not written")
                 print(f"warning: {self.warnings[-1]}", file=sys.stderr)
                 continue
-            self.summary.files.append(str(writer(path, traj)))
+            try:
+                self.summary.files.append(str(writer(path, traj)))
+            except OSError as e:
+                raise DatasetError(f"{path}: cannot write the trajectory: {e.strerror or e} (the bag {self.out} "
+                                   "is closed and kept)") from None
         return self.summary
 
     def abort(self) -> None:
@@ -287,7 +297,7 @@ class Recorder:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fpc_record", description=__doc__.splitlines()[0], epilog=EXAMPLE,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("out", help="bag folder to create (with --recover: the cut-off bag to close)")
+    p.add_argument("out", type=path_arg, help="bag folder to create (with --recover: the cut-off bag to close)")
     p.add_argument("--recover", action="store_true",
                    help="close a bag cut off by a kill or power loss at its last complete chunk and write its "
                         "metadata.yaml (like ros2 bag reindex), then exit. A closed bag is never changed: corrupt "
@@ -296,16 +306,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=number_arg(float, 0, lo_open=True), default=None, help="stop after S seconds")
     p.add_argument("--idle-stop", type=number_arg(float, 0, lo_open=True), default=None, metavar="S",
                    help="stop when no message came for S seconds (after the first one)")
-    p.add_argument("--tum", type=Path, default=None, help="write the trajectory topic as a TUM file")
-    p.add_argument("--kitti", type=Path, default=None, help="write the trajectory topic as a KITTI poses file")
+    p.add_argument("--tum", type=path_arg, default=None, help="write the trajectory topic as a TUM file")
+    p.add_argument("--kitti", type=path_arg, default=None, help="write the trajectory topic as a KITTI poses file")
     p.add_argument("--trajectory-topic", default="/odom", help="Odometry or PoseStamped topic (default /odom)")
     p.add_argument("--frame", choices=("camera", "base"), default="camera",
                    help="trajectory of the camera (T_world_cam, undoing --base-T-camera; default) or of the base")
     p.add_argument("--base-T-camera", type=number_arg(float), nargs=7, default=DEFAULT_BASE_T_CAMERA, metavar="V",
                    help="camera pose in the base frame, x y z qx qy qz qw (default: fpc_vo's default)")
-    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap")
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
+                   help="mcap (default; sqlite3 is refused for recording: it keeps nothing on a kill or a full disk)")
     p.add_argument("--qos", choices=("reliable", "best_effort"), default="reliable")
-    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace OUT if it is a rosbag2 bag (metadata.yaml and its storage files only)")
     return p
 
 
@@ -322,6 +334,11 @@ def main(argv=None) -> int:
         opts = RecordOptions(topics=tuple(args.topics), trajectory_topic=args.trajectory_topic, frame=args.frame,
                              base_T_camera=tuple(args.base_T_camera), storage=args.storage, qos=args.qos,
                              overwrite=args.overwrite)
+        from fpc_ros.core.fileio import check_not_overlapping, check_output_file
+        for flag, path in (("--tum", args.tum), ("--kitti", args.kitti)):  # before recording, not after it
+            if path is not None:
+                check_output_file(path, f"{flag} {path}")
+                check_not_overlapping(path, [args.out], f"{flag} {path}")
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node

@@ -79,23 +79,25 @@ def test_synthetic_folder_layout_is_detected(tmp_path, layout, capsys):
 
 
 def test_errors_exit_2_with_one_line(tmp_path, capsys):
-    (tmp_path / "exists").mkdir()
-    assert main(["kitti", str(tmp_path), str(tmp_path / "exists")]) == 2
+    outer, tmp_path = tmp_path, tmp_path / "src"  # the outputs lie beside the source, not inside it
+    tmp_path.mkdir()
+    (outer / "exists").mkdir()
+    assert main(["kitti", str(tmp_path), str(outer / "exists")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "exists: output path exists" in err
     (tmp_path / "sequences" / "01").mkdir(parents=True)
     (tmp_path / "sequences" / "02").mkdir()
-    assert main(["kitti", str(tmp_path), str(tmp_path / "o")]) == 2
+    assert main(["kitti", str(tmp_path), str(outer / "o")]) == 2
     assert "sequences: holds 2 sequences (01, 02); pick one with --sequence" in capsys.readouterr().err
-    assert main(["kitti", str(tmp_path / "nope"), str(tmp_path / "o")]) == 2
+    assert main(["kitti", str(tmp_path / "nope"), str(outer / "o")]) == 2
     assert "nope: source folder not found" in capsys.readouterr().err
-    assert main(["kitti", str(tmp_path), str(tmp_path / "o"), "--sequence", "03"]) == 2
+    assert main(["kitti", str(tmp_path), str(outer / "o"), "--sequence", "03"]) == 2
     assert "sequences/03: KITTI sequence folder not found" in capsys.readouterr().err
-    assert main(["synthetic", str(tmp_path / "sequences" / "01"), str(tmp_path / "o")]) == 2
+    assert main(["synthetic", str(tmp_path / "sequences" / "01"), str(outer / "o")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
     assert "cannot tell the layout (expected mav0/ for EuRoC or sequences/ for KITTI)" in err
-    assert not (tmp_path / "o").exists()
+    assert not (outer / "o").exists()
 
 
 def test_existing_output_named(tmp_path, capsys):

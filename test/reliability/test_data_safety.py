@@ -1,15 +1,25 @@
 """Data on disk: ``fpc_record --recover`` never changes a closed bag (it lists corrupt chunks and writes a
-repaired copy beside it), refuses what is not MCAP, and still closes a bag a kill left open in place.
+repaired copy beside it), refuses what is not MCAP, and still closes a bag a kill left open in place;
+``--overwrite`` (fpc_convert, fpc_record, fpc_render) deletes only a folder the tool wrote and never
+an output that overlaps the source; sqlite3 is refused for recording; CLI names stay inside OUT.
 Bags are written with the project's SafeWriter from generated messages (no ROS graph)."""
 import hashlib
+import os
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin
 from rosbags.typesys import Stores, get_typestore
 
+from fpc_ros.datasets import convert, synthetic
 from fpc_ros.datasets.mcap_safe import SafeWriter
+from fpc_ros.errors import DatasetError, InputError
 from fpc_ros.tools import record
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "datasets"))
+from stereo_helpers import T0_NS, random_frames, rectified_calib, trajectory  # noqa: E402
 
 N_MSGS = 100
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -26,7 +36,9 @@ def _bag(path: Path, n: int = N_MSGS, size: int = 50_000) -> Path:
 
 
 def _digest(folder: Path) -> dict:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+    """relative path -> sha256 of every file under ``folder``."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 def _flip(mcap: Path, at: int, mask: int = 0x01) -> None:
@@ -171,3 +183,114 @@ def test_recover_of_an_open_bag_without_a_complete_chunk_leaves_it(tmp_path, cap
     assert record.main(["--recover", str(bag)]) == 2
     assert "no complete chunk to recover" in capsys.readouterr().err
     assert _digest(bag) == before
+
+
+# --- --overwrite and overlapping outputs ------------------------------------------------------
+@pytest.fixture
+def kitti_src(tmp_path):
+    """A 3-frame KITTI folder (sequences/00) and a file beside it that must survive."""
+    from fpc_ros.datasets.kitti import write_kitti
+    stamps = T0_NS + 50_000_000 * np.arange(3)
+    src = write_kitti(tmp_path / "kitti", "00", rectified_calib(), random_frames(stamps, seed=3), trajectory(stamps))
+    (tmp_path / "beside.txt").write_text("keep me")
+    return src
+
+
+@pytest.mark.parametrize("out, rel", [
+    ("kitti", "is"),                          # OUT = SRC
+    ("kitti/sequences/00/bag", "lies inside"),  # OUT inside SRC
+    (".", "contains"),                        # OUT holds SRC (and what lies beside it)
+    ("link", "is"),                           # a symbolic link to SRC
+])
+def test_convert_refuses_an_output_that_overlaps_the_source(tmp_path, kitti_src, capsys, out, rel):
+    os.symlink(kitti_src, tmp_path / "link")
+    before = _digest(tmp_path)
+    assert convert.main(["kitti", str(kitti_src), str(tmp_path / out), "--overwrite", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"error: {tmp_path / out}: the output {tmp_path / out} {rel} the source {kitti_src}; "
+                   "give an output path outside it\n")
+    assert _digest(tmp_path) == before
+
+
+def test_convert_refuses_an_empty_output(tmp_path, kitti_src, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    before = _digest(tmp_path)
+    with pytest.raises(SystemExit) as ei:
+        convert.main(["kitti", str(kitti_src), "", "--overwrite", "--no-progress"])
+    assert ei.value.code == 2
+    assert "argument out: expected a path, got an empty value ''" in capsys.readouterr().err
+    assert _digest(tmp_path) == before
+
+
+def test_overwrite_replaces_only_a_bag(tmp_path, kitti_src, capsys):
+    mine = tmp_path / "mine"
+    (mine / "sub").mkdir(parents=True)
+    (mine / "notes.txt").write_text("mine")
+    (mine / "sub" / "x.mcap").write_text("mine")
+    before = _digest(mine)
+    assert convert.main(["kitti", str(kitti_src), str(mine), "--overwrite", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--overwrite replaces only a folder this tool wrote" in err
+    assert f"{mine} is not one: it holds no metadata.yaml and no .fpc_output" in err
+    assert _digest(mine) == before
+    (mine / "metadata.yaml").write_text("not: a bag\n")  # a metadata.yaml beside other things is not enough
+    assert convert.main(["kitti", str(kitti_src), str(mine), "--overwrite", "--no-progress"]) == 2
+    assert "it holds 'notes.txt', which is not a file of the bag (and 1 more)" in capsys.readouterr().err
+    bag = tmp_path / "bag"
+    assert convert.main(["kitti", str(kitti_src), str(bag), "--no-progress"]) == 0
+    assert convert.main(["kitti", str(kitti_src), str(bag), "--overwrite", "--no-progress"]) == 0  # its own bag
+    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"]
+    (tmp_path / "file").write_text("x")
+    assert convert.main(["kitti", str(kitti_src), str(tmp_path / "file"), "--overwrite", "--no-progress"]) == 2
+    assert "is not one: it is a file, not a folder" in capsys.readouterr().err
+
+
+def test_record_overwrite_refuses_a_folder_that_is_not_a_bag(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    with pytest.raises(DatasetError, match=r"mine is not one: it holds no metadata.yaml"):
+        record.Recorder(None, mine, record.RecordOptions(overwrite=True))
+    assert (mine / "thesis.tex").read_text() == "years of work"
+    bag = _bag(tmp_path / "bag", n=3)
+    rec = record.Recorder(None, bag, record.RecordOptions(overwrite=True))  # a bag: replaced
+    rec.close()
+    assert _read_all(bag) == []
+
+
+def test_record_refuses_sqlite3_with_the_reason(tmp_path, capsys):
+    assert record.main([str(tmp_path / "b"), "--storage", "sqlite3"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --storage sqlite3: refused for recording: ") and err.count("\n") == 1
+    assert "a kill keeps no message" in err and not (tmp_path / "b").exists()
+    with pytest.raises(InputError, match="refused for recording"):
+        record.RecordOptions(storage="sqlite3")
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--sequence", "../../escaped"], "argument --sequence: expected a plain name"),
+    (["--sequence", ".."], "argument --sequence: expected a plain name"),
+    (["--sequence", "/tmp/abs"], "argument --sequence: expected a plain name"),
+    (["--frames", "100000000000"], "argument --frames: must be <= 100000, got '100000000000'"),
+    (["--frames", "1e11"], "argument --frames: expected an integer, got '1e11'"),
+])
+def test_render_refuses_names_and_sizes_that_leave_out(tmp_path, capsys, args, text):
+    out = tmp_path / "a" / "b" / "out"
+    with pytest.raises(SystemExit) as ei:
+        synthetic.main(["car", str(out), "--width", "64", "--height", "32", "--frames", "2", "--no-progress"] + args)
+    assert ei.value.code == 2 and text in capsys.readouterr().err
+    assert list(tmp_path.rglob("*")) == []
+
+
+def test_render_overwrite_replaces_only_what_it_wrote(tmp_path, capsys):
+    out = tmp_path / "seq"
+    small = ["car", str(out), "--width", "64", "--height", "32", "--frames", "2", "--no-progress"]
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert synthetic.main(small + ["--overwrite"]) == 2
+    assert "seq is not one: it holds no metadata.yaml and no .fpc_output" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "mine"
+    (out / "keep.txt").unlink()
+    out.rmdir()
+    assert synthetic.main(small) == 0 and (out / ".fpc_output").is_file()
+    assert synthetic.main(small + ["--overwrite"]) == 0 and (out / "sequences" / "00").is_dir()
