@@ -45,7 +45,8 @@ class Capture:
     (NaN without one), keyframe (N,) bool, has_estimate (N,) bool, right_cx (N, 3) offset applied /
     estimate / sigma (px), scale_per_px (N,) how much one pixel of right-camera offset scales this
     frame's motion (1/px, core.covariance.offset_scale_sensitivity), fb_px_m the rig's fx * baseline
-    (px m), focal_px (fx, fy) of the rectified left camera."""
+    (px m), focal_px (fx, fy) of the rectified left camera, config_sha the settings it ran with
+    (``config_sha``; --captures reuses a capture only with the same)."""
 
     name: str
     frontend: str
@@ -58,6 +59,7 @@ class Capture:
     scale_per_px: np.ndarray
     fb_px_m: float
     focal_px: tuple
+    config_sha: str = ""
 
     def save(self, path) -> Path:
         """Write the capture as an .npz (atomic)."""
@@ -82,6 +84,7 @@ class Capture:
         d = {n: z[n] for n in names}
         d["name"], d["frontend"], d["fb_px_m"] = str(d["name"]), str(d["frontend"]), float(d["fb_px_m"])
         d["focal_px"] = tuple(float(f) for f in d["focal_px"])
+        d["config_sha"] = str(d["config_sha"])
         return Capture(**d)
 
 
@@ -108,7 +111,7 @@ def capture_run(name: str, calib, stamps, T_gt, frames, cfg, progress: bool = Tr
         rows["sp"].append(extra["scale_per_px"])
     return Capture(name, cfg.frontend, np.array(rows["T"]), T_gt[:len(rows["T"])], np.array(rows["C"]),
                    np.array(rows["kf"]), np.array(rows["ok"]), np.array(rows["cx"], np.float64),
-                   np.array(rows["sp"], np.float64), fb, (float(vo.K[0, 0]), float(vo.K[1, 1])))
+                   np.array(rows["sp"], np.float64), fb, (float(vo.K[0, 0]), float(vo.K[1, 1])), config_sha(cfg))
 
 
 def accumulate(cap: Capture, cov: CovarianceConfig | None = None) -> np.ndarray:
@@ -269,15 +272,44 @@ def score_capture(cap: Capture, cov: CovarianceConfig, gt_sigma: tuple[float, fl
     return out
 
 
+def config_sha(cfg) -> str:
+    """First 16 hex digits of the sha256 of an OdometryConfig's settings (threads left out: speed only)."""
+    import hashlib
+
+    from fpc_ros.core.config import config_to_params
+    params = {k: v for k, v in config_to_params(cfg).items() if k != "threads"}
+    return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _stored(path: Path, sha: str) -> Capture | None:
+    """The capture at ``path`` when it was made with the settings ``sha``, else None (with a note why)."""
+    if not path.is_file():
+        return None
+    try:
+        cap = Capture.load(path)
+    except InputError as e:
+        print(f"note: {e}; capturing again", file=sys.stderr)
+        return None
+    if cap.config_sha != sha:
+        print(f"note: {path}: made with other settings ({cap.config_sha or 'unknown'}, now {sha}); capturing again",
+              file=sys.stderr)
+        return None
+    return cap
+
+
 def _captures(args) -> list[Capture]:
-    """Capture (or load from --captures) every run the arguments name."""
+    """Capture (or reuse from --captures, when made with the same settings) every run the arguments name."""
+    from fpc_ros.core.config import OdometryConfig
     from fpc_ros.eval.vo_eval import load_odometry_config
     caps, folder = [], Path(args.captures) if args.captures else None
     runs = [(args.sequence, seed) for seed in (args.seeds if args.sequence in GENERATED else [None])]
     for seq_name, seed in runs:
         name = f"{seq_name}{seed}" if seed is not None else "kitti06"
-        todo = [fe for fe in args.frontends if not (folder and (folder / f"{name}_{fe}.npz").is_file())]
-        loaded = {fe: Capture.load(folder / f"{name}_{fe}.npz") for fe in args.frontends if fe not in todo}
+        cfgs = {fe: (load_odometry_config(args.config, fe)[0] if seq_name == "kitti" else
+                     OdometryConfig(frontend=fe, threads=args.threads)) for fe in args.frontends}
+        loaded = {fe: _stored(folder / f"{name}_{fe}.npz", config_sha(cfgs[fe])) if folder else None
+                  for fe in args.frontends}
+        todo = [fe for fe, cap in loaded.items() if cap is None]
         if todo:
             if seq_name == "kitti":
                 from fpc_ros.datasets.kitti import read_kitti
@@ -290,12 +322,7 @@ def _captures(args) -> list[Capture]:
                 from fpc_ros.eval.sequence_drift import render
                 calib, stamps, gt, frames = render(seq_name, "clean", seed)
             for fe in todo:
-                if seq_name == "kitti":
-                    cfg, _where = load_odometry_config(args.config, fe)
-                else:
-                    from fpc_ros.core.config import OdometryConfig
-                    cfg = OdometryConfig(frontend=fe, threads=args.threads)
-                loaded[fe] = capture_run(name, calib, stamps, gt, frames, cfg, progress=not args.quiet)
+                loaded[fe] = capture_run(name, calib, stamps, gt, frames, cfgs[fe], progress=not args.quiet)
                 if folder:
                     folder.mkdir(parents=True, exist_ok=True)
                     loaded[fe].save(folder / f"{name}_{fe}.npz")

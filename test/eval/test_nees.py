@@ -84,6 +84,22 @@ def test_a_capture_round_trips_and_a_bad_file_is_refused(tmp_path):
         nees.Capture.load(tmp_path / "part.npz")
 
 
+def test_a_stored_capture_is_reused_only_with_the_same_settings(tmp_path, capsys):
+    from fpc_ros.core.config import OdometryConfig
+    a, b = OdometryConfig(frontend="classical"), OdometryConfig(frontend="classical", threads=2)
+    assert nees.config_sha(a) == nees.config_sha(b)  # threads: speed only
+    c = OdometryConfig(frontend="fpc_net")
+    assert nees.config_sha(c) != nees.config_sha(a)
+    cap = dataclasses.replace(_capture(_straight(5), _straight(5)), config_sha=nees.config_sha(a))
+    path = cap.save(tmp_path / "kitti06_classical.npz")
+    assert nees._stored(path, nees.config_sha(a)) is not None
+    assert nees._stored(path, nees.config_sha(c)) is None
+    assert "made with other settings" in capsys.readouterr().err
+    np.savez(tmp_path / "old.npz", T_est=cap.T_est)
+    assert nees._stored(tmp_path / "old.npz", nees.config_sha(a)) is None
+    assert "capturing again" in capsys.readouterr().err
+
+
 def test_from_frame_restarts_both_trajectories():
     cap = _capture(_straight(10, scale=1.01), _straight(10))
     c = nees.from_frame(cap, 4)
