@@ -68,7 +68,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "inputs": ("test/ros/test_inputs_tolerance.py", "test/ros/test_input_qos.py"),
         "node": ("test/ros/test_node.py", "test/ros/test_node_logs.py"),
         "outputs": ("test/ros/test_node.py",),
-        "pairing": ("test/ros/test_pairing.py", "test/ros/test_pairing_stamp.py"),
+        "pairing": ("test/ros/test_pairing.py", "test/ros/test_pairing_stamp.py", "test/ros/test_pairing_bounds.py"),
         "params": ("test/ros/test_node.py", "test/ros/test_inputs_tolerance.py"),
         "stats": ("test/ros/test_pairing.py",),
         "tf": ("test/ros/test_tf.py", "test/ros/test_tf_second_parent.py"),
@@ -132,6 +132,7 @@ _K = "fpc_ros.core.keypoints."
 _T = "fpc_ros.core.tracking."
 _H = "fpc_ros.core.heatmap."
 _M = "fpc_ros.eval.metrics."
+_PR = "fpc_ros.ros.pairing.xǁStereoPairerǁ"
 _CVDTYPE = ("dtype dropped before OpenCV, which converts the points to double itself (float32 input measured: "
             "the identical pose)")
 _CVSHAPE = "(N, 3) / (N, 2) instead of (N, 1, 3) / (N, 1, 2): OpenCV reads both layouts"
@@ -307,6 +308,14 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_M}x_rotation_angle_rad__mutmut_{k}": "the 'large' formula is used only where tr <= 0, where 3 - tr >= 3: "
        "its clip bound is never reached" for k in (79, 85)},
     f"{_M}x_rotation_angle_rad__mutmut_102": "at tr = 0 both formulas give 2 pi / 3",
+    # ros/pairing.py
+    f"{_PR}push__mutmut_32": "'>=' for '>' when updating the last stamp seen: an equal stamp returned as a "
+                             "duplicate before this line, so the assignment only repeats the same value",
+    **{f"{_PR}push__mutmut_{k}": "the re-sort of the pending items runs when one item is pending or when they are "
+       "already in order: sorting a sorted (or single-item) OrderedDict leaves it as it was" for k in (53, 54, 58)},
+    f"{_PR}push__mutmut_64": "popitem(last=None): None is false, the same oldest-first pop as last=False",
+    f"{_PR}_discard_older__mutmut_2": "'<=' for '<': the paired stamp itself was popped (other side) or never "
+                                      "pending (this side; duplicates return earlier), so no item has that stamp",
 }
 
 #: message-text mutants, not generated unless --strings
