@@ -4,7 +4,11 @@ The highway (fpc_ros.datasets.scenes.make_highway_world): the KITTI rig at 20-30
 20-30 deg/s, structure 20-150 m from the road, 200 frames at half KITTI resolution (620x188, one
 ray per pixel), clean and with noise + brightness changes within 2 %, renderer seeds 3, 4, 5.
 Bounds at the last frame: translation drift < 1 % of the path and scale error (start-to-end
-distance ratio) < 1 %, for FPC-Net and the classical front end. Marked ``slow`` like
+distance ratio) < 1 %, for FPC-Net and the classical front end; over the whole trajectory
+(WHOLE_BOUNDS): the translation error under 2.5 % of the path so far at every frame past a tenth of
+the path, the mean scale error under 1.5 %. Each trivial estimate of fpc_ros.eval.trivial misses one
+of these on every seed's ground truth (test_bounds_reject_the_trivial_estimates; one frame late
+ends 0.5 % off, inside the endpoint bound). Marked ``slow`` like
 test_odometry_sequences.py; ``python -m fpc_ros.eval.sequence_drift --kind highway`` prints the
 same figures for any configuration.
 """
@@ -16,7 +20,9 @@ from fpc_ros.core.heatmap import default_model_path
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 
 pytest.importorskip("fpc_ros.datasets.synthetic")
-from fpc_ros.eval.sequence_drift import drift, render, scale_error  # noqa: E402
+from fpc_ros.eval import trivial  # noqa: E402
+from fpc_ros.eval.sequence_drift import drift, ground_truth, render, scale_error, violations  # noqa: E402
+from fpc_ros.eval.sequence_drift import trajectory_errors  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
@@ -40,6 +46,12 @@ def sequence(case: str, seed: int):
 KNOWN_MISSES: dict = {}
 CEILING = 1.5
 SEEDS = (3, 4, 5)
+#: whole-trajectory bounds. Measured (python -m fpc_ros.eval.sequence_drift --kind highway --seeds 3,4,5,
+#: classical and FPC-Net, clean and noisy): max translation error over the run 0.28-1.26 %, mean scale error
+#: 0.05-0.82 %; a one-frame-late estimate scores 4.8-5.0 %, a 2 % scale error 2.0 % mean scale
+WHOLE_BOUNDS = {"trans_max_pct": 2.5, "scale_mean_pct": 1.5}
+#: the endpoint bounds, as trajectory_errors names them (percent)
+END_BOUNDS = {"trans_pct": 1.0, "scale_pct": 1.0}
 
 
 class BoundMissed(AssertionError):
@@ -81,5 +93,20 @@ def test_highway_drift_and_scale(seed, case, frontend):
     if (frontend, case, seed) in KNOWN_MISSES:
         d, sc = KNOWN_MISSES[frontend, case, seed]
         assert t_frac < CEILING * d and scale < CEILING * sc, f"{msg}: above the regression ceiling ({CEILING}x known)"
+    whole = trajectory_errors(est, gt)
+    assert not violations(whole, WHOLE_BOUNDS), (violations(whole, WHOLE_BOUNDS), msg)
     if t_frac >= 0.01 or scale >= 0.01:
         raise BoundMissed(msg)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_bounds_reject_the_trivial_estimates(seed):
+    """Stationary, constant velocity, one frame late and a 2 % scale error each miss the highway's bounds."""
+    gt = ground_truth("highway", seed)
+    bounds = {**WHOLE_BOUNDS, **END_BOUNDS}
+    assert not violations(trajectory_errors(gt, gt), bounds)
+    for name, est in trivial.trivial_estimates(gt).items():
+        fig = trajectory_errors(est, gt)
+        assert violations(fig, bounds), (seed, name, fig)
+        if name == "one_frame_late":
+            assert not violations(fig, END_BOUNDS) and violations(fig, WHOLE_BOUNDS), fig  # the endpoint cannot
