@@ -63,6 +63,7 @@ def test_two_namespaced_robots_keep_separate_topics_tf_trees_and_parameters(bag,
             for r in ROBOTS:
                 n.create_subscription(Odometry, f"/{r}/odom", odom[r].append, 100)
             n.create_subscription(tfm.TFMessage, "/tf", tf.append, tfm.TF_QOS)
+            n.create_subscription(tfm.TFMessage, "/tf_static", static.append, tfm.TF_STATIC_QOS)
             try:
                 # parameters per robot, from the presets under each namespace
                 for robot, want in (("robot1", 2.0), ("robot2", 0.4)):
@@ -77,8 +78,7 @@ def test_two_namespaced_robots_keep_separate_topics_tf_trees_and_parameters(bag,
                         env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
                 assert spin_until(ex, lambda: all(p.poll() is not None for p in replays.values()), 240)
                 spin_until(ex, lambda: all(len(odom[r]) >= N_FRAMES for r in ROBOTS), 5)
-                n.create_subscription(tfm.TFMessage, "/tf_static", static.append, tfm.TF_STATIC_QOS)
-                spin_until(ex, lambda: len(static) >= 2, 10)
+                spin_until(ex, lambda: len({t.child_frame_id for m in static for t in m.transforms}) >= 4, 10)
             finally:
                 ex.shutdown(timeout_sec=1.0)
                 n.destroy_node()
