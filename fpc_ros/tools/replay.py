@@ -391,7 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "topic that subscriber takes) are matched before playing")
     p.add_argument("--lockstep", nargs=2, metavar=("ANSWER", "AFTER"), default=None,
                    help="before each message on AFTER wait until topic ANSWER has answered all earlier ones "
-                        "(e.g. --lockstep /odom /stereo/left/image_raw: no frame is dropped by a slow node)")
+                        "(e.g. --lockstep /odom /stereo/left/image_raw: no frame is dropped by a slow node; "
+                        "in a namespace give ANSWER relative, 'odom', and AFTER as the bag names it)")
     p.add_argument("--lockstep-type", default="nav_msgs/msg/Odometry", help="message type of ANSWER")
     p.add_argument("--lockstep-timeout", type=number_arg(float, 0, lo_open=True), default=10.0,
                    help="seconds to wait for one answer")
