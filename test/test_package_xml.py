@@ -1,5 +1,5 @@
-"""package.xml names every ROS package the code imports (a colcon user's rosdep installs only those):
-launch_ros was missing, which the launch file needs."""
+"""package.xml names every ROS package the code imports (a colcon user's rosdep installs only those),
+launch_ros for the launch file among them."""
 import ast
 import re
 import xml.etree.ElementTree as ET

@@ -30,7 +30,7 @@ def test_right_cx_change_logs_switching_on_moving_and_off_only():
 
 def test_right_cx_log_waits_for_a_change_to_hold_before_logging():
     """An estimate at its dead band's edge switching on and off every frame gives no line; a state that
-    holds RIGHT_CX_HOLD_S of stamps gives one (before, '+0.149 px' and 'back to 0' alternated)."""
+    holds RIGHT_CX_HOLD_S of stamps gives one (not a '+0.149 px' / 'back to 0' line per flip)."""
     log, ms = dg.RightCxLog(hold_s=2.0), 1_000_000
     flicker = [log.update(k * 100 * ms, _res(0.149 if k % 2 else 0.0, 0.149)) for k in range(30)]
     assert flicker == [None] * 30

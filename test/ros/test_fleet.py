@@ -108,7 +108,7 @@ def test_two_namespaced_robots_keep_separate_topics_tf_trees_and_parameters(bag,
 
 
 def test_shipped_params_files_apply_in_any_namespace():
-    """A file keyed 'fpc_vo:' matches only /fpc_vo: under /robot1 it was silently ignored."""
+    """A file keyed 'fpc_vo:' matches only /fpc_vo: under /robot1 it would be silently ignored."""
     import yaml
     for f in sorted((REPO / "config").glob("*.yaml")):
         assert list(yaml.safe_load(f.read_text())) == ["/**"], f.name

@@ -1,5 +1,5 @@
 """node.image_qos 'auto' (the default), in this process (domain slot 60): the image subscriptions follow
-the publishers' reliability. A best-effort reader of a reliable driver lost 31-53 % of KITTI-size left
+the publishers' reliability. A best-effort reader of a reliable driver loses most KITTI-size left
 images (fpc_ros/tools/bench_delivery.py; docs/node.md, "Delivery"); a reliable reader gets nothing from
 a best-effort driver, so one best-effort publisher keeps the subscription best effort."""
 from rclpy.parameter import Parameter

@@ -49,7 +49,7 @@ def test_real_sequence_with_the_recorder_reports_delivery(tmp_path, capsys, monk
 
 
 def test_domain_follows_ros_domain_id():
-    """Before, the benchmark ran in its own domain 58 whatever ROS_DOMAIN_ID said."""
+    """The benchmark runs in the domain ROS_DOMAIN_ID names, like any ROS program."""
     assert bench_node.domain_from_env({"ROS_DOMAIN_ID": "17"}) == 17
     assert bench_node.domain_from_env({}) == 0 == bench_node.domain_from_env({"ROS_DOMAIN_ID": " "})
     for bad in ("x", "-1", "999"):

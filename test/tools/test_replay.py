@@ -212,8 +212,8 @@ def test_bad_ros_args_are_a_clear_error(tmp_path, ros_ctx, capsys):
 
 
 def test_wait_subscribers_waits_for_the_subscribed_topics_only(tmp_path, ros_ctx):
-    """Only /cam/image has a subscriber: the wait ends once it is matched, /chat is reported lonely
-    (before, it waited the whole --wait-subscribers time for /chat)."""
+    """Only /cam/image has a subscriber: the wait ends once it is matched and /chat is reported lonely
+    (waiting for every played topic would last the whole --wait-subscribers time)."""
     ctx, make = ros_ctx
     bag = make_bag(tmp_path / "b", 1_000 * 10 ** 9 + np.arange(3) * 5_000_000)
     make("rx").create_subscription(Image, "/cam/image", lambda m: None, 10)
