@@ -482,11 +482,12 @@ def ray_available() -> bool:
 
 
 def _run_ray(tasks: list[dict], cell_fn, workers: int, address: str | None, on_done) -> None:
+    if not address:  # Ray reads this knob when it is imported: a local instance listens on 127.0.0.1 only
+        os.environ.setdefault(RAY_LOOPBACK_ENV, "0")
     import ray
     if address:
         ray.init(address=address, log_to_driver=False)
-    else:  # a private local instance, one worker per core, no dashboard; this knob keeps Ray on 127.0.0.1
-        os.environ.setdefault(RAY_LOOPBACK_ENV, "0")
+    else:  # a private local instance, one worker per core, no dashboard
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(cell_fn)

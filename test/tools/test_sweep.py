@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import secrets
 import signal
 import socket
 import subprocess
@@ -238,11 +240,16 @@ def _ray_listen_addresses() -> set[str]:
 
 
 def _the_sweep_runs_on_a_ray_cluster_started_with_ray_start(bags, render_cached, tmp_path, monkeypatch):
-    _ray_or_fail()
+    assert "ray" not in sys.modules, "Ray was imported before the test could keep it on 127.0.0.1"
+    monkeypatch.setenv(S.RAY_LOOPBACK_ENV, "0")  # read at `import ray`: every Ray process on 127.0.0.1
     ray_bin = str(Path(sys.executable).parent / "ray")
     port = _free_port()
-    monkeypatch.setenv(S.RAY_LOOPBACK_ENV, "0")  # every Ray process on 127.0.0.1
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    token = tmp_path / "ray_token"  # the cluster's own token: ray start, the driver and the workers share it
+    token.write_text(secrets.token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_MODE", "token")
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
+    _ray_or_fail()  # imports Ray: after every variable it reads at import
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(REPO)] + ([os.environ["PYTHONPATH"]]
                                                                      if os.environ.get("PYTHONPATH") else [])))
     gen = {"kind": "car", "seed": 1, **SMALL}
@@ -253,6 +260,7 @@ def _the_sweep_runs_on_a_ray_cluster_started_with_ray_start(bags, render_cached,
                            capture_output=True, text=True, timeout=300)
     try:
         assert start.returncode == 0, start.stderr[-2000:]
+        assert "Local node IP: 127.0.0.1" in re.sub(r"\x1b\[[0-9;]*m", "", start.stdout + start.stderr)
         listening = _ray_listen_addresses()
         assert listening and listening <= {"127.0.0.1", "::ffff:127.0.0.1"}, listening
         assert T.main([str(grid), "--out", str(out), "--address", f"127.0.0.1:{port}", "--no-progress"]) == 0
