@@ -3,7 +3,7 @@
 Example:
   fpc_convert kitti ../shared/data/kitti kitti06 --sequence 06
   fpc_convert euroc ../shared/data/euroc/V1_01_easy v101 --storage sqlite3 --start 2 --count 10
-  fpc_convert synthetic /tmp/drone_seq drone_bag      # a folder written by fpc_render (either layout)
+  fpc_convert synthetic out/drone_seq drone_bag       # a folder written by fpc_render (either layout)
 """
 from __future__ import annotations
 

@@ -356,7 +356,7 @@ def main(argv=None) -> int:
     """fpc_render: render a generated stereo sequence to a KITTI or EuRoC folder."""
     ap = argparse.ArgumentParser(
         prog="fpc_render", description=__doc__.split("\n\n")[0],
-        epilog="example: fpc_render drone /tmp/drone --frames 200 --width 376 --height 240 --noise 2 --brightness 0.1",
+        epilog="example: fpc_render drone out/drone --frames 200 --width 376 --height 240 --noise 2 --brightness 0.1",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("kind", choices=KINDS)
     ap.add_argument("out", type=path_arg, help="output folder (must not exist unless --overwrite)")

@@ -16,6 +16,7 @@ import argparse
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import platform
 import shlex
@@ -29,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fpc_ros.core.config import KEYPOINT_SELECTIONS
-from fpc_ros.errors import InputError, cli_main
+from fpc_ros.errors import DatasetError, InputError, cli_main, path_arg
 from fpc_ros.eval import detector_report as report
 from fpc_ros.eval.detectors import (ALL_METHODS, BENCH_KEYPOINTS, DESCRIPTOR_METHODS, FPC_SCALED_PREFIX,
                                     HEATMAP_METHODS, TOP_K, TeacherParams, available_methods, fpc_input_scale, make_method)
@@ -47,6 +48,20 @@ def _parse_list(text: str, name: str) -> list[str]:
     if not items:
         raise InputError(f"{name}: empty list")
     return items
+
+
+def _parse_eps(text: str) -> tuple[float, ...]:
+    """--eps: finite distances > 0 px (a NaN or infinite threshold makes every table meaningless)."""
+    out = []
+    for t in _parse_list(text, "--eps"):
+        try:
+            v = float(t)
+        except ValueError:
+            raise InputError(f"--eps: '{t}' is not a number (expected distances in px > 0, e.g. 1,3,8)") from None
+        if not math.isfinite(v) or v <= 0:
+            raise InputError(f"--eps: '{t}' must be a finite distance > 0 px (e.g. 1,3,8)")
+        out.append(v)
+    return tuple(out)
 
 
 def _parse_size(text: str) -> tuple[int, int]:
@@ -155,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "as the harris / shi_tomasi rows; default) or nms (max filter)")
     ap.add_argument("--eps", default=",".join(f"{e:g}" for e in DEFAULT_EPS), help="table thresholds in px (default 1,3,8)")
     ap.add_argument("--threads", type=int, default=1, help="OpenCV and onnxruntime threads (default 1)")
-    ap.add_argument("--out", required=True, help="output folder (JSON, Markdown, PNG)")
+    ap.add_argument("--out", type=path_arg, required=True, help="output folder (JSON, Markdown, PNG)")
     ap.add_argument("--write-docs", default=None, help="also write this tool's section of this Markdown file")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     return ap
@@ -180,7 +195,7 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
         extra = homography - set(methods_list)
         if extra:
             raise InputError(f"--homography: {sorted(extra)} not in --methods")
-    eps = tuple(float(e) for e in _parse_list(args.eps, "--eps"))
+    eps = _parse_eps(args.eps)
     if args.top_k < 1 or args.threads < 1:
         raise InputError("--top-k and --threads must be >= 1")
     if args.synthetic_pairs < 0:
@@ -188,6 +203,10 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
     size = _parse_size(args.size)
     if not (args.hpatches or args.oxford or args.photos):
         raise InputError("nothing to run: give --hpatches, --oxford and/or --photos")
+    from fpc_ros.core.fileio import check_output_dir, check_output_file
+    check_output_dir(args.out, f"--out {args.out}")  # before the run, not after it
+    if args.write_docs:
+        check_output_file(args.write_docs, f"--write-docs {args.write_docs}")
     cv2.setNumThreads(args.threads)
     seqs = _parse_list(args.sequences, "--sequences") if args.sequences else None
 
@@ -235,17 +254,20 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
     result["load_average_end"] = [round(v, 2) for v in os.getloadavg()]
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     fig = out / "benchmark_detectors.png"
-    report.write_figure(result, fig)
-    md = report.markdown(result, figure=fig.name)
-    report.atomic_write(out / "benchmark_detectors.json", json.dumps(result, indent=1).encode())
-    report.atomic_write(out / "benchmark_detectors.md", md.encode())
-    if args.write_docs:
-        docs = Path(args.write_docs)
-        docs_fig = docs.with_name(docs.stem + "_detectors.png")
-        report.write_figure(result, docs_fig)
-        report.update_section(docs, report.markdown(result, figure=docs_fig.name))
+    try:
+        report.write_figure(result, fig)
+        md = report.markdown(result, figure=fig.name)
+        report.atomic_write(out / "benchmark_detectors.json", json.dumps(result, indent=1).encode())
+        report.atomic_write(out / "benchmark_detectors.md", md.encode())
+        if args.write_docs:
+            docs = Path(args.write_docs)
+            docs_fig = docs.with_name(docs.stem + "_detectors.png")
+            report.write_figure(result, docs_fig)
+            report.update_section(docs, report.markdown(result, figure=docs_fig.name))
+    except OSError as e:
+        raise DatasetError(f"--out {out}: cannot write the results: {e.strerror or e}"
+                           + (f" ({e.filename})" if e.filename else "")) from None
     print(report.markdown(result, figure=fig.name, details=False))
     return result
 

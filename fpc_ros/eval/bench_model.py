@@ -19,9 +19,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fpc_ros.core.fileio import write_text_atomic
+from fpc_ros.core.fileio import check_output_file, write_text_atomic
 from fpc_ros.core.heatmap import OnnxHeatmapModel, default_model_path, network_input, scale_for_network
-from fpc_ros.errors import InputError, cli_main, number_arg
+from fpc_ros.errors import DatasetError, InputError, cli_main, number_arg, path_arg
 
 
 def _median_ms(fn, repeats: int, warmup: int) -> float:
@@ -94,8 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=number_arg(int, 1), default=50)
     ap.add_argument("--input-scale", action="append", type=number_arg(float, 0.1, 4.0),
                     help="also time the model on the image enlarged this much (repeatable; default 1 only)")
-    ap.add_argument("--json", help="also write the figures to this JSON file")
+    ap.add_argument("--json", type=path_arg, help="also write the figures to this JSON file")
     args = ap.parse_args(argv)
+    if args.json is not None:  # before the run, not after it
+        check_output_file(args.json, f"--json {args.json}")
     models = [Path(m) for m in args.model] if args.model else [default_model_path()]
     scales = tuple(dict.fromkeys([1.0] + (args.input_scale or [])))
     r = bench(models, args.height, args.width, args.threads, args.repeats, input_scales=scales)
@@ -110,7 +112,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{v['heatmap_ms']:>11.2f} {v['heatmap_ms'] / ref:>7.1f} {v['heatmap_ms'] / first['heatmap_ms']:>13.2f}")
     print("(models timed round-robin in one process; 'x 1st': against the first --model)")
     if args.json:
-        write_text_atomic(args.json, json.dumps(r, indent=1))
+        try:
+            write_text_atomic(args.json, json.dumps(r, indent=1))
+        except OSError as e:
+            raise DatasetError(f"--json {args.json}: cannot write: {e.strerror or e}") from None
     return 0
 
 

@@ -25,10 +25,10 @@ import numpy as np
 from tqdm import tqdm
 
 from fpc_ros.core.config import FRONTENDS, OdometryConfig, StereoConfig, load_config
-from fpc_ros.core.fileio import write_text_atomic
+from fpc_ros.core.fileio import check_output_dir, write_text_atomic
 from fpc_ros.core.geometry import Trajectory
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
-from fpc_ros.errors import InputError, ModelError, cli_main
+from fpc_ros.errors import DatasetError, InputError, ModelError, cli_main, path_arg
 from fpc_ros.eval import metrics as M
 
 STAGES = ("rectify", "rectify_right", "frontend", "frontend_right", "stereo", "tracking", "pose", "total")
@@ -127,7 +127,7 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="fpc_vo.yaml-style file for everything else (default: defaults)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=1, help="run each sequence this many times back to back (timing)")
-    ap.add_argument("--out", default="bench_vo_out", help="folder for bench_vo.json / bench_vo.md")
+    ap.add_argument("--out", type=path_arg, default="bench_vo_out", help="folder for bench_vo.json / bench_vo.md")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     args.frontends = [f.strip() for f in args.frontends.split(",") if f.strip()]
@@ -140,6 +140,7 @@ def main(argv=None) -> int:
     if args.repeat < 1 or args.threads < 1:
         raise InputError("--repeat and --threads must be >= 1")
     base = load_config(args.config) if args.config else OdometryConfig()
+    check_output_dir(args.out, f"--out {args.out}")  # before the run, not after it
     import cv2
     cv2.setNumThreads(args.threads)
     report = dict(threads=args.threads, machine=platform.processor() or platform.machine(),
@@ -170,8 +171,11 @@ def main(argv=None) -> int:
     text = "\n\n".join(md) + "\n"
     print(text)
     out = Path(args.out)
-    write_text_atomic(out / "bench_vo.json", json.dumps(report, indent=2) + "\n")
-    write_text_atomic(out / "bench_vo.md", text)
+    try:
+        write_text_atomic(out / "bench_vo.json", json.dumps(report, indent=2) + "\n")
+        write_text_atomic(out / "bench_vo.md", text)
+    except OSError as e:
+        raise DatasetError(f"--out {out}: cannot write the report: {e.strerror or e}") from None
     print(f"wrote {out / 'bench_vo.json'}")
     return 0
 

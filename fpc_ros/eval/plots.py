@@ -1,12 +1,12 @@
 """PNG plots of evaluation results (matplotlib, Agg backend; written atomically)."""
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import numpy as np
 
+from fpc_ros.core.fileio import write_bytes_atomic
 from fpc_ros.core.geometry import Trajectory
 from fpc_ros.eval.metrics import align_trajectory, associate
 
@@ -21,20 +21,13 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
+    """The figure as a PNG at ``path``, atomically, with the mode the umask gives (0666 & ~umask)."""
+    buf = io.BytesIO()
     try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     finally:
         _plt().close(fig)
-    return path
+    return write_bytes_atomic(path, buf.getvalue())
 
 
 def top_view_axes(T_world_cam: np.ndarray) -> tuple[int, int]:

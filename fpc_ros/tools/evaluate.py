@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from fpc_ros.core.config import FRONTENDS
-from fpc_ros.errors import InputError, cli_main, number_arg
+from fpc_ros.errors import DatasetError, InputError, cli_main, number_arg, path_arg
 from fpc_ros.eval import vo_eval
 
 EXAMPLE = """example:
@@ -245,8 +245,12 @@ def evaluate(mode: str, bag, out_dir, frontends=("fpc_net",), config_path="confi
         base, _ = vo_eval.load_odometry_config(config_path)
         pair_res = evaluate_pairs(seq, pair_fes, base, progress=progress)
     notes = "".join(f"- input: {n}\n" for n in seq.skipped)
-    return vo_eval.write_report(out_dir, seq.name, seq, runs, comparisons, plots=plots, command=command,
-                                pairs=pair_res, **({"extra_md": "\n" + notes} if notes else {}))
+    try:
+        return vo_eval.write_report(out_dir, seq.name, seq, runs, comparisons, plots=plots, command=command,
+                                    pairs=pair_res, **({"extra_md": "\n" + notes} if notes else {}))
+    except OSError as e:  # a full or failing disk: one line, never a traceback
+        raise DatasetError(f"--out {out_dir}: cannot write the report: {e.strerror or e}"
+                           + (f" ({e.filename})" if e.filename else "")) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -254,7 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("mode", choices=("offline", "live", "both"))
     p.add_argument("bag", help="rosbag2 folder with the fpc_convert topics (ground truth optional)")
-    p.add_argument("--out", required=True, help="folder for trajectories, results.md/json and plots")
+    p.add_argument("--out", type=path_arg, required=True, help="folder for trajectories, results.md/json and plots")
     p.add_argument("--config", default="config/fpc_vo.yaml", help="the node's YAML (defaults when absent)")
     p.add_argument("--frontend", nargs="+", default=["fpc_net"], choices=FRONTENDS)
     p.add_argument("--rate", type=number_arg(float, 0, lo_open=True), default=1.0,

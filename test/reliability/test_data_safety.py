@@ -270,7 +270,7 @@ def test_record_refuses_sqlite3_with_the_reason(tmp_path, capsys):
 @pytest.mark.parametrize("args, text", [
     (["--sequence", "../../escaped"], "argument --sequence: expected a plain name"),
     (["--sequence", ".."], "argument --sequence: expected a plain name"),
-    (["--sequence", "/tmp/abs"], "argument --sequence: expected a plain name"),
+    (["--sequence", "/abs/path"], "argument --sequence: expected a plain name"),
     (["--frames", "100000000000"], "argument --frames: must be <= 100000, got '100000000000'"),
     (["--frames", "1e11"], "argument --frames: expected an integer, got '1e11'"),
 ])
