@@ -56,7 +56,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "frontends": ("test/core/test_frontends.py",),
         "geometry": ("test/core/test_geometry.py", "test/train/test_geometry.py"),
         "homography": ("test/train/test_geometry.py", "test/eval/test_repeatability.py"),
-        "landmarks": ("test/core/test_landmarks.py", "test/core/test_landmark_pruning.py"),
+        "landmarks": ("test/core/test_landmarks.py", "test/core/test_landmark_pruning.py",
+                      "test/core/test_landmark_map_contracts.py"),
         "odometry": ("test/core/test_odometry.py", "test/core/test_odometry_gates.py"),
         "relocalise": ("test/core/test_odometry.py",),
         "stamps": ("test/ros/test_ros_convert.py",),
@@ -133,6 +134,7 @@ _T = "fpc_ros.core.tracking."
 _H = "fpc_ros.core.heatmap."
 _M = "fpc_ros.eval.metrics."
 _PR = "fpc_ros.ros.pairing.xǁStereoPairerǁ"
+_LM = "fpc_ros.core.landmarks.xǁLandmarkMapǁ"
 _CVDTYPE = ("dtype dropped before OpenCV, which converts the points to double itself (float32 input measured: "
             "the identical pose)")
 _CVSHAPE = "(N, 3) / (N, 2) instead of (N, 1, 3) / (N, 1, 2): OpenCV reads both layouts"
@@ -308,6 +310,13 @@ EQUIVALENT: dict[str, str] = {
     **{f"{_M}x_rotation_angle_rad__mutmut_{k}": "the 'large' formula is used only where tr <= 0, where 3 - tr >= 3: "
        "its clip bound is never reached" for k in (79, 85)},
     f"{_M}x_rotation_angle_rad__mutmut_102": "at tr = 0 both formulas give 2 pi / 3",
+    # core/landmarks.py
+    **{f"{_LM}{fn}__mutmut_{k}": "dtype dropped where numpy's default is the same: np.arange / np.full of Python "
+       "ints give int64, np.array of Python int ids gives int64, astype(None) gives float64"
+       for fn, k in (("add", 7), ("add", 10), ("add", 15), ("add", 33), ("add", 36), ("window", 66), ("window", 69),
+                     ("window", 94), ("window", 96))},
+    **{f"{_LM}observe__mutmut_{k}": "the 'seen' mask as float zeros: seen[rows] = True stores 1.0 and np.where "
+       "reads 1.0 / 0.0 as True / False, the same selection" for k in (3, 5)},
     # ros/pairing.py
     f"{_PR}push__mutmut_32": "'>=' for '>' when updating the last stamp seen: an equal stamp returned as a "
                              "duplicate before this line, so the assignment only repeats the same value",
@@ -407,7 +416,10 @@ def prepare(key: str, root: Path, strings: bool, resume: bool = False) -> Path:
     if resume and (work / "mutants").is_dir() and (work / "setup.cfg").is_file() \
             and (work / "setup.cfg").read_text() == cfg:
         return work
-    if work.exists():
+    if work.exists() or work.is_symlink():  # only a copy this tool made is replaced
+        if work.is_symlink() or not (work / "setup.cfg").is_file() or not (work / "fpc_ros").is_dir():
+            raise InputError(f"{work}: exists and is not a mutation work copy (no setup.cfg and fpc_ros/); "
+                             "give another work folder or remove it yourself")
         shutil.rmtree(work)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "mutants")
     shutil.copytree(REPO / "fpc_ros", work / "fpc_ros", ignore=ignore)

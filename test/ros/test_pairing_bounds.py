@@ -100,3 +100,12 @@ def test_two_items_out_of_order_are_kept_in_stamp_order():
     p.push("left", S + 4, "L4")                          # full: the OLDEST stamp (L2) goes
     assert p.counters.unpaired["left"] == 1
     assert p.push("right", S + 3, "R") == (S + 3, "L3", "R", 0)
+
+
+def test_defaults_and_the_gap_in_the_reason_to_six_digits():
+    p = StereoPairer()
+    assert (p.tolerance_ns, p.max_pending, p.max_gap_ns) == (0, 10, 0)
+    q = StereoPairer(max_gap_ns=1_000_005_001)
+    q.push("left", S, "L0")
+    q.push("left", S + 3 * 10**9, "L1")
+    assert q.take_reset().endswith("more than the 1.00001 s gap allowed")
