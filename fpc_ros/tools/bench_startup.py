@@ -26,6 +26,22 @@ EXAMPLE = """example:
 REPO = Path(__file__).resolve().parents[2]
 #: log lines that end a phase, in order
 MARKS = (("constructed", "fpc_vo: frontend"), ("first_pair", "calibration received"))
+#: --bare: a plain rclpy subscriber in place of fpc_vo (what DDS discovery alone costs), and its lines
+BARE = """
+import time, rclpy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import Image
+ctx = rclpy.Context(); rclpy.init(context=ctx)
+node = rclpy.create_node("bare_subscriber", context=ctx)
+got = []
+node.create_subscription(Image, "stereo/left/image_raw", got.append, 5)
+print("bare: subscribed", flush=True)
+ex = SingleThreadedExecutor(context=ctx); ex.add_node(node)
+while not got:
+    ex.spin_once(timeout_sec=0.01)
+print("bare: first image", flush=True)
+"""
+BARE_MARKS = (("constructed", "bare: subscribed"), ("first_pair", "bare: first image"))
 
 
 def _camera(node, width: int, height: int):
@@ -54,7 +70,7 @@ def _camera(node, width: int, height: int):
 
 
 def one_run(ctx, frontend: str, rate: float, width: int, height: int, env: dict, timeout_s: float,
-            params=()) -> dict:
+            params=(), bare: bool = False) -> dict:
     """Start the node while the camera streams; the phase times in seconds from the start."""
     import rclpy
     from nav_msgs.msg import Odometry
@@ -79,23 +95,25 @@ def one_run(ctx, frontend: str, rate: float, width: int, height: int, env: dict,
     time.sleep(1.0)                                   # the camera streams before the node exists
     marks: dict[str, float] = {}
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "fpc_ros.ros.node", "--ros-args", "--params-file",
-                             str(REPO / "config" / "fpc_vo.yaml"), "-p", f"frontend:={frontend}",
-                             *sum((["-p", p] for p in params), [])],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    cmd = [sys.executable, "-c", BARE] if bare else [
+        sys.executable, "-m", "fpc_ros.ros.node", "--ros-args", "--params-file", str(REPO / "config" / "fpc_vo.yaml"),
+        "-p", f"frontend:={frontend}", *sum((["-p", p] for p in params), [])]
+    marks_of = BARE_MARKS if bare else MARKS
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     log = []
 
     def read():
         for line in proc.stdout:
             log.append(line)
-            for name, text in MARKS:
+            for name, text in marks_of:
                 if text in line and name not in marks:
                     marks[name] = time.monotonic() - t0
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     try:
         end = t0 + timeout_s
-        while not first_odom and time.monotonic() < end and proc.poll() is None:
+        while not (marks.get("first_pair") if bare else first_odom) and time.monotonic() < end and \
+                (proc.poll() is None or bare):
             ex.spin_once(timeout_sec=0.01)
     finally:
         stop.set()
@@ -109,9 +127,14 @@ def one_run(ctx, frontend: str, rate: float, width: int, height: int, env: dict,
         cam.join(5)
         ex.shutdown(timeout_sec=1.0)
         node.destroy_node()
+    out = {name: marks.get(name, float("nan")) for name, _ in marks_of}
+    if bare:
+        if "first_pair" not in marks:
+            raise InputError(f"the bare subscriber got no image within {timeout_s} s: {''.join(log)[-2000:]}")
+        out["first_odom"] = out["first_pair"]
+        return out
     if not first_odom:
         raise InputError(f"no odom within {timeout_s} s of starting fpc_vo; its log:\n{''.join(log)[-2000:]}")
-    out = {name: marks.get(name, float("nan")) for name, _ in MARKS}
     out["first_odom"] = first_odom[0] - t0
     return out
 
@@ -128,6 +151,9 @@ def main(argv=None) -> int:
     p.add_argument("--timeout", type=number_arg(float, 1.0, 600.0), default=60.0)
     p.add_argument("--node-param", action="append", default=[], metavar="NAME:=VALUE",
                    help="extra parameter for the node (repeatable)")
+    p.add_argument("--bare", action="store_true",
+                   help="start a plain rclpy subscriber instead of fpc_vo: the time DDS discovery alone takes "
+                        "(its 'first /odom' is its first image)")
     p.add_argument("--json", type=Path, help="also write the runs here (atomically)")
     a = p.parse_args(argv)
     for q in a.node_param:
@@ -145,7 +171,7 @@ def main(argv=None) -> int:
     runs = []
     try:
         for _ in range(a.runs):
-            runs.append(one_run(ctx, a.frontend, a.rate, a.width, a.height, env, a.timeout, a.node_param))
+            runs.append(one_run(ctx, a.frontend, a.rate, a.width, a.height, env, a.timeout, a.node_param, a.bare))
             print("run: " + ", ".join(f"{k} {v:.2f} s" for k, v in runs[-1].items()), file=sys.stderr, flush=True)
     finally:
         ctx.try_shutdown()
@@ -153,7 +179,7 @@ def main(argv=None) -> int:
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     each = ", ".join(f"{r['first_odom']:.2f}" for r in runs)
     print(f"| frontend | runs | to 'fpc_vo: frontend' (constructed) | to the first pair | to the first /odom |\n"
-          f"|---|---|---|---|---|\n| {a.frontend} | {a.runs} | {med['constructed']:.2f} s | {med['first_pair']:.2f} s | "
+          f"|---|---|---|---|---|\n| {'bare rclpy subscriber' if a.bare else a.frontend} | {a.runs} | {med['constructed']:.2f} s | {med['first_pair']:.2f} s | "
           f"{med['first_odom']:.2f} s (runs: {each}) |")
     if a.json is not None:
         from fpc_ros.core.fileio import write_text_atomic
