@@ -250,19 +250,22 @@ def write_png(path: Path, img: np.ndarray) -> None:
 def atomic_dir(out: str | Path, overwrite: bool = False) -> Iterator[Path]:
     """Yield a fresh temporary folder OUT.tmp-xxxx beside ``out``; rename it to ``out`` on success.
 
-    An existing ``out`` is a DatasetError unless overwrite=True (then it is replaced only once
-    the new output is complete). On any failure the temporary folder is removed.
+    An existing ``out`` is a DatasetError unless overwrite=True, and then unless this project wrote
+    it (``fpc_ros.core.fileio.check_replaceable``: the marker file every such folder gets); it is
+    replaced only once the new output is complete. On any failure the temporary folder is removed.
     """
-    from fpc_ros.core.fileio import check_output_dir, current_umask
+    from fpc_ros.core.fileio import check_output_dir, check_replaceable, current_umask, write_marker
     out = Path(out)
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise DatasetError(f"{out}: output path exists (expected a new path; pass overwrite=True or --overwrite)")
+    check_replaceable(out, str(out))  # overwrite: only a folder this project wrote (its marker) goes
     check_output_dir(out.parent, str(out))
     tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
     os.chmod(tmp, 0o777 & ~current_umask())  # the folder becomes OUT: the umask's mode, not mkdtemp's 0700
     try:
         try:
             yield tmp
+            write_marker(tmp, "fpc_ros")  # a later overwrite may replace this folder
         except OSError as e:  # a full or failing disk while writing: nothing half-written stays
             raise DatasetError(f"{out}: cannot write: {e.strerror or e} (nothing was left at {out})") from None
         if out.exists() or out.is_symlink():

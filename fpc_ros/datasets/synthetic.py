@@ -378,7 +378,7 @@ def main(argv=None) -> int:
                     help=f"replace OUT if an earlier fpc_render wrote it (it holds {OUTPUT_MARKER})")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
-    from fpc_ros.core.fileio import check_output_dir, check_replaceable, write_marker
+    from fpc_ros.core.fileio import check_output_dir, check_replaceable
     if a.overwrite:  # before rendering: only a folder fpc_render wrote is replaced
         check_replaceable(a.out, str(a.out))
     elif a.out.exists() or a.out.is_symlink():
@@ -391,7 +391,6 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     seq = render_sequence(cfg)
     out = write_sequence(seq, a.out, a.layout, a.sequence, overwrite=a.overwrite, progress=not a.no_progress)
-    write_marker(out, "fpc_render")
     dt = time.perf_counter() - t0
     w, h = cfg.size
     print(f"{out}: {len(seq)} frames {w}x{h} ({a.kind}, seed {a.seed}), {seq.ground_truth.path_length_m():.1f} m, "

@@ -294,3 +294,29 @@ def test_render_overwrite_replaces_only_what_it_wrote(tmp_path, capsys):
     out.rmdir()
     assert synthetic.main(small) == 0 and (out / ".fpc_output").is_file()
     assert synthetic.main(small + ["--overwrite"]) == 0 and (out / "sequences" / "00").is_dir()
+
+
+def test_dataset_writers_replace_only_a_folder_they_wrote(tmp_path):
+    from fpc_ros.datasets.kitti import write_kitti
+    stamps = T0_NS + 50_000_000 * np.arange(2)
+    root = tmp_path / "k"
+    root.mkdir()
+    (root / "mine.txt").write_text("mine")
+    with pytest.raises(DatasetError, match=r"k is not one: it holds no metadata.yaml and no .fpc_output"):
+        write_kitti(root, "00", rectified_calib(), random_frames(stamps), overwrite=True)
+    assert sorted(p.name for p in root.iterdir()) == ["mine.txt"]
+    (root / "mine.txt").unlink()
+    root.rmdir()
+    write_kitti(root, "00", rectified_calib(), random_frames(stamps))
+    assert (root / ".fpc_output").is_file()
+    write_kitti(root, "01", rectified_calib(), random_frames(stamps), overwrite=True)  # its own output
+    assert sorted(p.name for p in (root / "sequences").iterdir()) == ["01"]
+
+
+def test_mutation_work_copy_replaces_only_its_own_copy(tmp_path):
+    from fpc_ros.eval import mutation
+    (tmp_path / "pose").mkdir()
+    (tmp_path / "pose" / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match=r"pose: exists and is not a mutation work copy"):
+        mutation.prepare("pose", tmp_path, strings=False)
+    assert [p.name for p in (tmp_path / "pose").iterdir()] == ["notes.txt"]
