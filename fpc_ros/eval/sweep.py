@@ -37,6 +37,8 @@ INPUT_KEYS = {"bag": ("bag", "name"), "kitti": ("kitti", "sequence", "start", "c
 DATA_ENV = "FPC_SWEEP_DATA"
 #: environment variable that moves a worker's cache of converted bags (default OUT/inputs)
 INPUT_CACHE_ENV = "FPC_SWEEP_INPUT_CACHE"
+#: thread-pool sizes a process-pool worker gets (unless already set): one core per worker
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: Ray's single-machine switch: "0" makes every Ray process listen on 127.0.0.1 only (also on Linux)
 RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 #: environment variable that pins the code version (see code_version)
@@ -464,8 +466,12 @@ def _run_local(tasks: list[dict], cell_fn, workers: int, on_done) -> None:
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
-    # spawn: a worker must not inherit this process's onnxruntime or OpenCV thread pools
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+    # spawn: a worker must not inherit this process's onnxruntime or OpenCV thread pools; and one BLAS
+    # thread per worker (what Ray gives a one-CPU task), or the workers' thread pools fight over the cores
+    saved = {k: os.environ.get(k) for k in THREAD_ENV}
+    os.environ.update({k: "1" for k, v in saved.items() if v is None})
+    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
         futures = {ex.submit(cell_fn, t): t for t in tasks}
         for f in as_completed(futures):
             t = futures[f]
@@ -474,6 +480,11 @@ def _run_local(tasks: list[dict], cell_fn, workers: int, on_done) -> None:
             except Exception as e:  # noqa: BLE001 - a dead worker fails its cells, not the sweep
                 rec = failed_record(t, f"worker process died: {one_line(e)}", cache=False)
             on_done(t, rec)
+    finally:  # on Ctrl-C too: the cells not started are dropped, not run before the pool closes
+        ex.shutdown(wait=True, cancel_futures=True)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
 
 
 def ray_available() -> bool:
@@ -567,6 +578,6 @@ def run_sweep(grid: Grid, out_dir, cell_fn, backend: str = "auto", workers: int 
     ran = [r for r in records.values() if not r["cached"]]
     timing = {"backend": f"Ray ({address or 'a local instance'})" if use_ray else
               ("a local process pool" if workers > 1 and len(todo) > 1 else "this process"),
-              "workers": workers, "cells": len(cells), "ran": len(ran), "cached": len(cells) - len(ran),
+              "workers": None if address else workers, "cells": len(cells), "ran": len(ran), "cached": len(cells) - len(ran),
               "wall_s": wall, "sum_cell_s": sum(r.get("cell_s", 0.0) for r in ran)}
     return sweep_report.write_sweep_report(out, grid, cells, records, timing, command=command)

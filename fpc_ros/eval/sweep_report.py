@@ -127,6 +127,10 @@ def plot_metric(path, rows: list[dict], column: str, heading: str, unit: str) ->
     return write_bytes_atomic(path, buf.getvalue())
 
 
+def _workers(n) -> str:
+    return "as many workers as the cluster has CPUs" if n is None else f"{n} worker{'s' if n > 1 else ''}"
+
+
 def write_sweep_report(out_dir, grid, cells, records: dict, timing: dict, command: str = "",
                        plots: bool = True) -> dict:
     """sweep.md, sweep.csv, sweep.json and plots/<metric>.png in ``out_dir``; returns the JSON document
@@ -141,7 +145,7 @@ def write_sweep_report(out_dir, grid, cells, records: dict, timing: dict, comman
               f"Code version {cells[0].code_version if cells else '-'}"
               + (f", model SHA-256 {', '.join(s[:12] for s in shas)}" if shas else "") + ".",
               f"This run: {timing['ran']} cells run, {timing['cached']} from the cache, on {timing['backend']} "
-              f"({timing['workers']} worker{'s' if timing['workers'] > 1 else ''}); wall {timing['wall_s']:.1f} s, the run cells' own times add up to "
+              f"({_workers(timing['workers'])}); wall {timing['wall_s']:.1f} s, the run cells' own times add up to "
               f"{timing['sum_cell_s']:.1f} s" + (f" (wall / sum {ratio:.2f})" if ratio else "") + "."]
     if command:
         header.insert(0, f"Command: `{command}`")

@@ -11,6 +11,7 @@ import argparse
 import importlib
 import shlex
 import sys
+from pathlib import Path
 
 from fpc_ros.errors import cli_main, number_arg
 from fpc_ros.eval import sweep as S
@@ -59,8 +60,14 @@ def main(argv=None) -> int:
     grid = S.load_grid(args.grid)
     # by its module's name, also under `python -m`: workers import it rather than unpickle a copy of __main__
     cell_fn = importlib.import_module("fpc_ros.tools.sweep").run_cell
-    doc = S.run_sweep(grid, args.out, cell_fn, backend=args.backend, workers=args.workers, address=args.address,
-                      progress=not args.no_progress, retry_failed=args.retry_failed, command=cmd)
+    try:
+        doc = S.run_sweep(grid, args.out, cell_fn, backend=args.backend, workers=args.workers, address=args.address,
+                          progress=not args.no_progress, retry_failed=args.retry_failed, command=cmd)
+    except KeyboardInterrupt:
+        done = len(list(Path(args.out).glob("cells/*/cell.json")))
+        print(f"interrupted: {done} finished cells are cached in {args.out}/cells; the same command resumes",
+              file=sys.stderr)
+        return 130
     print(doc["markdown"])
     failed = sum(r["status"] != "ok" for r in doc["rows"])
     print(f"wrote {args.out}/sweep.md, sweep.csv, sweep.json and {len(doc['plots'])} plots"

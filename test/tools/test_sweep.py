@@ -148,6 +148,31 @@ def test_a_sweep_killed_half_way_resumes_without_rerunning_finished_cells(bags, 
     assert json.loads((out / "sweep.json").read_text())["timing"]["ran"] == 0
 
 
+def test_ctrl_c_stops_the_sweep_with_one_line_and_keeps_the_finished_cells(bags, tmp_path):
+    grid = _grid(tmp_path / "grid.yaml", [{"bag": str(b)} for b in bags])
+    out = tmp_path / "sweep"
+    args = [str(grid), "--out", str(out), "--backend", "local", "--workers", "2", "--no-progress"]
+    proc = subprocess.Popen([sys.executable, "-m", "fpc_ros.tools.sweep", *args], cwd=REPO, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 300
+        while not list(out.glob("cells/*/cell.json")) and proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.02)
+        assert proc.poll() is None, "the sweep ended before it could be interrupted"
+        proc.send_signal(signal.SIGINT)  # the driver only: its pool must drop the cells not started
+        _, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted: " in err and "the same command resumes" in err
+    done = len(list(out.glob("cells/*/cell.json")))
+    assert 1 <= done < 8
+    assert T.main(args) == 0
+    assert json.loads((out / "sweep.json").read_text())["timing"]["ran"] == 8 - done
+
+
 def test_failing_cells_are_recorded_with_one_line_and_the_sweep_goes_on(bags, tmp_path, capsys):
     not_a_bag = tmp_path / "empty_folder"
     not_a_bag.mkdir()
