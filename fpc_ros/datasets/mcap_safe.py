@@ -190,6 +190,13 @@ class GoodChunk:
     csize: int
     usize: int
     msgs: dict    # channel id -> [(log_time_ns, offset of the message record in the uncompressed chunk)]
+    index_offsets: list = field(default_factory=list)  # (channel id, file offset) of its message indexes
+    index_end: int = 0                                  # file offset after its message indexes
+
+    def index_entry(self) -> BytesIO:
+        """The chunk index record body this chunk has in a summary (file offsets)."""
+        return _chunk_index_entry(self.t0, self.t1, self.at, self.end - self.at, self.index_offsets,
+                                  self.index_end - self.end, self.comp, self.csize, self.usize)
 
 
 @dataclass
@@ -308,7 +315,11 @@ def _read_chunk(data: bytes, pos: int, end: int, limit: int, res: ScanResult):
             if at.get(_u64(data, k + 8)) != (cid, _u64(data, k)):
                 raise sm.ReaderError(f"message index at byte {q} does not match the chunk's messages")
         q = qe
-    return GoodChunk(pos, end, t0, t1, comp, csize, usize, dict(msgs)), q, counts, times
+    offsets, k = [], end
+    while k < q:
+        offsets.append((int.from_bytes(data[k + 9:k + 11], "little"), k))
+        k += 9 + _u64(data, k + 1)
+    return GoodChunk(pos, end, t0, t1, comp, csize, usize, dict(msgs), offsets, q), q, counts, times
 
 
 def _skip_msg_indexes(data: bytes, q: int, limit: int) -> int:
@@ -362,11 +373,13 @@ def scan_mcap(path: str | Path) -> ScanResult:
             limit = s or len(data) - FOOTER_LEN
             if s:
                 index_starts, res.summary_problem = _read_summary(data, s, res)
+    summary_defs = (dict(res.schemas), dict(res.channels))  # the chunks' own records replace them below
 
     def problem(text: str) -> None:
         res.problem = res.problem or text
 
     pos, prefix, number, chunk_at = res.header_end, True, 0, set()
+    after_bad = False  # the bytes after a corrupt chunk (a broken length misaligns what follows)
     while pos < limit:
         op = data[pos]
         ln = _u64(data, pos + 1) if limit - pos >= 9 else None
@@ -377,6 +390,9 @@ def scan_mcap(path: str | Path) -> ScanResult:
                         f"torn record at byte {pos} (needs {ln} bytes, {len(data) - pos - 9} left)")
                 break
             nxt = next((s for s in index_starts if s > pos), None)
+            if after_bad and nxt is not None:  # part of the damage already listed: go on at the next chunk
+                pos = nxt
+                continue
             number += 1
             why = f"damaged record (opcode 0x{op:02x}) up to byte {nxt if nxt is not None else limit}"
             res.bad.append(BadChunk(number, pos, why))
@@ -393,21 +409,21 @@ def scan_mcap(path: str | Path) -> ScanResult:
             try:
                 good, q, counts, times = _read_chunk(data, pos, end, limit, res)
             except Exception as e:  # noqa: BLE001 - any broken byte in a chunk
+                if after_bad and index_starts and pos not in index_starts:  # misread bytes of listed damage
+                    number -= 1
+                    pos = _skip_msg_indexes(data, end, limit)
+                    continue
                 res.bad.append(BadChunk(number, pos, str(e)))
                 problem(f"chunk {number} at byte {pos} is corrupt: {e}")
                 res.bad_chunk = res.bad_chunk or number
-                prefix = False
+                prefix, after_bad = False, True
                 pos = _skip_msg_indexes(data, end, limit)
                 continue
+            after_bad = False
             res.chunks += 1
             res.good.append(good)
             _add_times(res, counts, times)
-            offsets, k = [], end
-            while k < q:
-                offsets.append((int.from_bytes(data[k + 9:k + 11], "little"), k))
-                k += 9 + _u64(data, k + 1)
-            res.chunk_index.append(_chunk_index_entry(good.t0, good.t1, pos, end - pos, offsets, q - end,
-                                                      good.comp, good.csize, good.usize))
+            res.chunk_index.append(good.index_entry())
             if prefix:
                 res.prefix_chunks += 1
                 res.good_end = q
@@ -417,7 +433,8 @@ def scan_mcap(path: str | Path) -> ScanResult:
             if not res.closed:
                 problem(f"data end at byte {pos} but no valid footer")
             break
-        if op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):  # records outside chunks (other writers)
+        if op in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE) and (prefix or not res.closed):  # outside chunks (other
+            # writers); in a closed file after damage they may be misread bytes, so only chunks count there
             counts, times = defaultdict(int), []
             try:
                 _parse_inner(data[pos:end], res, counts, times)
@@ -430,13 +447,119 @@ def scan_mcap(path: str | Path) -> ScanResult:
         pos = end
         if prefix:
             res.good_end = end
-    for s in index_starts:  # a chunk the summary indexes that the scan did not read as one
-        if s not in chunk_at and all(b.at != s for b in res.bad):
+    for s in index_starts:  # a chunk the summary indexes that the scan did not reach (misread bytes before it)
+        if s in chunk_at or any(b.at == s for b in res.bad):
+            continue
+        e = s + 9 + _u64(data, s + 1) if s + 9 <= limit else limit + 1
+        try:
+            if data[s] != OP_CHUNK or e > limit:
+                raise sm.ReaderError("no chunk record where the summary's chunk index puts one")
+            good, q, counts, times = _read_chunk(data, s, e, limit, res)
+        except Exception as exc:  # noqa: BLE001 - any broken byte in a chunk
             n = 1 + sum(1 for a in chunk_at if a < s)
-            res.bad.append(BadChunk(n, s, "no chunk record where the summary's chunk index puts one"))
-            problem(f"chunk {n} at byte {s} is corrupt: no chunk record where the summary's chunk index puts one")
+            res.bad.append(BadChunk(n, s, str(exc)))
+            problem(f"chunk {n} at byte {s} is corrupt: {exc}")
+            continue
+        chunk_at.add(s)
+        res.chunks += 1
+        res.good.append(good)
+        _add_times(res, counts, times)
+    res.good.sort(key=lambda g: g.at)
     res.bad.sort(key=lambda b: b.at)
+    if res.closed and not res.summary_problem:
+        differ = [k for defs, now in zip(summary_defs, (res.schemas, res.channels)) for k in defs
+                  if now.get(k) != defs[k]]
+        if differ:
+            res.summary_problem = f"the summary's schema or channel {differ[0]} differs from the chunks' record of it"
+    if res.closed and not res.summary_problem:
+        res.summary_problem = _check_header(data, res.header_end) or (
+            _check_summary(data, _footer_summary_start(data) or 0, limit, res))
     return res
+
+
+def _check_header(data: bytes, end: int) -> str:
+    """'' when the header record's two strings (profile, library) fill it exactly."""
+    try:
+        r = BytesIO(data[17:end])
+        sm.read_string(r)
+        sm.read_string(r)
+        if r.tell() == end - 17:
+            return ""
+    except Exception:  # noqa: BLE001 - any broken byte in the header
+        pass
+    return "the header record is damaged"
+
+
+def _index_fields(body: bytes) -> tuple:
+    """A chunk index record's fields, the message index offsets as a set (writers order them freely)."""
+    r = BytesIO(body)
+    head = sm.deserialize_uint64(r.read(8)) + sm.deserialize_uint64(r.read(8)) + \
+        sm.deserialize_uint64(r.read(8)) + sm.deserialize_uint64(r.read(8))
+    (ln,) = sm.deserialize_uint32(r.read(4))
+    m = r.read(ln)
+    offsets = frozenset((int.from_bytes(m[k:k + 2], "little"), _u64(m, k + 2)) for k in range(0, ln, 10))
+    (idx_len,) = sm.deserialize_uint64(r.read(8))
+    comp = sm.read_string(r)
+    sizes = sm.deserialize_uint64(r.read(8)) + sm.deserialize_uint64(r.read(8))
+    if r.tell() != len(body) or len(m) != ln or ln % 10:
+        raise sm.ReaderError("chunk index record of a wrong length")
+    return head, offsets, idx_len, comp, sizes
+
+
+def _check_summary(data: bytes, start: int, limit: int, res: ScanResult) -> str:
+    """'' when a closed file's summary agrees with its chunks: every chunk index entry equals the one
+    the chunk itself gives, the statistics count what the chunks hold, the offset records and the
+    metadata index point at records of their kind. Else what disagrees."""
+    if not start:
+        return ""
+    n, end = len(data), len(data) - FOOTER_LEN
+    recs, pos = [], start
+    while pos < end:
+        recs.append((data[pos], pos, data[pos + 9:pos + 9 + _u64(data, pos + 1)]))
+        pos += 9 + _u64(data, pos + 1)
+    ops_at = {p: op for op, p, _ in recs}
+    good = {g.at: g for g in res.good}
+    bad_at = {b.at for b in res.bad}
+    indexed = set()
+    try:
+        for op, at, body in recs:
+            if op == OP_CHUNK_INDEX:
+                c = _u64(body, 16)
+                indexed.add(c)
+                if c in good and _index_fields(body) != _index_fields(good[c].index_entry().getvalue()):
+                    return f"the summary's chunk index entry at byte {at} does not match the chunk at byte {c}"
+            elif op == 0x0E:  # summary offset: a group of records of one opcode
+                grp, s0, ln = body[0], _u64(body, 1), _u64(body, 9)
+                inside = [p for p in ops_at if s0 <= p < s0 + ln]
+                if ln == 0 and start <= s0 <= end:  # an empty group (no attachments, say)
+                    continue
+                if not inside or s0 not in ops_at or any(ops_at[p] != grp for p in inside) or s0 + ln > end:
+                    return f"the summary offset record at byte {at} points at no group of records"
+            elif op == 0x0D:  # metadata index
+                m0, ln = _u64(body, 0), _u64(body, 8)
+                if m0 + ln > limit or data[m0] != 0x0C or 9 + _u64(data, m0 + 1) != ln:
+                    return f"the metadata index at byte {at} points at no metadata record"
+            elif op == 0x0B and not res.bad:  # statistics
+                r = BytesIO(body)
+                (count,) = sm.deserialize_uint64(r.read(8))
+                r.read(2 + 4 + 4 + 4)
+                (chunks,) = sm.deserialize_uint32(r.read(4))
+                r.read(16)
+                (ln,) = sm.deserialize_uint32(r.read(4))
+                stats = {int.from_bytes(body[46 + k:48 + k], "little"): _u64(body, 48 + k) for k in range(0, ln, 10)}
+                want = {c: k for c, k in res.counts.items() if k}
+                if (count != sum(want.values()) or chunks != res.chunks or len(body) != 46 + ln
+                        or {c: k for c, k in stats.items() if k} != want):
+                    return f"the summary's statistics at byte {at} do not match the chunks"
+    except Exception:  # noqa: BLE001 - any broken byte in the summary
+        return "the summary is damaged"
+    missing = sorted(a for a in set(good) | bad_at if a not in indexed and a in good)
+    if missing:
+        return f"the chunk at byte {missing[0]} is missing from the summary's chunk index"
+    so = _u64(data, n - 20)
+    if so and ops_at.get(so) != 0x0E:
+        return "the footer's summary offset points at no summary offset record"
+    return ""
 
 
 def _mcap_file(bag: Path) -> Path:
@@ -569,7 +692,11 @@ def _write_copy(bag: Path, mcap: Path, res: ScanResult) -> Path:
         entries = []
         try:
             with open(mcap, "rb") as src:
-                out.write(src.read(res.header_end))
+                header = BytesIO()  # a fresh header: the original's may be the damage
+                sm.write_string(header, "ros2")
+                sm.write_string(header, "fpc_ros recover")
+                out.write(MAGIC)
+                sm.write_record(out, 0x01, header)
                 for g in res.good:
                     src.seek(g.at)
                     rec = src.read(g.end - g.at)

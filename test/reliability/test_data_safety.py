@@ -74,6 +74,8 @@ def _where(mcap: Path, what: str) -> int:
         return (at + end) // 2
     if what == "length":
         return at + 1 + 5            # a high byte of the record length: the record now runs past the file
+    if what == "length low byte":
+        return at + 1                # the record now ends inside its own bytes or the next record's
     if what == "opcode":
         return at
     if what == "message index":
@@ -83,12 +85,12 @@ def _where(mcap: Path, what: str) -> int:
     return k + 9 + 16                # its chunk start offset
 
 
-@pytest.mark.parametrize("damage", ["payload", "length", "opcode", "message index", "summary"])
+@pytest.mark.parametrize("damage", ["payload", "length", "length low byte", "opcode", "message index", "summary"])
 def test_recover_never_changes_a_closed_bag_and_writes_a_copy_beside_it(tmp_path, capsys, damage):
     bag = _bag(tmp_path / "run")
     mcap = bag / "run.mcap"
     size = mcap.stat().st_size
-    _flip(mcap, _where(mcap, damage), 0x40 if damage in ("length", "opcode") else 0x01)
+    _flip(mcap, _where(mcap, damage), 0x40 if damage in ("length", "length low byte", "opcode") else 0x01)
     before = _digest(bag)
     assert record.main(["--recover", str(bag)]) == 1
     out = capsys.readouterr().out.splitlines()
@@ -100,8 +102,9 @@ def test_recover_never_changes_a_closed_bag_and_writes_a_copy_beside_it(tmp_path
     got = _read_all(copy)
     if damage == "summary":  # every chunk reads: the copy holds all messages, with a new summary
         assert got == [f"{k:04d}" for k in range(N_MSGS)]
-    else:  # one chunk is lost, every other message is there, in order
-        assert N_MSGS - 30 <= len(got) < N_MSGS and got == sorted(got)
+    else:  # the damaged chunk is lost, every other one is there, in order
+        missing = sorted(set(range(N_MSGS)) - {int(k) for k in got})  # the 2nd chunk's ~21 messages, one run
+        assert got == sorted(got) and 15 <= len(missing) <= 25 and missing == list(range(missing[0], missing[-1] + 1))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "run.repaired"]  # no temporary left
 
 
@@ -320,3 +323,32 @@ def test_mutation_work_copy_replaces_only_its_own_copy(tmp_path):
     with pytest.raises(InputError, match=r"pose: exists and is not a mutation work copy"):
         mutation.prepare("pose", tmp_path, strings=False)
     assert [p.name for p in (tmp_path / "pose").iterdir()] == ["notes.txt"]
+
+
+def test_recover_on_single_bit_flips_anywhere_never_changes_the_bag(tmp_path):
+    """20 seeded single-bit flips over a closed bag (chunks, message indexes, summary, footer): the file
+    keeps every byte; the result is 'complete' only when rosbags reads every message, else a copy that
+    rosbags reads in full, or a one-line error."""
+    import random
+
+    from fpc_ros.datasets.mcap_safe import repair_bag
+    whole = _bag(tmp_path / "whole", n=45, size=30_000)
+    data = (whole / "whole.mcap").read_bytes()
+    rng = random.Random(26)
+    spots = rng.sample(range(len(data)), 12) + rng.sample(range(len(data) - 600, len(data)), 8)
+    for i, at in enumerate(spots):
+        bag = tmp_path / f"b{i}"
+        bag.mkdir()
+        flipped = bytearray(data)
+        flipped[at] ^= 1 << rng.randrange(8)
+        (bag / "whole.mcap").write_bytes(bytes(flipped))
+        (bag / "metadata.yaml").write_bytes((whole / "metadata.yaml").read_bytes())
+        try:
+            s = repair_bag(bag)
+        except DatasetError:
+            s = None
+        assert (bag / "whole.mcap").read_bytes() == bytes(flipped), at
+        if s is not None and s.copy is None:
+            assert len(_read_all(bag)) == 45, at
+        elif s is not None:
+            assert len(_read_all(s.copy)) == s.messages > 0, at
