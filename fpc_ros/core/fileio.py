@@ -116,8 +116,9 @@ def _bag_files(folder: Path) -> set[str] | None:
 
 def check_replaceable(out: str | os.PathLike, what: str) -> None:
     """Before ``--overwrite`` deletes ``out``: DatasetError unless it is a folder this project wrote: a
-    rosbag2 bag (only metadata.yaml and its storage files, no sub-folder), a folder holding
-    OUTPUT_MARKER, or an empty folder. A file or a symbolic link is never replaced."""
+    rosbag2 bag (only metadata.yaml and its storage files, or storage files alone as a killed recorder
+    leaves them; no sub-folder), a folder holding OUTPUT_MARKER, or an empty folder. A file or a
+    symbolic link is never replaced."""
     out = Path(out)
     if not (out.exists() or out.is_symlink()):
         return
@@ -128,15 +129,14 @@ def check_replaceable(out: str | os.PathLike, what: str) -> None:
         why = "it is a file, not a folder"
     elif not (out / OUTPUT_MARKER).is_file():
         entries = sorted(out.iterdir())
-        allowed = _bag_files(out) if entries else set()
-        if allowed is None:
+        allowed = _bag_files(out) or set()  # no metadata.yaml: a recording cut off by a kill is storage files only
+        other = [e.name for e in entries if e.is_symlink() or not e.is_file()
+                 or not (e.name in allowed or e.name.endswith(BAG_STORAGE_SUFFIXES))]
+        if other and len(other) == len(entries) and "metadata.yaml" not in allowed:
             why = f"it holds no metadata.yaml and no {OUTPUT_MARKER}"
-        else:
-            other = [e.name for e in entries if e.is_symlink() or not e.is_file()
-                     or not (e.name in allowed or e.name.endswith(BAG_STORAGE_SUFFIXES))]
-            if other:
-                why = f"it holds {other[0]!r}, which is not a file of the bag" + (
-                    f" (and {len(other) - 1} more)" if len(other) > 1 else "")
+        elif other:
+            why = f"it holds {other[0]!r}, which is not a file of the bag" + (
+                f" (and {len(other) - 1} more)" if len(other) > 1 else "")
     if why:
         raise DatasetError(f"{what}: --overwrite replaces only a folder this tool wrote (a rosbag2 bag, or one "
                            f"holding {OUTPUT_MARKER}), and {out} is not one: {why}; remove it yourself or give a new path")

@@ -352,3 +352,10 @@ def test_recover_on_single_bit_flips_anywhere_never_changes_the_bag(tmp_path):
             assert len(_read_all(bag)) == 45, at
         elif s is not None:
             assert len(_read_all(s.copy)) == s.messages > 0, at
+
+
+def test_overwrite_replaces_a_recording_a_kill_left_without_metadata(tmp_path):
+    bag = _open_bag(tmp_path, 0.5)  # run.mcap only
+    rec = record.Recorder(None, bag, record.RecordOptions(overwrite=True))
+    rec.close()
+    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "run.mcap"] and _read_all(bag) == []
