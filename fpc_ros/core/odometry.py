@@ -27,7 +27,8 @@ from fpc_ros.core.frontends import Features, HeatmapFrontend, make_frontend
 from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.heatmap import check_gray
 from fpc_ros.core.landmarks import LandmarkMap
-from fpc_ros.core.relocalise import KeptMap, RelocaliseOptions, agree, candidate_poses, keep, radii_px
+from fpc_ros.core.relocalise import (KeptMap, RelocaliseOptions, agree, candidate_poses, keep, pose_distance,
+                                     radii_px)
 from fpc_ros.core.pose import (PoseEstimate, estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
                                reprojection_residuals)
 from fpc_ros.core.stereo import (StereoMatches, match_descriptors, match_epipolar, match_keypoints,
@@ -455,12 +456,12 @@ class StereoOdometry:
         return TrackingStatus.TRACKING, f"tracked {f.n_inliers} inliers of {len(trk.li)} candidates", is_kf
 
     def _estimate(self, f: _Frame, T_pred: np.ndarray, tries=None, klt: bool | None = None,
-                  dt_ns: int | None = None) -> tuple[_Track | None, str]:
+                  dt_ns: int | None = None, rounds: int | None = None) -> tuple[_Track | None, str]:
         """Associate around the prediction (then, if that fails, the last pose) and solve; proximity
         association is biased towards its guess, so re-associate around the new pose with the
         normal radius until the pose stops moving (in pixels). (None, why) when no pose is trusted.
         Relocalisation passes its own ``tries`` [(T_world_rect guess, radius px)], ``klt`` and the
-        ``dt_ns`` since the last good frame (the speed gates' interval)."""
+        ``dt_ns`` since the last good frame (the speed gates' interval) and fewer ``rounds``."""
         tc = self.cfg.tracking
         dt_ns = f.dt_ns if dt_ns is None else dt_ns
         # Without a motion prior (first frame after (re-)initialisation) the zero-motion guess can
@@ -485,7 +486,7 @@ class StereoOdometry:
                 break
         if est is None:
             return None, why
-        for _ in range(self._assoc.rounds):
+        for _ in range(self._assoc.rounds if rounds is None else min(rounds, self._assoc.rounds)):
             e, li, kj = self._associate_and_solve(f, est[0].T_cam_world, tc.radius_px, False)
             if not e.ok or self._plausible(se3_inverse(e.T_cam_world), dt_ns):
                 break
@@ -551,34 +552,49 @@ class StereoOdometry:
         candidate that gives a pose gives the same one. (status, reason, is_keyframe, relocalised)."""
         k = self._kept
         lost_s = (f.stamp_ns - k.stamp_ns) * 1e-9
-        if lost_s > self.reloc.max_lost_s:
+        if lost_s > self.reloc.max_lost_s or k.failed >= self.reloc.max_failed_frames:
             self._kept = None
             self.n_relocalise_given_up += 1
             status, reason, is_kf = self._initialise(f)
+            fits = f", the last {k.failed} with keypoints the kept map did not fit" if k.failed else ""
             return status, (f"relocalisation gave up after {lost_s:.2f} s lost ({k.tries} frame{'' if k.tries == 1 else 's'} "
-                            "tried); "
+                            f"tried{fits}); "
                             f"{reason}"), is_kf, False
         k.tries += 1
         # the attempts run on the kept state: its map, its last good pose (gates), its last good image (LK, NCC)
         self.map, self._T_world_rect, self._prev_left = k.map, k.T_world_rect, k.left
-        found, why = [], "no candidate pose"
+        found, why, n_tried = [], "no candidate pose", 0
         dt_ns = f.stamp_ns - k.stamp_ns
         for name, T_cand in candidate_poses(k, f.stamp_ns, self.reloc, _scale_motion):
+            # a candidate near a pose already found would only find it again
+            if any(pose_distance(T_cand, se3_inverse(t.T_cam_world))[0] < self.reloc.ambiguity_m for _n, _r, t in found):
+                continue
             for i, r in enumerate(radii_px(lost_s, self.reloc)):
-                trk, why = self._estimate(f, T_cand, [(T_cand, r)], klt=(i == 0), dt_ns=dt_ns)
+                n_tried, f.n_candidates = max(n_tried, f.n_candidates), 0
+                trk, why = self._estimate(f, T_cand, [(T_cand, r)], klt=(i == 0 and lost_s <= self.reloc.klt_max_lost_s),
+                                          dt_ns=dt_ns, rounds=self.reloc.rounds)
                 if trk is None:
                     continue
                 trk = self._refine_guided(f, trk)
-                why = self._contradicted(f, trk)
-                if not why and int(trk.inliers.sum()) < self.cfg.pose.min_inliers:
-                    why = f"{int(trk.inliers.sum())} inliers < pose.min_inliers {self.cfg.pose.min_inliers}"
-                if not why:
-                    found.append((name, r, trk))
-                    break
+                n_inl, n_cand = int(trk.inliers.sum()), max(f.n_candidates, len(trk.li), 1)
+                if n_inl < self.cfg.pose.min_inliers:
+                    why = f"{n_inl} inliers < pose.min_inliers {self.cfg.pose.min_inliers}"
+                    continue
+                if n_inl < self.reloc.min_inlier_fraction * n_cand:
+                    why = (f"{n_inl} inliers of {n_cand} candidates (< {self.reloc.min_inlier_fraction:.0%}; "
+                           f"patches not checked after {self.reloc.patch_max_lost_s} s)")
+                    if lost_s > self.reloc.patch_max_lost_s or self._contradicted(f, trk):
+                        why = self._contradicted(f, trk) or why
+                        continue
+                found.append((name, r, trk))
+                break
         if found and not agree([se3_inverse(t.T_cam_world) for _n, _r, t in found], self.reloc):
             why = "ambiguous: " + ", ".join(f"{n} at {r:.0f} px" for n, r, _t in found) + " give different poses"
             found = []
         if not found:
+            n_tried = max(n_tried, f.n_candidates)
+            textured = float(np.std(f.left[::4, ::4])) >= self.reloc.min_image_std
+            k.failed = k.failed + 1 if n_tried >= self.cfg.pose.min_inliers and textured else 0
             self.map = LandmarkMap()
             self._coast(f.stamp_ns)
             f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3

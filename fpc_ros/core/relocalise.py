@@ -30,13 +30,32 @@ class RelocaliseOptions:
     enabled: bool = True
     #: give up (drop the kept map, re-initialise from stereo) after this long lost, seconds
     max_lost_s: float = 3.0
-    #: proximity radius of the first try, pixels; it widens by growth_px_per_s for every second lost
-    radius_px: float = 12.0
-    growth_px_per_s: float = 40.0
-    #: the widest radius tried, pixels
-    max_radius_px: float = 80.0
+    #: ... or after this many frames in a row that had keypoints to try (>= pose.min_inliers candidates) and
+    #: contrast (left image standard deviation >= min_image_std, grey levels: a black or covered frame has
+    #: none, yet FPC-Net puts keypoints on it) and failed: the images are back but the kept map does not fit
+    max_failed_frames: int = 6
+    min_image_std: float = 4.0
+    #: proximity radius of the first try, pixels; it widens by growth_px_per_s for every second lost, then
+    #: doubles up to max_radius_px (nearest-neighbour association: a radius far above the prediction's
+    #: error pairs landmarks with chance keypoints)
+    radius_px: float = 8.0
+    growth_px_per_s: float = 10.0
+    max_radius_px: float = 32.0
+    #: the first radius's predictions are LK-refined from the last good image while lost at most this long
+    #: (seconds; an older image is another view, its LK moves good predictions away)
+    klt_max_lost_s: float = 1.5
+    #: a relocalised pose needs at least this fraction of its candidates as inliers (after the guided
+    #: refinement): a pose fitted to chance neighbours of the predictions has fewer (0.14-0.37 on the
+    #: generated sequences' jumps and long gaps)
+    min_inlier_fraction: float = 0.5
+    #: ... or, while lost at most patch_max_lost_s seconds, inlier patches that match the last good image's
+    #: (median NCC >= the tracking gate's; an older image is another view and cannot judge them)
+    patch_max_lost_s: float = 1.5
     #: the last keyframes whose poses are candidates
-    keyframe_candidates: int = 3
+    keyframe_candidates: int = 2
+    #: association + P3P rounds after the first, per try (tracking.iterations - 1 when tracking); each is a
+    #: P3P-RANSAC, most of a lost frame's cost
+    rounds: int = 1
     #: two accepted candidate poses further apart than this are ambiguous (refused), metres / degrees
     ambiguity_m: float = 0.5
     ambiguity_deg: float = 3.0
@@ -44,17 +63,19 @@ class RelocaliseOptions:
     max_landmarks: int = 4000
 
     def __post_init__(self):
-        for name in ("max_lost_s", "radius_px", "max_radius_px", "ambiguity_m", "ambiguity_deg"):
+        for name in ("max_lost_s", "radius_px", "max_radius_px", "ambiguity_m", "ambiguity_deg", "klt_max_lost_s",
+                     "min_inlier_fraction", "patch_max_lost_s", "min_image_std"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(f"relocalise.{name}: must be a finite number > 0, got {v!r}")
         v = self.growth_px_per_s
         if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
             raise InputError(f"relocalise.growth_px_per_s: must be a finite number >= 0, got {v!r}")
-        for name in ("keyframe_candidates", "max_landmarks"):
+        for name in ("keyframe_candidates", "max_landmarks", "rounds", "max_failed_frames"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise InputError(f"relocalise.{name}: must be an integer >= 1, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "rounds" else 1):
+                raise InputError(f"relocalise.{name}: must be an integer >= {0 if name == 'rounds' else 1}, "
+                                 f"got {v!r}")
         if self.max_radius_px < self.radius_px:
             raise InputError(f"relocalise.max_radius_px: must be >= radius_px {self.radius_px}, "
                              f"got {self.max_radius_px}")
@@ -65,7 +86,8 @@ class KeptMap:
     """What tracking knew when it was lost. map: the landmarks (kept as they were); T_world_rect (4, 4) the
     last good pose, delta (4, 4) or None its last frame-to-frame motion over dt_prev_ns; left (H, W) uint8
     the last good rectified left image (the landmarks' last pixels are in it); stamp_ns its stamp;
-    lost_since_ns the first lost frame's stamp; tries: frames tried so far."""
+    lost_since_ns the first lost frame's stamp; tries: frames tried so far; failed: frames in a row that
+    had candidates and failed."""
 
     map: LandmarkMap
     T_world_rect: np.ndarray
@@ -75,6 +97,7 @@ class KeptMap:
     stamp_ns: int
     lost_since_ns: int
     tries: int = 0
+    failed: int = 0
 
 
 def keep(lm: LandmarkMap, max_landmarks: int) -> LandmarkMap:

@@ -394,10 +394,36 @@ def test_relocalisation_gives_up_after_max_lost_s_and_reinitialises(box_run):
 def test_relocalise_options_are_checked():
     with pytest.raises(InputError, match="relocalise.max_lost_s: must be a finite number > 0, got nan"):
         RelocaliseOptions(max_lost_s=float("nan"))
-    with pytest.raises(InputError, match="relocalise.max_radius_px: must be >= radius_px 12.0, got 5"):
+    with pytest.raises(InputError, match="relocalise.max_radius_px: must be >= radius_px 8.0, got 5"):
         RelocaliseOptions(max_radius_px=5)
     with pytest.raises(InputError, match="relocalise.keyframe_candidates: must be an integer >= 1, got 0"):
         RelocaliseOptions(keyframe_candidates=0)
     cal = StereoCalibration.rectified(W, H, FX, FX, W / 2, H / 2, B)
     with pytest.raises(InputError, match="relocalise: expected a RelocaliseOptions, got dict"):
         StereoOdometry(cal, OdometryConfig(frontend="classical"), relocalise={})
+
+
+def test_relocalisation_gives_up_after_max_failed_frames_with_keypoints(box_run):
+    """Images back that the kept map does not fit (here: a jump back the speed gate refuses at first):
+    after max_failed_frames such frames the odometry re-initialises, and says so."""
+    cal, _Ts, frames = box_run
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"), relocalise=RelocaliseOptions(max_failed_frames=1))
+    res = run(vo, frames[:20] + frames[:4])
+    assert res[20].status == TrackingStatus.LOST and res[21].status == TrackingStatus.LOST
+    assert res[22].reason.startswith("relocalisation gave up after 0.15 s lost (1 frame tried, the last 1 with "
+                                     "keypoints the kept map did not fit); initialised "), res[22].reason
+    assert res[22].status == TrackingStatus.INITIALIZING and res[22].n_relocalise_given_up == 1
+    assert res[23].status == TrackingStatus.TRACKING and res[23].n_relocalised == 0
+
+
+def test_relocalisation_candidates_radii_and_agreement():
+    from fpc_ros.core.geometry import make_T
+    from fpc_ros.core.relocalise import agree, radii_px
+    opts = RelocaliseOptions()
+    assert radii_px(0.0, opts) == [8.0, 16.0, 32.0]
+    assert radii_px(1.0, opts) == [18.0, 32.0] and radii_px(10.0, opts) == [32.0]
+    a, b = np.eye(4), make_T(np.eye(3), [0.3, 0, 0])
+    assert agree([a, b], opts) and not agree([a, make_T(np.eye(3), [0.6, 0, 0])], opts)
+    import cv2
+    turned = make_T(cv2.Rodrigues(np.array([0.0, np.radians(4.0), 0.0]))[0], [0, 0, 0])
+    assert not agree([a, b, turned], opts)
