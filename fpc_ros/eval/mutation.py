@@ -101,7 +101,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "textures": ("test/datasets/test_synthetic.py",),
         "world": ("test/datasets/test_synthetic.py",),
     }.items()},
-    "eval.align": ("fpc_ros/eval/align.py", ("test/eval/test_align.py", "test/eval/test_align_angles.py")),
+    "eval.align": ("fpc_ros/eval/align.py", ("test/eval/test_align.py", "test/eval/test_align_angles.py",
+                                          "test/eval/test_align_contracts.py")),
     "train.losses": ("fpc_ros/train/losses.py", ("test/train/test_losses.py", "test/train/test_kl_direction.py")),
     "train.teacher": ("fpc_ros/train/teacher.py", ("test/train/test_teacher_floor.py", "test/eval/test_detectors.py")),
 }
