@@ -292,3 +292,15 @@ def test_lockstep_waits_for_a_slow_consumer_and_prime_sends_first(tmp_path, ros_
     assert s.acks == 20 and s.ack_timeouts == 0
     assert s.primed == 1 and first_chat and first_chat[0] == (0, "m0")   # primed before any image
     assert "lockstep: 20 answers, 0 timeouts" in s.table()
+
+
+def test_wait_subscribers_warns_only_when_nobody_subscribes(tmp_path, ros_ctx, capsys):
+    ctx, make = ros_ctx
+    bag = make_bag(tmp_path / "b", 1_000 * 10 ** 9 + np.arange(2) * 5_000_000)
+    assert replay.main([str(bag), "--no-progress", "--wait-subscribers", "0.5"]) == 0
+    assert "warning: no subscriber after 0.5 s on ['/cam/image', '/chat']" in capsys.readouterr().err
+    rx = make("rx")
+    rx.create_subscription(Image, "/cam/image", lambda m: None, 10)
+    assert replay.main([str(bag), "--no-progress", "--wait-subscribers", "20"]) == 0
+    err = capsys.readouterr().err
+    assert "note: nobody subscribes to ['/chat']; played all the same" in err and "warning" not in err
