@@ -24,7 +24,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from fpc_ros.core.covariance import CovarianceConfig, DriftCovariance
+from fpc_ros.core.covariance import CovarianceConfig, DriftCovariance, frame_inputs
 from fpc_ros.core.frontends import make_frontend
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 from fpc_ros.errors import FpcError, InputError, cli_main
@@ -242,8 +242,11 @@ class FpcVoNode(Node):
             self._T_world_cam = res.T_world_cam
             left_rect = self._pipeline.left_rect
             # the published pose continues across resets, so its uncertainty does too
+            # the right camera offset's uncertainty is a scale error the whole run shares (core/covariance.py)
+            c = self._calib
             cov, motion_cov = self._drift.update(res.T_world_cam, res.covariance, bool(res.is_keyframe),
-                                                 res.status != TrackingStatus.LOST)
+                                                 res.status != TrackingStatus.LOST,
+                                                 **frame_inputs(res, c.K_rect, c.baseline_m, c.left.R))
         self.last_result = res
         line = self._right_cx_log.update(stamp_ns, res)
         if line is not None:

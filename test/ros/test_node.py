@@ -93,6 +93,28 @@ def test_covariance_and_twist(run, seq):
     assert np.array(run.got["odom"][0].pose.covariance).reshape(6, 6)[0, 0] == pytest.approx(9999.0)
 
 
+def test_published_covariance_carries_the_offset_term(run, seq):
+    """The node's pose covariance is the core's DriftCovariance fed with each frame's right-camera offset
+    inputs (core.covariance.frame_inputs): the same position variance as that offline, unlike the chain alone."""
+    from fpc_ros.core.covariance import CovarianceConfig, DriftCovariance, frame_inputs
+    from fpc_ros.core.odometry import TrackingStatus
+
+    vo = StereoOdometry(seq.calib, OdometryConfig(frontend="classical"))
+    with_term = DriftCovariance(CovarianceConfig.for_bundle(vo.cfg.bundle.enabled))
+    chain_only = DriftCovariance(CovarianceConfig.for_bundle(vo.cfg.bundle.enabled))
+    c = seq.calib
+    for s, (lf, rf) in zip(seq.stamps_ns, seq.frames):
+        r = vo.step(int(s), lf, rf)
+        ok = r.status != TrackingStatus.LOST
+        S, _ = with_term.update(r.T_world_cam, r.covariance, bool(r.is_keyframe), ok,
+                                **frame_inputs(r, c.K_rect, c.baseline_m, c.left.R))
+        S0, _ = chain_only.update(r.T_world_cam, r.covariance, bool(r.is_keyframe), ok)
+    published = np.trace(np.array(run.got["odom"][-1].pose.covariance).reshape(6, 6)[:3, :3])
+    # the mount turns axes only, so the position block's trace is the same in the body frame
+    assert published == pytest.approx(np.trace(S[:3, :3]), rel=1e-6)
+    assert abs(np.trace(S0[:3, :3]) - published) > 0.05 * published
+
+
 def test_images_path_and_landmarks(run, seq):
     w, h = seq.calib.image_size
     for topic in ("keypoints/image", "matches/image", "heatmap/image"):
