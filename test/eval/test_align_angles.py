@@ -31,3 +31,20 @@ def test_every_angle_of_the_grid_is_searched(max_angle, step, angle):
     best, H = global_search(m1, m2, cfg)[0]
     assert best > 0.95, best
     assert abs((_angle(H) - angle + 180.0) % 360.0 - 180.0) < 1e-6, (_angle(H), angle)
+
+
+@pytest.mark.parametrize("angle, stretch, shift", [(0.0, (1.0, 1.0), (5.0, -3.0)), (15.0, (1.0, 1.0), (-7.0, 4.0)),
+                                                   (0.0, (0.6, 1.0), (3.0, 2.0)), (-15.0, (1.0, 0.6), (0.0, -5.0))])
+def test_the_whole_similarity_is_found_between_maps_of_different_sizes(angle, stretch, shift):
+    """Rotation about the centres, the axis stretch and the shift, with map 2 larger than map 1."""
+    m1 = _blobs(seed=3)
+    h1, w1 = m1.shape
+    w2, h2 = 80, 60
+    c1, c2 = ((w1 - 1) / 2.0, (h1 - 1) / 2.0), ((w2 - 1) / 2.0, (h2 - 1) / 2.0)
+    T = np.array([[1.0, 0, shift[0]], [0, 1.0, shift[1]], [0, 0, 1.0]])
+    H_true = T @ _similarity(angle, 1.0, c1, c2, stretch)
+    m2 = cv2.warpAffine(m1, H_true[:2], (w2, h2), flags=cv2.INTER_LINEAR)
+    cfg = AlignConfig(max_angle_deg=30.0, angle_step_deg=15.0, scales=(1.0,), stretches=(0.6,), n_candidates=2)
+    best, H = global_search(m1, m2, cfg)[0]
+    assert best > 0.9, best
+    np.testing.assert_allclose(H, H_true, atol=1e-6)
