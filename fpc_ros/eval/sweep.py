@@ -2,15 +2,11 @@
 
 The grid is a YAML file (``load_grid``); ``expand`` makes its cells, each with a cache key: a hash of
 the input (its spec and a fingerprint of its files), the front end, every setting, the model's SHA-256
-(FPC-Net cells) and the code version. ``run_sweep`` runs the cells not cached yet, in a local process
-pool or as Ray tasks, writes each finished cell to ``OUT/cells/<key>/`` (cell.json last, atomically:
-a cell is either there whole or not at all), and merges every cell of the grid into one table
-(``sweep.md``, ``sweep.csv``, ``sweep.json``) and one plot per metric.
-
-What a cell computes is injected (``cell_fn``): fpc_sweep passes the function fpc_eval offline runs
-(fpc_ros/tools/sweep.py), so a cell's figures are fpc_eval offline's. This module prepares the
-cell's bag on the worker (``prepare_input``) and checks the worker's model and code against the
-driver's (``check_worker``).
+(FPC-Net cells) and the code version. ``run_task`` is one cell on a worker: it checks the worker's
+code and model against the driver's (``check_worker``), prepares the cell's bag there
+(``prepare_input``) and runs the injected ``evaluate_fn`` on it: fpc_sweep passes the function
+fpc_eval offline runs (fpc_ros/tools/sweep.py), so a cell's figures are fpc_eval offline's.
+Running the cells and caching them: fpc_ros/eval/sweep_run.py; the table: sweep_report.py.
 """
 from __future__ import annotations
 
@@ -37,10 +33,6 @@ INPUT_KEYS = {"bag": ("bag", "name"), "kitti": ("kitti", "sequence", "start", "c
 DATA_ENV = "FPC_SWEEP_DATA"
 #: environment variable that moves a worker's cache of converted bags (default OUT/inputs)
 INPUT_CACHE_ENV = "FPC_SWEEP_INPUT_CACHE"
-#: thread-pool sizes a process-pool worker gets (unless already set): one core per worker
-THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-#: Ray's single-machine switch: "0" makes every Ray process listen on 127.0.0.1 only (also on Linux)
-RAY_LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 #: environment variable that pins the code version (see code_version)
 CODE_ENV = "FPC_SWEEP_CODE_VERSION"
 #: source folders whose code decides a cell's numbers (ros/, train/ and the other tools do not)
@@ -393,7 +385,7 @@ def run_task(task: dict, evaluate_fn) -> dict:
     import tempfile
     import time
     import traceback
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     on_worker = True  # until the bag is there, an error is this worker's (code, model, data), not the cell's
     try:
         root = check_worker(task)
@@ -415,7 +407,8 @@ def run_task(task: dict, evaluate_fn) -> dict:
         t2 = time.perf_counter()
         return {"key": task["key"], "status": "ok", "error": None, "sequence": doc["sequence"], "bag": str(bag),
                 "run": {k: run.get(k) for k in ("frames", "in_bag", "wall_s", "counters", "notes", "metrics")},
-                "prepare_s": t1 - t0, "eval_s": t2 - t1, "cell_s": t2 - t0, "cache": True,
+                "prepare_s": t1 - t0, "eval_s": t2 - t1, "cell_s": t2 - t0, "cpu_s": time.process_time() - c0,
+                "cache": True,
                 "host": os.uname().nodename, "pid": os.getpid(), "files": files}
     except Exception as e:  # noqa: BLE001 - recorded with its one line; the traceback kept for a bug
         rec = failed_record(task, one_line(e), time.perf_counter() - t0, cache=not on_worker)
@@ -429,155 +422,3 @@ def failed_record(task: dict, error: str, cell_s: float = 0.0, cache: bool = Tru
     lacks the data, model or code), so the record is not cached and the next run tries the cell again."""
     return {"key": task["key"], "status": "failed", "error": error, "cell_s": cell_s, "cache": cache,
             "host": os.uname().nodename, "pid": os.getpid()}
-
-
-# --- on the driver -------------------------------------------------------------------------------
-def cell_dir(out_dir, key: str) -> Path:
-    return Path(out_dir) / "cells" / key
-
-
-def load_cached(out_dir, cell: Cell) -> dict | None:
-    """The finished record of ``cell`` in ``out_dir`` (cell.json is written last), or None."""
-    p = cell_dir(out_dir, cell.key) / "cell.json"
-    try:
-        rec = json.loads(p.read_text())
-    except (OSError, ValueError):
-        return None
-    return rec if rec.get("key") == cell.key else None
-
-
-def store(out_dir, cell: Cell, rec: dict) -> dict:
-    """Write a finished cell: its fpc_eval files, then cell.json (so a cell is cached whole or not at all)."""
-    d = cell_dir(out_dir, cell.key)
-    files = rec.pop("files", {}) or {}
-    for name, text in files.items():
-        write_text_atomic(d / name, text)
-    rec = {**rec, "files": sorted(files), "input": cell.input.label, "frontend": cell.frontend,
-           "overrides": [list(o) for o in cell.overrides], "settings": cell.settings_label}
-    if rec.get("cache", True):
-        write_text_atomic(d / "cell.json", json.dumps(rec, indent=1, default=str) + "\n")
-    return rec
-
-
-def _run_local(tasks: list[dict], cell_fn, workers: int, on_done) -> None:
-    if workers == 1:  # in this process: nothing to start, the sequential reference
-        for t in tasks:
-            on_done(t, cell_fn(t))
-        return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    # spawn: a worker must not inherit this process's onnxruntime or OpenCV thread pools; and one BLAS
-    # thread per worker (what Ray gives a one-CPU task), or the workers' thread pools fight over the cores
-    saved = {k: os.environ.get(k) for k in THREAD_ENV}
-    os.environ.update({k: "1" for k, v in saved.items() if v is None})
-    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-    try:
-        futures = {ex.submit(cell_fn, t): t for t in tasks}
-        for f in as_completed(futures):
-            t = futures[f]
-            try:
-                rec = f.result()
-            except Exception as e:  # noqa: BLE001 - a dead worker fails its cells, not the sweep
-                rec = failed_record(t, f"worker process died: {one_line(e)}", cache=False)
-            on_done(t, rec)
-    finally:  # on Ctrl-C too: the cells not started are dropped, not run before the pool closes
-        ex.shutdown(wait=True, cancel_futures=True)
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-
-
-def ray_available() -> bool:
-    import importlib.util
-    return importlib.util.find_spec("ray") is not None
-
-
-def _run_ray(tasks: list[dict], cell_fn, workers: int, address: str | None, on_done) -> None:
-    if not address:  # Ray reads this knob when it is imported: a local instance listens on 127.0.0.1 only
-        os.environ.setdefault(RAY_LOOPBACK_ENV, "0")
-    import ray
-    if address:
-        ray.init(address=address, log_to_driver=False)
-    else:  # a private local instance, one worker per core, no dashboard
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(cell_fn)
-        pending = {remote.remote(t): t for t in tasks}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            t = pending.pop(done[0])
-            try:
-                rec = ray.get(done[0])
-            except Exception as e:  # noqa: BLE001 - a lost worker or node fails its cell, not the sweep
-                rec = failed_record(t, f"Ray task failed: {one_line(e)}", cache=False)
-            on_done(t, rec)
-    finally:
-        ray.shutdown()
-
-
-def _interleave(cells: list[Cell]) -> list[Cell]:
-    """Cells ordered input-round-robin, so parallel workers start on different inputs (each converted once)."""
-    by_input: dict[str, list[Cell]] = {}
-    for c in cells:
-        by_input.setdefault(c.input_key, []).append(c)
-    return [c for group in itertools.zip_longest(*by_input.values()) for c in group if c is not None]
-
-
-def run_sweep(grid: Grid, out_dir, cell_fn, backend: str = "auto", workers: int | None = None,
-              address: str | None = None, progress: bool = True, retry_failed: bool = False,
-              command: str = "") -> dict:
-    """Run the grid's cells that ``out_dir`` has not cached, then write the merged table and plots.
-
-    backend: 'ray', 'local' (process pool) or 'auto' (Ray when it is installed). ``workers``: parallel
-    cells (default: one per core); with ``address``, the cluster's CPUs decide. Returns the sweep's JSON
-    document (see sweep_report.write_sweep_report)."""
-    import time
-
-    from tqdm import tqdm
-
-    from fpc_ros.eval import sweep_report
-    if backend not in ("auto", "ray", "local"):
-        raise InputError(f"backend must be auto, ray or local, got {backend!r}")
-    if address and backend == "local":
-        raise InputError("--address needs the Ray backend (drop --backend local)")
-    use_ray = backend == "ray" or bool(address) or (backend == "auto" and ray_available())
-    if use_ray and not ray_available():
-        raise InputError("Ray is not installed: pip install -e .[sweep] (or run with --backend local)")
-    workers = int(workers or os.cpu_count() or 1)
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}")
-    out = Path(out_dir)
-    check_output_dir(out / "cells", f"--out {out}")
-    cells = expand(grid, out)
-    records: dict[str, dict] = {}
-    for c in cells:
-        rec = load_cached(out, c)
-        if rec is not None and not (retry_failed and rec.get("status") != "ok"):
-            records[c.key] = {**rec, "cached": True}
-    todo = _interleave([c for c in cells if c.key not in records])
-    by_key = {c.key: c for c in cells}
-    bar = tqdm(total=len(cells), initial=len(cells) - len(todo), unit="cell", desc=f"sweep {grid.name}",
-               disable=not progress)
-    t0 = time.perf_counter()
-
-    def on_done(task, rec):
-        records[task["key"]] = {**store(out, by_key[task["key"]], rec), "cached": False}
-        bar.set_postfix_str(f"{sum(r['status'] != 'ok' for r in records.values())} failed", refresh=False)
-        bar.update(1)
-
-    try:
-        if todo:
-            tasks = [c.task() for c in todo]
-            if use_ray:
-                _run_ray(tasks, cell_fn, workers, address, on_done)
-            else:
-                _run_local(tasks, cell_fn, min(workers, len(tasks)), on_done)
-    finally:
-        bar.close()
-    wall = time.perf_counter() - t0
-    ran = [r for r in records.values() if not r["cached"]]
-    timing = {"backend": f"Ray ({address or 'a local instance'})" if use_ray else
-              ("a local process pool" if workers > 1 and len(todo) > 1 else "this process"),
-              "workers": None if address else workers, "cells": len(cells), "ran": len(ran), "cached": len(cells) - len(ran),
-              "wall_s": wall, "sum_cell_s": sum(r.get("cell_s", 0.0) for r in ran)}
-    return sweep_report.write_sweep_report(out, grid, cells, records, timing, command=command)

@@ -139,6 +139,7 @@ def write_sweep_report(out_dir, grid, cells, records: dict, timing: dict, comman
     rows = [row(c, records.get(c.key, {"status": "missing"})) for c in cells]
     shas = sorted({c.model_sha256 for c in cells if c.model_sha256})
     ratio = timing["wall_s"] / timing["sum_cell_s"] if timing.get("sum_cell_s") else None
+    busy = timing.get("sum_cell_cpu_s", 0.0) < 0.8 * timing.get("sum_cell_s", 0.0)
     header = [f"Grid {grid.path} ({len(grid.inputs)} inputs x {len(grid.frontends)} front ends x "
               f"{len(cells) // max(len(grid.inputs) * len(grid.frontends), 1)} settings = {len(cells)} cells); "
               f"base settings: {grid.config_where}.",
@@ -146,7 +147,9 @@ def write_sweep_report(out_dir, grid, cells, records: dict, timing: dict, comman
               + (f", model SHA-256 {', '.join(s[:12] for s in shas)}" if shas else "") + ".",
               f"This run: {timing['ran']} cells run, {timing['cached']} from the cache, on {timing['backend']} "
               f"({_workers(timing['workers'])}); wall {timing['wall_s']:.1f} s, the run cells' own times add up to "
-              f"{timing['sum_cell_s']:.1f} s" + (f" (wall / sum {ratio:.2f})" if ratio else "") + "."]
+              f"{timing['sum_cell_s']:.1f} s" + (f" (wall / sum {ratio:.2f})" if ratio else "")
+              + f"; their CPU time {timing.get('sum_cell_cpu_s', 0.0):.1f} s"
+              + (" (much less: other processes had the cores)" if busy else "") + "."]
     if command:
         header.insert(0, f"Command: `{command}`")
     md = markdown(rows, f"Sweep {grid.name}", header)

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from fpc_ros.errors import cli_main, number_arg
 from fpc_ros.eval import sweep as S
+from fpc_ros.eval import sweep_run
 
 EXAMPLE = """example:
   fpc_sweep config/sweeps/generated.yaml --out out/sweep_generated
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
     # by its module's name, also under `python -m`: workers import it rather than unpickle a copy of __main__
     cell_fn = importlib.import_module("fpc_ros.tools.sweep").run_cell
     try:
-        doc = S.run_sweep(grid, args.out, cell_fn, backend=args.backend, workers=args.workers, address=args.address,
+        doc = sweep_run.run_sweep(grid, args.out, cell_fn, backend=args.backend, workers=args.workers, address=args.address,
                           progress=not args.no_progress, retry_failed=args.retry_failed, command=cmd)
     except KeyboardInterrupt:
         done = len(list(Path(args.out).glob("cells/*/cell.json")))

@@ -27,6 +27,7 @@ from fpc_ros.datasets import convert
 from fpc_ros.datasets.bag import write_bag
 from fpc_ros.errors import InputError
 from fpc_ros.eval import sweep as S
+from fpc_ros.eval import sweep_run as R
 from fpc_ros.tools import evaluate
 from fpc_ros.tools import sweep as T
 
@@ -200,6 +201,17 @@ def test_failing_cells_are_recorded_with_one_line_and_the_sweep_goes_on(bags, tm
     assert json.loads((out / "sweep.json").read_text())["timing"]["ran"] == 2
 
 
+def test_a_free_worker_takes_a_cell_whose_input_is_ready_before_one_that_would_wait():
+    def task(name, key, kind):
+        return {"name": name, "input_key": key, "input": {"kind": kind}}
+    q = R._Queue([task("g1", "A", "generated"), task("g2", "A", "generated"), task("k1", "B", "kitti"),
+                  task("k2", "B", "kitti"), task("b1", "C", "bag")])
+    assert [q.pop()["name"] for _ in range(3)] == ["b1", "g1", "k1"]  # a bag; then each conversion starts once
+    q.finished({"input_key": "B"})
+    assert q.pop()["name"] == "k2"  # B's bag is there: no waiting for A's
+    assert q.pop()["name"] == "g2" and not q
+
+
 @pytest.mark.parametrize("doc, message", [
     ("inputs: []", "inputs: expected a non-empty list"),
     ("inputs: [{bag: a, kitti: b}]", "inputs[0]: give exactly one of"),
@@ -266,7 +278,7 @@ def _ray_listen_addresses() -> set[str]:
 
 def _the_sweep_runs_on_a_ray_cluster_started_with_ray_start(bags, render_cached, tmp_path, monkeypatch):
     assert "ray" not in sys.modules, "Ray was imported before the test could keep it on 127.0.0.1"
-    monkeypatch.setenv(S.RAY_LOOPBACK_ENV, "0")  # read at `import ray`: every Ray process on 127.0.0.1
+    monkeypatch.setenv(R.RAY_LOOPBACK_ENV, "0")  # read at `import ray`: every Ray process on 127.0.0.1
     ray_bin = str(Path(sys.executable).parent / "ray")
     port = _free_port()
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
