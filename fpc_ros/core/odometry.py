@@ -561,6 +561,13 @@ class StereoOdometry:
                             f"tried{fits}); "
                             f"{reason}"), is_kf, False
         k.tries += 1
+        std = float(np.std(f.left[::4, ::4]))
+        if std < self.reloc.min_image_std:
+            # nothing to see (black, covered): no try, which FPC-Net's keypoints on such a frame would mislead
+            self._coast(f.stamp_ns)
+            k.failed = 0
+            return TrackingStatus.LOST, (f"relocalising ({lost_s:.2f} s lost): the left image has no contrast "
+                                         f"(std {std:.1f} < {self.reloc.min_image_std} grey levels)"), False, False
         # the attempts run on the kept state: its map, its last good pose (gates), its last good image (LK, NCC)
         self.map, self._T_world_rect, self._prev_left = k.map, k.T_world_rect, k.left
         found, why, n_tried = [], "no candidate pose", 0
@@ -593,8 +600,7 @@ class StereoOdometry:
             found = []
         if not found:
             n_tried = max(n_tried, f.n_candidates)
-            textured = float(np.std(f.left[::4, ::4])) >= self.reloc.min_image_std
-            k.failed = k.failed + 1 if n_tried >= self.cfg.pose.min_inliers and textured else 0
+            k.failed = k.failed + 1 if n_tried >= self.cfg.pose.min_inliers else 0
             self.map = LandmarkMap()
             self._coast(f.stamp_ns)
             f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3

@@ -30,10 +30,11 @@ class RelocaliseOptions:
     enabled: bool = True
     #: give up (drop the kept map, re-initialise from stereo) after this long lost, seconds
     max_lost_s: float = 3.0
-    #: ... or after this many frames in a row that had keypoints to try (>= pose.min_inliers candidates) and
-    #: contrast (left image standard deviation >= min_image_std, grey levels: a black or covered frame has
-    #: none, yet FPC-Net puts keypoints on it) and failed: the images are back but the kept map does not fit
+    #: ... or after this many frames in a row that had keypoints to try (>= pose.min_inliers candidates)
+    #: and failed: the images are back but the kept map does not fit them
     max_failed_frames: int = 6
+    #: a frame whose left image has a standard deviation under this (grey levels) is not tried: a black or
+    #: covered frame, on which FPC-Net still puts a grid of keypoints that a pose can be fitted to
     min_image_std: float = 4.0
     #: proximity radius of the first try, pixels; it widens by growth_px_per_s for every second lost, then
     #: doubles up to max_radius_px (nearest-neighbour association: a radius far above the prediction's

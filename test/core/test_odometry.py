@@ -366,7 +366,9 @@ def test_black_frames_then_relocalised_in_the_same_frame(box_run, frontend):
     res = run(vo, frames[:8] + [(black, black)] * 3 + frames[11:16])
     lost = res[8:11]
     assert all(r.status == TrackingStatus.LOST for r in lost), [r.reason for r in lost]
-    assert "relocalising against the" in lost[0].reason and lost[1].reason.startswith("relocalising (")
+    assert "relocalising against the" in lost[0].reason
+    # nothing is tried on a frame without contrast (FPC-Net's grid of keypoints on it could be fitted)
+    assert lost[1].reason == "relocalising (0.10 s lost): the left image has no contrast (std 0.0 < 4.0 grey levels)"
     assert [round(r.lost_s, 2) for r in lost] == [0.05, 0.10, 0.15]
     back = res[11]
     assert back.status == TrackingStatus.TRACKING and back.relocalised, back.reason
