@@ -43,3 +43,19 @@ def test_align_config_names_the_bad_field(kw, text):
 def test_align_config_accepts_its_smallest_values():
     c = AlignConfig(coarse_width=16, angle_step_deg=0.5, scales=(1e-3,), n_candidates=1)
     assert (c.coarse_width, c.angle_step_deg, c.scales, c.n_candidates) == (16, 0.5, (1e-3,), 1)
+
+
+def test_prep_resizes_to_at_least_8_px_blurs_both_axes_alike_and_standardises():
+    from fpc_ros.eval.align import _prep
+    m = np.zeros((40, 60), np.float32)
+    m[20, 30] = 1.0
+    assert _prep(m, 0.05, 1.0).shape == (8, 8)                 # 3x2 px asked: 8 x 8 at least, each side
+    assert _prep(np.zeros((100, 40), np.float32), 0.1, 1.0).shape == (10, 8)
+    p = _prep(m, 1.0, 2.0)
+    assert p.dtype == np.float32 and p.shape == (40, 60)
+    assert abs(float(p.mean())) < 1e-6 and float(p.std()) == pytest.approx(1.0, rel=1e-5)
+    assert p[20, 25] == pytest.approx(p[15, 30], rel=1e-5)     # the impulse spreads 5 px alike in x and y
+    weak = 0.5 * (m + 1.0)                                     # deviation well under 1: still divided by it
+    assert float(_prep(weak, 1.0, 2.0).std()) == pytest.approx(1.0, rel=1e-5)
+    flat = _prep(np.full((40, 60), 3.0, np.float32), 1.0, 2.0)
+    assert np.all(np.isfinite(flat)) and np.all(flat == 0)    # a flat map: zeros, not NaN
