@@ -156,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--homography", default=None,
                     help="methods that also estimate homographies (default: the heatmap and descriptor methods)")
     ap.add_argument("--model", default=None, help="FPC-Net ONNX file (default: the shipped fpc_ros/models/fpc_net.onnx)")
+    ap.add_argument("--compare-model", action="append", default=[], metavar="NAME=PATH",
+                    help="also run this FPC-Net ONNX file as method fpc_net_NAME, beside fpc_net (repeatable; "
+                         "e.g. plus=fpc_ros/models/fpc_net_plus.onnx keeps the previous model as a row)")
     ap.add_argument("--input-scale", action="append", type=float,
                     help="also run FPC-Net on the images enlarged this much, as method fpc_net_xSCALE (repeatable)")
     ap.add_argument("--teacher-kind", default="harris",
@@ -187,9 +190,21 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
         if m not in ALL_METHODS and fpc_input_scale(m) is None:
             raise InputError(f"--methods: '{m}' is not one of {', '.join(ALL_METHODS)} "
                              f"(or {FPC_SCALED_PREFIX}SCALE)")
+    compare = {}
+    for item in args.compare_model:
+        name, _, path = item.partition("=")
+        if not name or not path or not name.replace("_", "").isalnum():
+            raise InputError(f"--compare-model '{item}': expected NAME=PATH with NAME letters, digits or _")
+        if not Path(path).is_file():
+            raise InputError(f"--compare-model '{item}': {path} is not a file")
+        if f"fpc_net_{name}" in methods_list or f"fpc_net_{name}" in compare:
+            raise InputError(f"--compare-model '{item}': method fpc_net_{name} is already there")
+        compare[f"fpc_net_{name}"] = path
+    methods_list += list(compare)
     if args.homography is None:
         homography = {m for m in methods_list
-                      if m in HEATMAP_METHODS + DESCRIPTOR_METHODS or fpc_input_scale(m) is not None}
+                      if m in HEATMAP_METHODS + DESCRIPTOR_METHODS or fpc_input_scale(m) is not None
+                      or m in compare}
     else:
         homography = set(_parse_list(args.homography, "--homography"))
         extra = homography - set(methods_list)
@@ -229,7 +244,10 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
 
     teacher = TeacherParams(kind=args.teacher_kind, n_homographies=args.teacher_homographies)
     methods = {m: make_method(m, args.model, args.threads, args.top_k, teacher, args.selection)
-               for m in methods_list}
+               for m in methods_list if m not in compare}
+    for m, path in compare.items():  # the same method as fpc_net, on another file
+        methods[m] = make_method("fpc_net", path, args.threads, args.top_k, teacher, args.selection)
+        methods[m].name = m
     match_cfg = MatchConfig()
     t0 = time.time()
     result = {

@@ -162,6 +162,27 @@ def test_cli_input_scale_adds_a_scaled_fpc_net_method(tmp_path):
     assert ("fpc_net_x1.5", "proximity") in {(r["method"], r["matcher"]) for r in block["homography"]}
 
 
+def test_cli_compare_model_adds_another_fpc_net_row(tmp_path, capsys):
+    photos = _photos(tmp_path / "photos", n=2)
+    model = _tiny_onnx(tmp_path / "tiny.onnx")
+    out = tmp_path / "out"
+    assert main(["--photos", str(photos), "--photo-split", "all", "--synthetic-pairs", "1", "--size", "160x128",
+                 "--methods", "fpc_net", "--model", str(model), "--compare-model", f"plus={model}", "--top-k", "50",
+                 "--out", str(out), "--no-progress"]) == 0
+    block = json.loads((out / "benchmark_detectors.json").read_text())["blocks"][0]
+    assert {r["method"] for r in block["pairs"]} == {"fpc_net", "fpc_net_plus"}
+    assert ("fpc_net_plus", "proximity") in {(r["method"], r["matcher"]) for r in block["homography"]}
+    md = (out / "benchmark_detectors.md").read_text().splitlines()
+    # the same file gives the same repeatability figures (the last column, ms, may differ)
+    row = lambda m: next(line for line in md if line.startswith(f"| {m} |")).split("|")[2:-2]  # noqa: E731
+    assert row("fpc_net") == row("fpc_net_plus")
+    for bad, msg in ((f"plus{model}", "expected NAME=PATH"), ("plus=/nonexistent.onnx", "is not a file"),
+                     (f"x1.5={model}", "expected NAME=PATH")):
+        assert main(["--photos", str(photos), "--photo-split", "all", "--synthetic-pairs", "1", "--methods", "harris",
+                     "--compare-model", bad, "--out", str(out), "--no-progress"]) == 2
+        assert msg in capsys.readouterr().err
+
+
 def test_the_model_is_named_by_its_commit_hash_and_date_without_the_subject():
     """The report's model line quotes no commit subject (git messages hold the history)."""
     onnx = Path(__file__).resolve().parents[2] / "fpc_ros" / "models" / "fpc_net.onnx"
