@@ -84,8 +84,26 @@ def _variants(args, base: OdometryConfig):
         modes = args.stereo_modes if fe in ("fpc_net", "classical") else ["descriptors"]
         for mode in modes:
             stereo = base.stereo if mode == "descriptors" else dataclasses.replace(base.stereo, mode=mode)
-            yield f"{fe}" + ("" if mode in ("descriptors", base.stereo.mode) and len(modes) == 1 else f"/{mode}"), \
-                dataclasses.replace(base, frontend=fe, threads=args.threads, stereo=stereo)
+            label = f"{fe}" + ("" if mode in ("descriptors", base.stereo.mode) and len(modes) == 1 else f"/{mode}")
+            yield label, dataclasses.replace(base, frontend=fe, threads=args.threads, stereo=stereo)
+            if fe == "fpc_net":  # the same front end on other model files, right after it
+                for name, path in args.compare_model:
+                    yield label.replace("fpc_net", f"fpc_net_{name}", 1), \
+                        dataclasses.replace(base, frontend=fe, threads=args.threads, stereo=stereo, model_path=path)
+
+
+def _compare_models(items: list[str]) -> list[tuple[str, str]]:
+    out = []
+    for item in items:
+        name, _, path = item.partition("=")
+        if not name or not path or not name.replace("_", "").isalnum():
+            raise InputError(f"--compare-model '{item}': expected NAME=PATH with NAME letters, digits or _")
+        if not Path(path).is_file():
+            raise InputError(f"--compare-model '{item}': {path} is not a file")
+        if name in {n for n, _ in out}:
+            raise InputError(f"--compare-model '{item}': NAME {name} is given twice")
+        out.append((name, path))
+    return out
 
 
 def _fmt(v, f="{:.4f}"):
@@ -124,6 +142,8 @@ def main(argv=None) -> int:
     ap.add_argument("--frontends", default=",".join(FRONTENDS), help="comma list of " + ", ".join(FRONTENDS))
     ap.add_argument("--stereo-modes", default="epipolar",
                     help="heatmap front ends: comma list of epipolar (network on the left only), keypoints (both)")
+    ap.add_argument("--compare-model", action="append", default=[], metavar="NAME=PATH",
+                    help="also run the fpc_net front end on this ONNX file, as row fpc_net_NAME (repeatable)")
     ap.add_argument("--config", default=None, help="fpc_vo.yaml-style file for everything else (default: defaults)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeat", type=int, default=1, help="run each sequence this many times back to back (timing)")
@@ -139,6 +159,9 @@ def main(argv=None) -> int:
         StereoConfig(mode=m)
     if args.repeat < 1 or args.threads < 1:
         raise InputError("--repeat and --threads must be >= 1")
+    args.compare_model = _compare_models(args.compare_model)
+    if args.compare_model and "fpc_net" not in args.frontends:
+        raise InputError("--compare-model needs fpc_net in --frontends")
     base = load_config(args.config) if args.config else OdometryConfig()
     check_output_dir(args.out, f"--out {args.out}")  # before the run, not after it
     import cv2

@@ -33,3 +33,22 @@ def test_bad_arguments_exit_2(tmp_path, capsys):
     assert "error: stereo.mode: must be one of" in capsys.readouterr().err
     assert main(["--euroc", str(tmp_path / "missing"), "--kitti", "none", "--out", str(tmp_path)]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_compare_model_runs_fpc_net_on_another_file_in_the_same_run(shared_data, tmp_path, capsys):
+    """--compare-model adds a row with the same front end on another ONNX file; the same file gives the
+    same trajectory figures as fpc_net."""
+    from fpc_ros.core.heatmap import default_model_path
+    rc = main(["--euroc", str(shared_data / "euroc" / "V1_01_easy"), "--kitti", "none", "--frontends", "fpc_net",
+               "--compare-model", f"again={default_model_path()}", "--out", str(tmp_path), "--no-progress"])
+    assert rc == 0
+    res = json.loads((tmp_path / "bench_vo.json").read_text())["datasets"]["euroc"]["results"]
+    assert list(res) == ["fpc_net", "fpc_net_again"]
+    for k in ("tracked", "ate_rmse_m", "rpe_trans_m", "rpe_rot_deg"):
+        assert res["fpc_net"][k] == res["fpc_net_again"][k]
+    assert "| fpc_net_again |" in capsys.readouterr().out
+    for args, msg in ((["--compare-model", "x"], "expected NAME=PATH"),
+                      (["--compare-model", "x=/nonexistent.onnx"], "is not a file"),
+                      (["--frontends", "classical", "--compare-model", f"x={default_model_path()}"], "needs fpc_net")):
+        assert main(args + ["--euroc", "none", "--kitti", "none", "--out", str(tmp_path)]) == 2
+        assert msg in capsys.readouterr().err
