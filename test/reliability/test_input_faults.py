@@ -296,7 +296,7 @@ CLI_CASES = [
     ("fpc_ros.tools.replay", ["bag", "--clock", "nan"], "argument --clock: must be a finite number, got 'nan'"),
     ("fpc_ros.tools.replay", ["bag", "--start", "nan"], "argument --start: must be a finite number, got 'nan'"),
     ("fpc_ros.tools.replay", ["bag", "--start", "inf"], "argument --start: must be a finite number, got 'inf'"),
-    ("fpc_ros.tools.replay", ["bag", "--rate", "0"], "argument --rate: must be > 0, got '0'"),
+    ("fpc_ros.tools.replay", ["bag", "--rate", "0"], "argument --rate: must be >= 0.001, got '0'"),
     ("fpc_ros.tools.replay", ["bag", "--loops", "0"], "argument --loops: must be >= 1, got '0'"),
     ("fpc_ros.tools.record", ["out", "--duration", "-5"], "argument --duration: must be > 0, got '-5'"),
     ("fpc_ros.tools.record", ["out", "--duration", "nan"], "argument --duration: must be a finite number, got 'nan'"),
