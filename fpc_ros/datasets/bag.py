@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
 from fpc_ros.core.geometry import R_from_quat, Trajectory, make_T, quat_from_R, quat_problem
+from fpc_ros.core.fileio import check_replaceable
 from fpc_ros.core.stamps import ns_to_sec_nanosec, stamp_to_ns
 from fpc_ros.datasets.base import StereoSequence, log
 from fpc_ros.datasets.mcap_safe import SafeWriter as Writer
@@ -125,6 +126,8 @@ def write_bag(seq: StereoSequence, out: str | Path, storage: str = "mcap", start
     gt_at = {} if gt is None else {int(s): T for s, T in zip(gt.stamps_ns, gt.T_world_cam)}
     if (out.exists() or out.is_symlink()) and not overwrite:
         raise DatasetError(f"{out}: output path exists (expected a new path; pass overwrite=True or --overwrite)")
+    if overwrite:  # before any work: only a bag (or a folder this project wrote) is ever replaced
+        check_replaceable(out, str(out))
     from fpc_ros.core.fileio import check_output_dir
     check_output_dir(out.parent, str(out))
     tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))

@@ -359,3 +359,22 @@ def test_overwrite_replaces_a_recording_a_kill_left_without_metadata(tmp_path):
     rec = record.Recorder(None, bag, record.RecordOptions(overwrite=True))
     rec.close()
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml", "run.mcap"] and _read_all(bag) == []
+
+
+def test_write_bag_overwrite_replaces_only_a_bag(tmp_path):
+    """write_bag(overwrite=True) called from Python refuses a folder that is not a bag, and keeps it whole."""
+    from fpc_ros.datasets.bag import write_bag
+    from fpc_ros.datasets.synthetic import SyntheticConfig, render_sequence
+    from fpc_ros.errors import DatasetError
+
+    seq = render_sequence(SyntheticConfig(kind="car", n_frames=2, width=310, height=94, seed=1))
+    precious = tmp_path / "notes"
+    precious.mkdir()
+    (precious / "data.txt").write_text("keep me")
+    with pytest.raises(DatasetError, match="--overwrite replaces only a folder this tool wrote"):
+        write_bag(seq, precious, overwrite=True)
+    assert (precious / "data.txt").read_text() == "keep me"
+    bag = tmp_path / "bag"
+    write_bag(seq, bag)
+    write_bag(seq, bag, overwrite=True)   # a bag is replaced
+    assert (bag / "metadata.yaml").is_file()
