@@ -212,6 +212,10 @@ def _sample(img1, img2, t1, m1, t2, m2, map12):
     return (f(img1 / 255.0), f(t1), f(m1), f(img2 / 255.0), f(t2), f(m2), _tensor(map12))
 
 
+#: what render_geo_sequence writes, and GeoPairs reads
+SEQUENCE_KEYS = {"left", "right", "depth_left", "depth_right", "K_left", "K_right", "T_left", "T_right"}
+
+
 # --- datasets ------------------------------------------------------------------------------------
 class GeoPairs(Dataset):
     """Pairs of crops of rendered frames (see the module docstring); ``length`` samples per epoch."""
@@ -228,6 +232,10 @@ class GeoPairs(Dataset):
             except (OSError, ValueError, KeyError) as e:
                 raise DatasetError(f"{p}: not a rendered sequence ({e})") from e
             s = self.seqs[-1]
+            missing = sorted(SEQUENCE_KEYS - set(s))
+            if missing:
+                raise DatasetError(f"{p}: not a rendered sequence (no {', '.join(missing)}; "
+                                   "python -m fpc_ros.train.geometry render writes them)")
             if s["left"].shape[1] < crop.height or s["left"].shape[2] < crop.width:
                 raise DatasetError(f"{p}: frames {s['left'].shape[1:]} are smaller than the crop "
                                    f"{crop.height}x{crop.width}")

@@ -357,8 +357,6 @@ def _train(args) -> int:
     lo, hi = INPUT_SCALE_RANGE
     if not lo <= args.val_input_scale <= hi:
         raise InputError(f"--val-input-scale: must be in [{lo}, {hi}], got {args.val_input_scale}")
-    if args.phase == 3 and not args.geo_data:
-        raise InputError("--phase 3 needs --geo-data (rendered sequences: python -m fpc_ros.train.geometry render)")
     if args.self_k < 0:
         raise InputError(f"--self-k: must be >= 0, got {args.self_k}")
     if args.distill_scale is not None and not args.init:
@@ -389,11 +387,13 @@ def _train(args) -> int:
                       scale_range=scale_range, crop_density=args.crop_density,
                       target_source="crop_harris" if args.target == "crop-harris" else "labels")
     if args.phase == 3:
-        geo_files = sorted(f for d in args.geo_data for f in Path(d).glob("*.npz"))
-        if not geo_files:
-            raise DatasetError(f"--geo-data {', '.join(args.geo_data)}: no rendered sequences (*.npz)")
-        ds = EpochConcat([GeoPairs(geo_files, len(images), crop, GeoConfig(), seed=args.seed),
-                          PhotoRepeatPairs(images, crop, GeoConfig(), seed=args.seed)])
+        parts = [PhotoRepeatPairs(images, crop, GeoConfig(), seed=args.seed)]
+        if args.geo_data:  # without rendered pairs: the photo pairs alone (an ablation)
+            geo_files = sorted(f for d in args.geo_data for f in Path(d).glob("*.npz"))
+            if not geo_files:
+                raise DatasetError(f"--geo-data {', '.join(args.geo_data)}: no rendered sequences (*.npz)")
+            parts.insert(0, GeoPairs(geo_files, len(images), crop, GeoConfig(), seed=args.seed))
+        ds = EpochConcat(parts)
     else:
         ds_cls = TeacherCrops if args.phase == 1 else WarpedPairs
         ds = ds_cls(images, kps, crop, seed=args.seed, soft_maps=soft)
@@ -446,7 +446,7 @@ def _train(args) -> int:
         distill_targets(teacher_net, torch.zeros(1, 1, ch, cw, device=device), args.distill_scale)  # sizes
     log(f"phase {args.phase}: {len(images)} train photos, {len(pairs)} val pairs {vw}x{vh}, crop {ch}x{cw}, "
         f"target {args.target} (sigma {args.target_sigma} px, soft blur {args.soft_blur} px), loss {args.loss}, "
-        f"w_teacher {args.w_teacher}, distill scale {args.distill_scale}, scale range {crop.scale_range}, val input scale {args.val_input_scale}, schedule {args.schedule}, variant {model.cfg.variant}, fpn {model.cfg.fpn_channels} ch {model.cfg.upsample}, device {device}, workers {args.workers}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
+        f"w_teacher {args.w_teacher}, distill scale {args.distill_scale}, scale range {crop.scale_range}, val input scale {args.val_input_scale}, schedule {args.schedule}, variant {model.cfg.variant}, levels {model.cfg.levels}, fpn {model.cfg.fpn_channels} ch {model.cfg.upsample}, geo data {args.geo_data or 'none'}, self-k {args.self_k}, device {device}, workers {args.workers}, batch {args.batch}, lr {args.lr}, threads {args.threads}, labels {args.labels}, "
         f"resume={args.resume} init={args.init}")
     log("baseline repeatability: " + ", ".join(f"{k} {v:.4f}" for k, v in base.items()))
     if start_epoch == 0 and (args.init or args.phase == 1):

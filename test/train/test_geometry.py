@@ -131,7 +131,7 @@ def photo_dir(tmp_path_factory):
     return d
 
 
-def test_rendered_pairs_and_phase3_training(photo_dir, tmp_path):
+def test_rendered_pairs_and_phase3_training(photo_dir, tmp_path, capsys):
     """Render a textured sequence, draw pairs with exact correspondences, train phase 3 a few steps."""
     geo = tmp_path / "geo"
     assert geometry.main(["render", "--photos", str(photo_dir), "--out", str(geo), "--kinds", "drone",
@@ -169,7 +169,11 @@ def test_rendered_pairs_and_phase3_training(photo_dir, tmp_path):
                                 "--geo-data", str(geo), "--init", str(out / "a" / "last.ckpt"),
                                 "--target", "crop-harris"]) == 0
     log = (out / "b" / "train.log").read_text()
-    assert "n_self" in log and "variant plus" in log
+    assert "n_self" in log and "variant plus, levels 3" in log
     ck = train.load_checkpoint(out / "b" / "last.ckpt")
     assert ck["net"]["levels"] == 3
-    assert train.main(common + ["--out", str(out / "c"), "--phase", "3"]) == 2   # no --geo-data
+    assert train.main(common + ["--out", str(out / "c"), "--phase", "3"]) == 0   # photo pairs alone
+    assert "geo data none" in (out / "c" / "train.log").read_text()
+    # a folder whose .npz is not a rendered sequence (the label file) is refused, naming it
+    assert train.main(common + ["--out", str(out / "d"), "--phase", "3", "--geo-data", str(tmp_path)]) == 2
+    assert "labels.npz: not a rendered sequence" in capsys.readouterr().err
