@@ -21,6 +21,7 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -241,6 +242,10 @@ def main(argv=None) -> int:
     gaps = _list(a.gaps, "gaps", GAPS)
     if not 40 <= a.frames <= 2000:
         raise InputError(f"--frames: must be in [40, 2000], got {a.frames}")
+    if a.json:
+        out = Path(a.json)
+        if out.is_dir() or not out.parent.is_dir():
+            raise InputError(f"--json: '{a.json}' must be a file in an existing folder")
     print(HEADER, flush=True)
     rows = run_grid(kinds, frontends, seeds, gaps, a.frames, progress=lambda r: print(_line(r), flush=True))
     print(summary(rows))

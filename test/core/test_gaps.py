@@ -71,3 +71,14 @@ def test_score_counts_frames_to_tracking():
     res = [R(I), R(T), R(L), R(L, "relocalisation gave up", 0, 1), R(I, "", 0, 1), R(T, "", 0, 1)]
     s = gaps.score(res, 3)
     assert s["frames_to_tracking"] == 2 and not s["same_frame"] and s["given_up"] == 1
+
+
+def test_cli_checks_its_options_before_the_work(tmp_path, capsys):
+    assert gaps.main(["--gaps", "fog"]) == 2
+    assert "--gaps: ['fog'] not in ['black_0.5s'" in capsys.readouterr().err
+    assert gaps.main(["--seeds", "a"]) == 2
+    assert "--seeds: 'a' is not a comma-separated list of int" in capsys.readouterr().err
+    assert gaps.main(["--frames", "5"]) == 2
+    assert "--frames: must be in [40, 2000], got 5" in capsys.readouterr().err
+    assert gaps.main(["--json", str(tmp_path / "no" / "x.json")]) == 2
+    assert "must be a file in an existing folder" in capsys.readouterr().err
