@@ -60,7 +60,7 @@ class RelocaliseOptions:
     #: two accepted candidate poses further apart than this are ambiguous (refused), metres / degrees
     ambiguity_m: float = 0.5
     ambiguity_deg: float = 3.0
-    #: at most this many landmarks are kept (the most recently seen); bounds the memory while lost
+    #: about this many landmarks are kept (the most recently seen); bounds the memory while lost
     max_landmarks: int = 4000
 
     def __post_init__(self):
@@ -102,8 +102,9 @@ class KeptMap:
 
 
 def keep(lm: LandmarkMap, max_landmarks: int) -> LandmarkMap:
-    """``lm`` bounded to the ``max_landmarks`` most recently seen landmarks (keyframe images dropped
-    where no kept landmark was born). The map is changed in place and returned."""
+    """``lm`` bounded to about ``max_landmarks`` landmarks, the most recently seen (those missed as often
+    as the last one kept stay too; keyframes and images go with their landmarks, LandmarkMap.prune).
+    The map is changed in place and returned."""
     if len(lm) > max_landmarks:
         order = np.argsort(lm.missed, kind="stable")
         worst_kept = int(lm.missed[order[max_landmarks - 1]])

@@ -429,3 +429,16 @@ def test_relocalisation_candidates_radii_and_agreement():
     import cv2
     turned = make_T(cv2.Rodrigues(np.array([0.0, np.radians(4.0), 0.0]))[0], [0, 0, 0])
     assert not agree([a, b, turned], opts)
+
+
+def test_kept_map_is_bounded_to_the_most_recently_seen():
+    from fpc_ros.core.landmarks import LandmarkMap
+    from fpc_ros.core.relocalise import keep
+    lm = LandmarkMap()
+    kf = lm.add_keyframe(np.eye(4))
+    lm.add(kf, np.c_[np.zeros((6, 2)), np.arange(1, 7)], np.zeros((6, 2)), np.ones(6))
+    lm.observe(np.array([0, 1]), np.zeros((2, 2)))   # rows 2..5 missed once
+    lm.observe(np.array([0, 1, 2]), np.zeros((3, 2)))  # rows 3..5 missed twice, row 2 seen
+    out = keep(lm, 3)
+    assert out is lm and lm.ids.tolist() == [0, 1, 2]
+    assert len(keep(lm, 10)) == 3
