@@ -553,6 +553,7 @@ class StereoOdometry:
         k = self._kept
         lost_s = (f.stamp_ns - k.stamp_ns) * 1e-9
         if lost_s > self.reloc.max_lost_s or k.failed >= self.reloc.max_failed_frames:
+            self._coast(f.stamp_ns)  # the new map starts where the motion model puts this frame
             self._kept = None
             self.n_relocalise_given_up += 1
             status, reason, is_kf = self._initialise(f)
@@ -588,9 +589,11 @@ class StereoOdometry:
                     why = f"{n_inl} inliers < pose.min_inliers {self.cfg.pose.min_inliers}"
                     continue
                 if n_inl < self.reloc.min_inlier_fraction * n_cand:
-                    why = (f"{n_inl} inliers of {n_cand} candidates (< {self.reloc.min_inlier_fraction:.0%}; "
-                           f"patches not checked after {self.reloc.patch_max_lost_s} s)")
-                    if lost_s > self.reloc.patch_max_lost_s or self._contradicted(f, trk):
+                    why = (f"{n_inl} inliers of {n_cand} candidates (< {self.reloc.min_inlier_fraction:.0%}, and "
+                           f"patches judge only >= {self.reloc.min_patch_inliers} inliers within "
+                           f"{self.reloc.patch_max_lost_s} s)")
+                    if lost_s > self.reloc.patch_max_lost_s or n_inl < self.reloc.min_patch_inliers \
+                            or self._contradicted(f, trk):
                         why = self._contradicted(f, trk) or why
                         continue
                 found.append((name, r, trk))

@@ -389,6 +389,10 @@ def test_relocalisation_gives_up_after_max_lost_s_and_reinitialises(box_run):
     # 0.15 s lost > 0.12: the kept map is dropped; the black frame cannot initialise, the next frame does
     assert res[8].reason.startswith("relocalisation gave up after 0.15 s lost (1 frame tried); cannot initialise")
     assert res[8].n_relocalise_given_up == 1 and res[8].n_relocalised == 0
+    # the pose coasts on to the frame that gives up (the new map starts there), one step per frame
+    p6, p7, p8 = (res[k].T_world_cam[:3, 3] for k in (6, 7, 8))
+    assert np.linalg.norm(p7 - p6) > 0.1
+    assert abs(np.linalg.norm(p8 - p7) - np.linalg.norm(p7 - p6)) < 0.01
     assert res[9].status == TrackingStatus.INITIALIZING and not res[9].relocalised
     assert res[10].status == TrackingStatus.TRACKING
 
