@@ -571,11 +571,14 @@ class StereoOdometry:
                                          f"(std {std:.1f} < {self.reloc.min_image_std} grey levels)"), False, False
         # the attempts run on the kept state: its map, its last good pose (gates), its last good image (LK, NCC)
         self.map, self._T_world_rect, self._prev_left = k.map, k.T_world_rect, k.left
-        found, why, n_tried = [], "no candidate pose", 0
+        found, implausible, why, n_tried = [], [], "no candidate pose", 0
         dt_ns = f.stamp_ns - k.stamp_ns
-        for name, T_cand in candidate_poses(k, f.stamp_ns, self.reloc, _scale_motion):
+        cands = candidate_poses(k, f.stamp_ns, self.reloc, _scale_motion)
+        T_motion = cands[0][1] if cands[0][0] == "motion model" else None
+        for name, T_cand in cands:
             # a candidate near a pose already found would only find it again
-            if any(pose_distance(T_cand, se3_inverse(t.T_cam_world))[0] < self.reloc.ambiguity_m for _n, _r, t in found):
+            if any(pose_distance(T_cand, se3_inverse(t.T_cam_world))[0] < self.reloc.ambiguity_m
+                   for _n, _r, t in found + implausible):
                 continue
             for i, r in enumerate(radii_px(lost_s, self.reloc)):
                 n_tried, f.n_candidates = max(n_tried, f.n_candidates), 0
@@ -596,10 +599,21 @@ class StereoOdometry:
                             or self._contradicted(f, trk):
                         why = self._contradicted(f, trk) or why
                         continue
+                if T_motion is not None:
+                    dev = float(np.linalg.norm(se3_inverse(trk.T_cam_world)[:3, 3] - T_motion[:3, 3]))
+                    bound = max(self.reloc.min_deviation_m, 0.5 * self.reloc.max_accel_mps2 * lost_s ** 2)
+                    if dev > bound:
+                        # the images support this pose, the motion does not: not accepted, yet it still
+                        # makes any other pose found ambiguous (a repeated facade: one period on, or stopped)
+                        why = (f"{dev:.2f} m from the motion model's position > {bound:.2f} m "
+                               f"(relocalise.max_accel_mps2 {self.reloc.max_accel_mps2} over {lost_s:.2f} s)")
+                        implausible.append((name, r, trk))
+                        break
                 found.append((name, r, trk))
                 break
-        if found and not agree([se3_inverse(t.T_cam_world) for _n, _r, t in found], self.reloc):
-            why = "ambiguous: " + ", ".join(f"{n} at {r:.0f} px" for n, r, _t in found) + " give different poses"
+        supported = found + implausible
+        if found and not agree([se3_inverse(t.T_cam_world) for _n, _r, t in supported], self.reloc):
+            why = "ambiguous: " + ", ".join(f"{n} at {r:.0f} px" for n, r, _t in supported) + " give different poses"
             found = []
         if not found:
             n_tried = max(n_tried, f.n_candidates)

@@ -56,6 +56,11 @@ class RelocaliseOptions:
     #: 0.5 s black: 19 inliers of 48 candidates with matching patches were 1.76 m off; the box scene of the
     #: tests, FPC-Net, 0.5 s black: 39 of 100, 0.10 m off)
     min_patch_inliers: int = 30
+    #: a relocalised position further from the motion model's than max(min_deviation_m, max_accel_mps2 t^2 / 2)
+    #: after t seconds lost is refused (generated car seed 3, FPC-Net, left covered 1 s: the last pose held,
+    #: 10.3 m behind, matched 48 of 161 with matching patches: a still road looks the same at the same pixels)
+    max_accel_mps2: float = 10.0
+    min_deviation_m: float = 0.5
     #: the last keyframes whose poses are candidates
     keyframe_candidates: int = 2
     #: association + P3P rounds after the first, per try (tracking.iterations - 1 when tracking); each is a
@@ -69,7 +74,8 @@ class RelocaliseOptions:
 
     def __post_init__(self):
         for name in ("max_lost_s", "radius_px", "max_radius_px", "ambiguity_m", "ambiguity_deg", "klt_max_lost_s",
-                     "min_inlier_fraction", "patch_max_lost_s", "min_image_std"):
+                     "min_inlier_fraction", "patch_max_lost_s", "min_image_std", "max_accel_mps2",
+                     "min_deviation_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise InputError(f"relocalise.{name}: must be a finite number > 0, got {v!r}")

@@ -336,12 +336,10 @@ def test_images_jumping_back_while_stamps_advance_are_lost_with_a_reason(box_run
     assert r.status == TrackingStatus.LOST, r.reason
     assert r.reason.startswith("images contradict the motion held: "), r.reason
     assert "median NCC" in r.reason
-    # relocalised against the kept map once the speed gate allows the jump: at the earlier images' true pose
-    assert any(x.relocalised for x in res[21:24]), [x.reason for x in res[21:24]]
-    assert all(x.status == TrackingStatus.TRACKING for x in res[24:]), [x.reason for x in res[21:]]
-    gt = se3_inverse(Ts[0]) @ Ts[5]
-    assert np.linalg.norm(res[-1].T_world_cam[:3, 3] - gt[:3, 3]) < 0.05
-    assert res[-1].n_relocalised == 1 and res[-1].n_relocalise_given_up == 0
+    # the kept map fits the earlier images 5 m back, a motion no vehicle makes in 0.2 s: refused, and LOST
+    assert all(x.status == TrackingStatus.LOST and not x.relocalised for x in res[21:]), [x.reason for x in res[21:]]
+    assert any("m from the motion model's position > 0.50 m (relocalise.max_accel_mps2 10.0 over" in x.reason
+               for x in res[21:]), [x.reason for x in res[21:]]
 
 
 def test_patch_ncc_of_a_patch_with_itself_is_one_and_off_image_is_nan():

@@ -50,8 +50,9 @@ def _wrong_relocalisations(res, poses):
 @pytest.mark.parametrize("frontend", ["classical", "fpc_net"])
 def test_repeated_facade_stop_during_gap_is_not_relocalised_wrongly(frontend):
     """Forward at 0.25 m per frame, then stopped from the gap on: the motion model predicts 1.5 m on,
-    where the repeated texture (0.64 m period) looks the same. (It does not tempt the gates much: with the
-    inlier fraction, patch and agreement gates loosened it is still relocalised right.)"""
+    where the repeated texture (0.64 m period) looks the same. The motion gate refuses the stopped pose;
+    when the agreement check left out the poses that gate refuses, the motion model's candidate locked onto
+    a wrong period and was accepted 1.85 m off."""
     z = [0.25 * min(k, GAP.start) for k in range(26)]
     poses = np.array([make_T(np.eye(3), [0.0, 0.0, zk]) for zk in z])
     res = _run(poses, _periodic_textures(), frontend)
