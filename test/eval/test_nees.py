@@ -127,12 +127,10 @@ def test_the_command_refuses_a_missing_kitti_folder(tmp_path, capsys):
 
 # --- KITTI 06 (real data: fails when it is missing, unless the user opts out) -------------------------------
 @pytest.fixture(scope="module")
-def kitti_classical():
-    from conftest import shared_data_dir
-
+def kitti_classical(shared_data):
     from fpc_ros.datasets.kitti import read_kitti
     from fpc_ros.eval.vo_eval import load_odometry_config
-    root = shared_data_dir() / "kitti"
+    root = shared_data / "kitti"
     if not (root / "sequences" / "06").is_dir():
         pytest.skip(f"{root}: KITTI 06 not found")
     seq = read_kitti(root, "06")
