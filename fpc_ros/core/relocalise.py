@@ -50,8 +50,9 @@ class RelocaliseOptions:
     #: generated sequences' jumps and long gaps)
     min_inlier_fraction: float = 0.5
     #: ... or, while lost at most patch_max_lost_s seconds, inlier patches that match the last good image's
-    #: (median NCC >= the tracking gate's; an older image is another view and cannot judge them)
-    patch_max_lost_s: float = 1.5
+    #: (median NCC >= the tracking gate's; an older image is another view and cannot judge them: generated
+    #: car seed 5, FPC-Net, covered 1 s, 1.5 s lost: 30 of 65 with matching patches were 1.55 m off)
+    patch_max_lost_s: float = 1.0
     #: ... and at least this many inliers on that path (fitted on two cases: generated car seed 4, FPC-Net,
     #: 0.5 s black: 19 inliers of 48 candidates with matching patches were 1.76 m off; the box scene of the
     #: tests, FPC-Net, 0.5 s black: 39 of 100, 0.10 m off)
