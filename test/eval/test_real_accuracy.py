@@ -21,8 +21,8 @@ nothing (a stationary estimate scores 0.9 mm), and a 2 % scale error (64 um over
 under the per-frame noise: the scaled estimate does not apply there. The check is against the
 zero-motion estimate: the per-frame rotation error must be well under zero motion's, and the
 translation error no worse than zero motion's by more than a little. Measured (preset
-config/euroc.yaml): RPE rotation FPC-Net 0.0101 deg, classical 0.0096 deg, zero motion 0.0404 deg,
-constant velocity 0.0401 deg, one frame late 0.0601 deg; RPE translation 0.20 mm for all (the VO cannot
+config/euroc.yaml): RPE rotation FPC-Net 0.0103 deg (FPC-Net+ 0.0101), classical 0.0096 deg, zero motion 0.0404 deg,
+constant velocity 0.0401 deg, one frame late 0.0601 deg; RPE translation 0.20-0.21 mm for all (the VO cannot
 beat standing still on translation here: the motion is under the noise).
 
 Bounds are constants below; the figures they were set against are in KNOWN_KITTI (measured with
@@ -41,12 +41,13 @@ from fpc_ros.eval.vo_eval import MAX_DT_NS, load_odometry_config, run_offline
 
 REPO_CONFIG = {"kitti": "config/kitti.yaml", "euroc": "config/euroc.yaml"}
 
-#: KITTI 06, 36 frames, as measured (shipped model, config/kitti.yaml; the right camera's offset
-#: self-calibrated: fpc_net 0.125, classical 0.158, sift 0.139 px, orb 0). ATE SE3 RMSE m, ATE from the first
-#: pose RMSE m, RPE 1 frame trans m / rot deg, scale error %, rotation per distance deg/100 m.
+#: KITTI 06, 36 frames, as measured (shipped model FPC-Net lite, config/kitti.yaml; the right camera's offset
+#: self-calibrated: fpc_net 0.137, classical 0.158, sift 0.139 px, orb 0). ATE SE3 RMSE m, ATE from the first
+#: pose RMSE m, RPE 1 frame trans m / rot deg, scale error %, rotation per distance deg/100 m. FPC-Net+
+#: (fpc_net_plus.onnx) measured 0.0378, 0.2250, 0.0141, 0.0689, 0.48, 1.74.
 KNOWN_KITTI = {
-    "fpc_net": dict(ate_se3_m=0.0378, ate_origin_m=0.2250, rpe_trans_m=0.0141, rpe_rot_deg=0.0689,
-                    scale_pct=0.48, rot_deg_per_100m=1.74),
+    "fpc_net": dict(ate_se3_m=0.0264, ate_origin_m=0.2065, rpe_trans_m=0.0122, rpe_rot_deg=0.0693,
+                    scale_pct=0.36, rot_deg_per_100m=1.67),
     "classical": dict(ate_se3_m=0.0450, ate_origin_m=0.2077, rpe_trans_m=0.0139, rpe_rot_deg=0.0697,
                       scale_pct=0.21, rot_deg_per_100m=1.71),
     "orb": dict(ate_se3_m=0.2046, ate_origin_m=0.5349, rpe_trans_m=0.0374, rpe_rot_deg=0.0683,
