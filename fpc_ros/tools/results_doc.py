@@ -109,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, default=Path("../shared/data"))
     p.add_argument("--work", type=Path, default=Path("out/results"), help="bags, trajectories, plots")
     p.add_argument("--doc", type=Path, default=Path("docs/results.md"))
-    p.add_argument("--frontend", nargs="+", default=["fpc_net", "sift", "orb"])
+    p.add_argument("--frontend", nargs="+", default=["fpc_net", "classical", "sift", "orb"])
     p.add_argument("--config", default=None,
                    help="one YAML for every dataset (default: each dataset's preset, config/kitti.yaml, config/euroc.yaml)")
     p.add_argument("--mode", choices=("offline", "live", "both"), default="both")
