@@ -64,7 +64,7 @@
       covariance: landmarks    # landmarks | residuals: per-frame pose covariance (core/pose.py)
       disparity_sigma_px: 0.2  # depth_weighting, covariance landmarks
       measurement_sigma_px: 0.5
-    bundle:                    # windowed bundle adjustment at keyframes (docs/vo.md: on since the sixth session)
+    bundle:                    # windowed bundle adjustment at keyframes (docs/vo.md)
       enabled: true
       window_keyframes: 2
       iterations: 5
