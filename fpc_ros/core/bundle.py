@@ -1,4 +1,4 @@
-"""Windowed local bundle adjustment over stereo keyframes (issue 15, item 4).
+"""Windowed local bundle adjustment over stereo keyframes.
 
 The window is N keyframe poses and the landmarks they see. Each observation is a rectified stereo
 measurement: the left pixel (x, y) and, where the stereo matcher found one, the right-image x, which

@@ -264,7 +264,7 @@ class PoseConfig:
     covariance: str = setting("landmarks", "per-frame pose covariance: 'landmarks' (each residual sigma_px^2 I "
                               "+ s s^T, s a one-sigma slide of the landmark along its triangulation ray; "
                               "pose.pose_covariance) or 'residuals' (sigma^2 from the residuals, landmarks "
-                              "exact; before the sixth session)", choices=("landmarks", "residuals"))
+                              "exact)", choices=("landmarks", "residuals"))
     disparity_sigma_px: float = setting(0.2, "depth_weighting and covariance 'landmarks': disparity error of a "
                                         "landmark, pixels (slides it along its ray; 0.2: the RMS of the tracked "
                                         "landmarks' disparity errors under 1 px on the generated car, docs/vo.md)",
