@@ -15,7 +15,7 @@ from fpc_ros.errors import cli_main
 
 EXAMPLE = """example:
   fpc_demo                                   # car sequence, FPC-Net, into ./out/demo
-  fpc_demo --out /tmp/demo --kind drone --frames 80 --frontend fpc_net sift
+  fpc_demo --out out/demo_drone --kind drone --frames 80 --frontend fpc_net sift
 """
 SIZES = {"car": (620, 188), "drone": (376, 240)}
 

@@ -6,7 +6,7 @@ responses back, average them where they are in view, then keep the stable peaks 
 area). The labels are keypoints (x, y) in the photo's own pixels, so crops and rescales of the
 photo carry them exactly.
 
-CLI: fpc_make_labels --data /work/shared/data/train --out /work/main/cache/labels_shi.npz
+CLI: fpc_make_labels --data ../shared/data/train --out cache/labels_shi.npz
 """
 from __future__ import annotations
 
