@@ -40,8 +40,8 @@ def sequence(case: str, seed: int):
 #: Known misses: translation drift and scale error at the last frame, fractions, by (front end, case, seed).
 #: Each is a strict xfail raising BoundMissed only (an unnoticed improvement fails as XPASS: then update the
 #: figure), under an enforced regression ceiling of 1.5x the figure. None since the windowed bundle
-#: adjustment is on by default (sixth session): every seed, case and front end meets both bounds (worst
-#: 0.848 % drift, 0.742 % scale; docs/vo.md "Sixth session: bundle adjustment over seeds 3-5"). With
+#: adjustment is on by default: every seed, case and front end meets both bounds (worst
+#: 0.848 % drift, 0.742 % scale; docs/results/2026-12-17-bundle-adjustment.md). With
 #: bundle.enabled false, 6 of the 24 figures were over 1 % (up to 1.634 %).
 KNOWN_MISSES: dict = {}
 CEILING = 1.5

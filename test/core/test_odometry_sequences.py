@@ -36,11 +36,11 @@ pytestmark = pytest.mark.slow
 
 #: the target (issue 5): rotation drift of the generated sequences, deg/m
 ROT_BOUND_DEG_M = 0.01
-#: measured with the shipped FPC-Net+ model (sixth session: the fifth session's run continued to epoch 153;
-#: crop-Harris targets, weight average; stereo.subpixel lk; the windowed bundle adjustment on, its default
-#: since the sixth session): drone rotation drift, mean over renderer seeds 3-5, clean and noisy (seed 3
+#: measured with the shipped FPC-Net+ model (epoch 153, sha256 81329024...;
+#: crop-Harris targets, weight average; stereo.subpixel lk; the windowed bundle adjustment on, its
+#: default): drone rotation drift, mean over renderer seeds 3-5, clean and noisy (seed 3
 #: clean, noisy, seed 4 ...: 0.0061 / 0.0075 / 0.0086 / 0.0050 / 0.0060 / 0.0150; with bundle.enabled false
-#: 0.0074; the fifth session's epoch 120 0.0069, the fourth session's model 0.0094, the paper model 0.0204)
+#: 0.0074; epoch 120 (a721ab19) 0.0069, the first FPC-Net+ (37dc9cab) 0.0094, the paper model 0.0204)
 FPC_NET_DRONE_ROT_MEAN_DEG_M = 0.0080
 #: ... and seed 3 alone, the worse of clean / noisy (0.0075 noisy)
 FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0075
@@ -48,8 +48,8 @@ FPC_NET_DRONE_ROT_SEED3_DEG_M = 0.0075
 FPC_NET_DRONE_ROT_MEAN_CEILING_DEG_M = 1.5 * FPC_NET_DRONE_ROT_MEAN_DEG_M
 FPC_NET_DRONE_ROT_SEED3_CEILING_DEG_M = 2.0 * FPC_NET_DRONE_ROT_SEED3_DEG_M
 #: the classical heatmap front end on the same seeds, bundle adjustment on: 0.0054 / 0.0029 / 0.0061 / 0.0062 /
-#: 0.0075 / 0.0079, mean 0.0060 (with bundle.enabled false 0.0116, a known miss until the sixth session; 0.0070
-#: with the parabola sub-pixel step of the third session)
+#: 0.0075 / 0.0079, mean 0.0060 (with bundle.enabled false 0.0116, over the bound; 0.0070
+#: with stereo.subpixel parabola and no bundle adjustment)
 CLASSICAL_DRONE_ROT_MEAN_DEG_M = 0.0060
 #: known seed means by front end; while one does not meet the bound, its seed-mean check is a strict xfail
 KNOWN_DRONE_ROT_MEAN_DEG_M = {"fpc_net": FPC_NET_DRONE_ROT_MEAN_DEG_M, "classical": CLASSICAL_DRONE_ROT_MEAN_DEG_M}
@@ -135,9 +135,10 @@ def test_bounds_reject_the_trivial_estimates(kind, seed):
 def test_drone_rotation_drift_over_seeds(frontend):
     """The drone's rotation bound as a mean over three renderer seeds, clean and noisy (six runs).
 
-    One seed's endpoint drift is one draw (docs/vo.md, "Third session"): for FPC-Net it scatters
+    One seed's endpoint drift is one draw (docs/results/2026-12-15-generated-sequences-and-input-scale.md):
+    for FPC-Net it scatters
     between 0.006 and 0.045 deg/m. A front end whose known mean meets the bound must meet it; a known
-    miss (classical with stereo.subpixel lk and the bundle adjustment off, until the sixth session) is a
+    miss (classical with stereo.subpixel lk and the bundle adjustment off) is a
     strict xfail (BoundMissed only); every front end is held under a regression ceiling of 1.5x its known
     mean."""
     rot = []

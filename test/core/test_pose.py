@@ -147,7 +147,7 @@ def test_reported_error_is_the_rms_of_the_inlier_residuals_and_min_inliers_is_en
     assert not e.ok and "inliers" in e.reason
 
 
-# --- the landmark-uncertainty covariance (sixth session) ---------------------------------------------
+# --- the landmark-uncertainty covariance ---------------------------------------------------------------
 def test_landmark_weights_hand_computed():
     from fpc_ros.core.pose import landmark_weights
     # a point on the optical axis at Z = 10 (fx 450, fy 450): Jp = [[45, 0, 0], [0, 45, 0]] (the z column is 0)
