@@ -36,7 +36,7 @@ pytestmark = pytest.mark.slow
 
 #: the target (issue 5): rotation drift of the generated sequences, deg/m
 ROT_BOUND_DEG_M = 0.01
-#: measured with the shipped FPC-Net+ model (epoch 153, sha256 81329024...;
+#: measured with FPC-Net+ (epoch 153, sha256 81329024...;
 #: crop-Harris targets, weight average; stereo.subpixel lk; the windowed bundle adjustment on, its
 #: default): drone rotation drift, mean over renderer seeds 3-5, clean and noisy (seed 3
 #: clean, noisy, seed 4 ...: 0.0061 / 0.0075 / 0.0086 / 0.0050 / 0.0060 / 0.0150; with bundle.enabled false
