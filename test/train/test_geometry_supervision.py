@@ -7,10 +7,9 @@ import pytest
 torch = pytest.importorskip("torch")
 cv2 = pytest.importorskip("cv2")
 
-from fpc_ros.datasets.photos import is_validation  # noqa: E402
 from fpc_ros.errors import InputError  # noqa: E402
 from fpc_ros.train import export, geometry, teacher, train  # noqa: E402
-from fpc_ros.train.data import CropConfig, synthetic_images  # noqa: E402
+from fpc_ros.train.data import CropConfig  # noqa: E402
 from fpc_ros.train.losses import geometry_loss, self_repeatable_targets  # noqa: E402
 from fpc_ros.train.network import LITE, PLUS, FPCNet  # noqa: E402
 
@@ -117,18 +116,6 @@ def test_load_checkpoint_refuses_code(tmp_path):
     assert not flag.exists()
     assert export.main([str(bad), str(tmp_path / "m.onnx")]) != 0
     assert not flag.exists() and not (tmp_path / "m.onnx").exists()
-
-
-@pytest.fixture(scope="module")
-def photo_dir(tmp_path_factory):
-    d = tmp_path_factory.mktemp("photos")
-    imgs = synthetic_images(12, 128, 160, seed=3)
-    names = [f"img{i:03d}.png" for i in range(200)]
-    val = [n for n in names if is_validation(n)][:2]
-    trn = [n for n in names if not is_validation(n)][:10]
-    for n, img in zip(trn + val, imgs):
-        cv2.imwrite(str(d / n), img)
-    return d
 
 
 def test_rendered_pairs_and_phase3_training(photo_dir, tmp_path, capsys):
