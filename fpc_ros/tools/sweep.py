@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import shlex
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from fpc_ros.errors import cli_main, number_arg
@@ -57,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
 @cli_main
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        # a background job of a shell without job control inherits SIGINT ignored: Ctrl-C / SIGINT must still stop
+        # the sweep (and keep the finished cells)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     cmd = "fpc_sweep " + shlex.join(sys.argv[1:] if argv is None else list(argv))
     grid = S.load_grid(args.grid)
     # by its module's name, also under `python -m`: workers import it rather than unpickle a copy of __main__

@@ -15,12 +15,17 @@ def test_block_names_follow_the_exported_modules():
     assert bench_blocks.block_of("ReorderOutput_token_240_kernel_time", "ReorderOutput") == "layout"
 
 
-def test_profile_of_the_shipped_model(tmp_path, capsys):
+def test_profile_of_the_shipped_models(tmp_path, capsys):
+    """FPC-Net+ has all 13 backbone blocks and four laterals; the shipped lite network ends at features.4."""
     out = tmp_path / "b.json"
-    assert bench_blocks.main(["--model", str(default_model_path()), "--size", "96x64", "--repeats", "2",
-                              "--json", str(out)]) == 0
-    figs = json.loads(out.read_text())["models"]["96x64"][default_model_path().name]
-    assert {"stem", "features.0", "features.12", "lateral.3", "head.4", "total"} <= set(figs)
+    plus = default_model_path().parent / "fpc_net_plus.onnx"
+    assert bench_blocks.main(["--model", str(plus), "--model", str(default_model_path()), "--size", "96x64",
+                              "--repeats", "2", "--json", str(out)]) == 0
+    both = json.loads(out.read_text())["models"]["96x64"]
+    assert {"stem", "features.0", "features.12", "lateral.3", "head.4", "total"} <= set(both[plus.name])
+    lite = both[default_model_path().name]
+    assert {"stem", "features.4", "lateral.2", "head.4"} <= set(lite) and "features.5" not in lite
+    figs = both[plus.name]
     parts = sum(v for k, v in figs.items() if k != "total")
     assert figs["total"] == pytest.approx(parts, rel=0.5)  # medians of parts need not add up exactly
     assert "| **total** |" in capsys.readouterr().out
