@@ -32,7 +32,7 @@ from tqdm import tqdm
 from fpc_ros.core.config import KEYPOINT_SELECTIONS
 from fpc_ros.errors import DatasetError, InputError, cli_main, path_arg
 from fpc_ros.eval import detector_report as report
-from fpc_ros.eval.detectors import (ALL_METHODS, BENCH_KEYPOINTS, DESCRIPTOR_METHODS, FPC_SCALED_PREFIX,
+from fpc_ros.eval.detectors import (ALL_METHODS, compare_models, BENCH_KEYPOINTS, DESCRIPTOR_METHODS, FPC_SCALED_PREFIX,
                                     HEATMAP_METHODS, TOP_K, TeacherParams, available_methods, fpc_input_scale, make_method)
 from fpc_ros.eval.hpatches import HomographyPair, read_benchmark
 from fpc_ros.eval.matching import MatchConfig, estimate_descriptors, estimate_proximity
@@ -191,14 +191,9 @@ def run(args: argparse.Namespace, argv_text: str) -> dict:
             raise InputError(f"--methods: '{m}' is not one of {', '.join(ALL_METHODS)} "
                              f"(or {FPC_SCALED_PREFIX}SCALE)")
     compare = {}
-    for item in args.compare_model:
-        name, _, path = item.partition("=")
-        if not name or not path or not name.replace("_", "").isalnum():
-            raise InputError(f"--compare-model '{item}': expected NAME=PATH with NAME letters, digits or _")
-        if not Path(path).is_file():
-            raise InputError(f"--compare-model '{item}': {path} is not a file")
-        if f"fpc_net_{name}" in methods_list or f"fpc_net_{name}" in compare:
-            raise InputError(f"--compare-model '{item}': method fpc_net_{name} is already there")
+    for name, path in compare_models(args.compare_model):
+        if f"fpc_net_{name}" in methods_list:
+            raise InputError(f"--compare-model '{name}={path}': method fpc_net_{name} is already there")
         compare[f"fpc_net_{name}"] = path
     methods_list += list(compare)
     if args.homography is None:

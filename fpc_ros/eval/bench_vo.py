@@ -30,6 +30,7 @@ from fpc_ros.core.geometry import Trajectory
 from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
 from fpc_ros.errors import DatasetError, InputError, ModelError, cli_main, path_arg
 from fpc_ros.eval import metrics as M
+from fpc_ros.eval.detectors import compare_models
 
 STAGES = ("rectify", "rectify_right", "frontend", "frontend_right", "stereo", "tracking", "pose", "total")
 MAX_DT_NS = 1_000_000  # EuRoC ground truth differs from image stamps by up to 256 ns
@@ -92,20 +93,6 @@ def _variants(args, base: OdometryConfig):
                         dataclasses.replace(base, frontend=fe, threads=args.threads, stereo=stereo, model_path=path)
 
 
-def _compare_models(items: list[str]) -> list[tuple[str, str]]:
-    out = []
-    for item in items:
-        name, _, path = item.partition("=")
-        if not name or not path or not name.replace("_", "").isalnum():
-            raise InputError(f"--compare-model '{item}': expected NAME=PATH with NAME letters, digits or _")
-        if not Path(path).is_file():
-            raise InputError(f"--compare-model '{item}': {path} is not a file")
-        if name in {n for n, _ in out}:
-            raise InputError(f"--compare-model '{item}': NAME {name} is given twice")
-        out.append((name, path))
-    return out
-
-
 def _fmt(v, f="{:.4f}"):
     return "n/a" if v is None else f.format(v)
 
@@ -159,7 +146,7 @@ def main(argv=None) -> int:
         StereoConfig(mode=m)
     if args.repeat < 1 or args.threads < 1:
         raise InputError("--repeat and --threads must be >= 1")
-    args.compare_model = _compare_models(args.compare_model)
+    args.compare_model = compare_models(args.compare_model)
     if args.compare_model and "fpc_net" not in args.frontends:
         raise InputError("--compare-model needs fpc_net in --frontends")
     base = load_config(args.config) if args.config else OdometryConfig()

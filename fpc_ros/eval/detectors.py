@@ -17,6 +17,7 @@ Every method keeps its best ``top_k`` points (300 in the paper's protocol), none
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from dataclasses import dataclass
 
 import cv2
@@ -200,6 +201,22 @@ class OpenCvMethod:
             else:
                 desc_xy = np.array([k.pt for k in kps2], np.float32).reshape(-1, 2)
         return Detection(xy, resp, None, desc_xy, desc, 1e3 * (time.perf_counter() - t0))
+
+
+def compare_models(items: list[str], option: str = "--compare-model") -> list[tuple[str, str]]:
+    """``NAME=PATH`` values of a --compare-model option -> [(name, path)]: NAME letters, digits or _, PATH an
+    existing file, each NAME once; InputError naming the value otherwise."""
+    out: list[tuple[str, str]] = []
+    for item in items:
+        name, _, path = item.partition("=")
+        if not name or not path or not name.replace("_", "").isalnum():
+            raise InputError(f"{option} '{item}': expected NAME=PATH with NAME letters, digits or _")
+        if not Path(path).is_file():
+            raise InputError(f"{option} '{item}': {path} is not a file")
+        if name in {n for n, _ in out}:
+            raise InputError(f"{option} '{item}': NAME {name} is given twice")
+        out.append((name, path))
+    return out
 
 
 def available_methods() -> tuple[str, ...]:

@@ -23,6 +23,7 @@ float32: the pixel (x, y) of image 2 that pixel (x, y) of image 1 shows, NaN whe
 from __future__ import annotations
 
 import copy
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -108,7 +109,6 @@ def render_geo_sequence(kind: str, seed: int, n_frames: int, photos: list[np.nda
         "K_left": r.K0, "K_right": r.K1, "T_left": np.stack([f.T_world_left for f in frames]),
         "T_right": np.stack([f.T_world_right for f in frames]),
     }
-    import io
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     write_bytes_atomic(out, buf.getvalue())

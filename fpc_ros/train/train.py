@@ -406,6 +406,7 @@ def _train(args) -> int:
     opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     loss_cfg = LossConfig(teacher_loss=args.loss, w_teacher=args.w_teacher)
     start_epoch, best, elapsed0 = 0, -1.0, 0.0
+    init_ck = load_checkpoint(args.init) if args.init else None  # read once: also --distill-scale's teacher
     if args.resume:
         ck = load_checkpoint(args.resume)
         model = model_from_checkpoint(ck)
@@ -415,14 +416,14 @@ def _train(args) -> int:
             g["lr"] = args.lr
         start_epoch, best, elapsed0 = ck["epoch"] + 1, ck.get("best_rep", -1.0), ck.get("wall_s", 0.0)
         iters_done = ck.get("iters_total", 0)
-    elif args.init and args.variant is not None and asdict(net_config(args.variant, **net_over)) != \
-            asdict(NetConfig(**{**load_checkpoint(args.init).get("net", {}), **net_over})):
-        copied, fresh = load_matching(model, load_checkpoint(args.init)["model"])
-        print(f"--init {args.init}: {copied} tensors copied into the '{args.variant}' network, {fresh} initialised",
-              file=sys.stderr)
-        opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     elif args.init:
-        model = model_from_checkpoint(load_checkpoint(args.init), **net_over)
+        if args.variant is not None and asdict(net_config(args.variant, **net_over)) != \
+                asdict(NetConfig(**{**init_ck.get("net", {}), **net_over})):
+            copied, fresh = load_matching(model, init_ck["model"])
+            print(f"--init {args.init}: {copied} tensors copied into the '{args.variant}' network, {fresh} initialised",
+                  file=sys.stderr)
+        else:
+            model = model_from_checkpoint(init_ck, **net_over)
         opt = torch.optim.Adam(model.parameters(), lr=args.lr)
     if not args.resume:
         iters_done = 0
@@ -440,7 +441,7 @@ def _train(args) -> int:
             p.requires_grad_(False)
     teacher_net = None
     if args.distill_scale is not None:
-        teacher_net = model_from_checkpoint(load_checkpoint(args.init), **net_over).eval().to(device)
+        teacher_net = model_from_checkpoint(init_ck, **net_over).eval().to(device)
         for p in teacher_net.parameters():
             p.requires_grad_(False)
         distill_targets(teacher_net, torch.zeros(1, 1, ch, cw, device=device), args.distill_scale)  # sizes

@@ -383,7 +383,7 @@ def test_parameters_are_declared_with_descriptions_and_ranges():
                 if isinstance(v, (int, float)) and not isinstance(v, bool) and name != "node.base_T_camera":
                     assert d.floating_point_range or d.integer_range, f"{name} has no range"
             assert node.describe_parameter("frontend").read_only
-            # its own description (it used to show refine_measurements'), a real range (it used to be probed 1e-9..1e9)
+            # its own description (not refine_measurements'), and a real range (not a probe of 1e-9..1e9)
             lk = node.describe_parameter("tracking.lk_measure_window_px")
             assert "window" in lk.description and lk.description != node.describe_parameter(
                 "tracking.refine_measurements").description
