@@ -56,16 +56,16 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     # key 'package.module'; the tests are the ones that exercise it (its own file(s), the behaviour tests
     # written against its classes of bugs, and the callers' tests where it has no file of its own)
     **{f"core.{m}": (f"fpc_ros/core/{m}.py", t) for m, t in {
-        "bundle": ("test/core/test_bundle.py", "test/core/test_right_cx_birge.py"),
+        "bundle": ("test/core/test_bundle.py", "test/core/test_right_cx_birge.py", "test/core/test_blind_bundle.py"),
         "calibration": ("test/core/test_calibration.py", "test/core/test_calibration_is_rectified.py",
-                        "test/core/test_calibration_mutants.py"),
+                        "test/core/test_calibration_mutants.py", "test/core/test_blind_calibration.py"),
         "config": ("test/core/test_config.py", "test/core/test_config_mutants.py"),
         "covariance": ("test/core/test_covariance.py", "test/core/test_motion_covariance.py",
-                       "test/core/test_relocalise_gates.py"),
+                       "test/core/test_relocalise_gates.py", "test/core/test_blind_covariance.py"),
         "fileio": ("test/core/test_fileio.py", "test/core/test_fileio_mutants.py"),
         "frontends": ("test/core/test_frontends.py", "test/core/test_frontends_mutants.py"),
         "geometry": ("test/core/test_geometry.py", "test/train/test_geometry_supervision.py",
-                     "test/core/test_geometry_mutants.py"),
+                     "test/core/test_geometry_mutants.py", "test/core/test_blind_geometry.py"),
         "homography": ("test/train/test_geometry_supervision.py", "test/eval/test_repeatability.py",
                        "test/core/test_homography_mutants.py"),
         "landmarks": ("test/core/test_landmarks.py", "test/core/test_landmark_pruning.py",
