@@ -38,3 +38,16 @@ def test_the_world_is_the_one_the_figures_were_measured_on(kind):
     got = _fingerprint(*make())
     assert got[:5] == want[:5]
     np.testing.assert_allclose(got[5:], want[5:], rtol=1e-9)
+
+
+def test_texture_bank_sky_id():
+    """The bank's sky id is Scene's 'no sky' value (-1) without a sky, else the index of the sky texture, added
+    last: the blobs texture mapped into [0.62, 0.98]."""
+    from fpc_ros.datasets.scenes import _bank
+
+    bank, sky = _bank(("rects", "bricks"), np.random.default_rng(3), 16, sky=False)
+    assert sky == -1 and type(sky) is int and bank.offsets.shape[0] == 2
+    bank, sky = _bank(("rects", "bricks"), np.random.default_rng(3), 16, sky=True)
+    assert sky == 2 and bank.offsets.shape[0] == 3
+    level0 = (bank.packed[bank.offsets[2, 0]:bank.offsets[2, 0] + 256] & 0xFF) / 255.0
+    assert level0.min() >= 0.62 - 1 / 255 and level0.max() <= 0.98 + 1 / 255 and level0.max() - level0.min() > 0.2
