@@ -41,7 +41,8 @@ def add_rects(tex: np.ndarray, rng: np.random.Generator, n: int, min_px: float, 
     """Blend n axis-aligned rectangles of log-uniform sizes into tex (in place), wrapping at the edges."""
     s = tex.shape[0]
     for _ in range(n):
-        h, w = np.exp(rng.uniform(np.log(min_px), np.log(max_px), 2)).astype(int) + 1
+        # max_px below min_px (a small texture: size / 24 < 3 at size 64): every rectangle is min_px
+        h, w = np.exp(rng.uniform(np.log(min_px), np.log(max(max_px, min_px)), 2)).astype(int) + 1
         y0, x0 = rng.integers(0, s, 2)
         idx = _wrap_block(tex, y0, x0, h, w)
         a = rng.uniform(*alpha_range)
@@ -188,7 +189,7 @@ class TextureBank:
         return (top + (bot - top) * fy) * np.float32(1 / 255)
 
     def sample(self, tex_id: np.ndarray, u: np.ndarray, v: np.ndarray, level: np.ndarray) -> np.ndarray:
-        """Trilinear lookup; returns (K,) float32 in [0, 1]."""
+        """Trilinear lookup; returns (K,) values in [0, 1]."""
         level = np.clip(level, 0.0, self.n_levels - 1.0).astype(np.float32)
         l0 = np.minimum(level.astype(np.int64), self.n_levels - 2)
         fl = level - l0
