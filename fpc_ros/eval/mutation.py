@@ -375,6 +375,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.bag.x_camera_info_msg__mutmut_44": "np.array(cam.D) without dtype: CameraCalibration "
         "holds D as float64 already",
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
+    "fpc_ros.datasets.textures.x_add_blobs__mutmut_24": "int(min(a, s / 2 - 1)) for int(min(a, s // 2 - 1)), a > 0, "
+        "s >= 2: s / 2 - 1 is at most 0.5 above s // 2 - 1, which int() drops",
     "fpc_ros.datasets.kitti.x_write_kitti__mutmut_88": "np.array of the Python int stamps without dtype is int64, "
         "and array_equal compares values",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_176": _ERRSTATE,
