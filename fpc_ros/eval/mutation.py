@@ -118,7 +118,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "synthetic": ("test/datasets/test_synthetic.py",),
         "textures": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py",
                      "test/datasets/test_textures_mutants.py"),
-        "world": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py"),
+        "world": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py",
+                  "test/datasets/test_world_mutants.py"),
     }.items()},
     "eval.align": ("fpc_ros/eval/align.py", ("test/eval/test_align.py", "test/eval/test_align_angles.py",
                                           "test/eval/test_align_contracts.py")),
@@ -375,6 +376,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.bag.x_camera_info_msg__mutmut_44": "np.array(cam.D) without dtype: CameraCalibration "
         "holds D as float64 already",
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
+    "fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_43": "is_tri's dtype=bool dropped: the column holds "
+        "Python bools (quad's False, triangle's True), which np.array stores as bool",
     "fpc_ros.datasets.textures.x_add_blobs__mutmut_24": "int(min(a, s / 2 - 1)) for int(min(a, s // 2 - 1)), a > 0, "
         "s >= 2: s / 2 - 1 is at most 0.5 above s // 2 - 1, which int() drops",
     "fpc_ros.datasets.kitti.x_write_kitti__mutmut_88": "np.array of the Python int stamps without dtype is int64, "
