@@ -94,7 +94,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     **{f"tools.{m}": (f"fpc_ros/tools/{m}.py", t) for m, t in {
         "bench_delivery": ("test/tools/test_bench_delivery.py", "test/ros/test_input_qos.py",
                            "test/tools/test_bench_delivery_mutants.py"),
-        "bench_node": ("test/tools/test_bench_node.py",),
+        "bench_node": ("test/tools/test_bench_node.py", "test/tools/test_bench_node_mutants.py"),
         "bench_startup": ("test/tools/test_bench_delivery.py", "test/tools/test_bench_startup_mutants.py"),
         "evaluate": ("test/tools/test_evaluate.py", "test/tools/test_evaluate_mutants.py"),
         "record": ("test/tools/test_record.py", "test/tools/test_record_durability.py",
