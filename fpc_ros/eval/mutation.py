@@ -375,6 +375,10 @@ EQUIVALENT: dict[str, str] = {
         "only the first three rows' entries and np.trace of the (4, 3) block is the same sum",
     "fpc_ros.datasets.bag.x_camera_info_msg__mutmut_44": "np.array(cam.D) without dtype: CameraCalibration "
         "holds D as float64 already",
+    "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_33": "the bag path None for the ground-truth topic's "
+        "connections: _conns reads it only in the 'topic not found' error, which required=False never raises",
+    "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_163": "gt_s without dtype: Trajectory stores its stamps as "
+        "int64 (np.asarray(dtype=np.int64)) whatever the list gives, an empty one included",
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
     "fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_43": "is_tri's dtype=bool dropped: the column holds "
         "Python bools (quad's False, triangle's True), which np.array stores as bool",
