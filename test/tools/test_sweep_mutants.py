@@ -102,3 +102,17 @@ def test_help_has_the_description_the_arguments_and_the_examples():
     assert "fpc_sweep: evaluate a grid of inputs x front ends x settings" in text
     assert "grid YAML: inputs, frontends, settings (see config/sweeps/)" in text
     assert "example: fpc_sweep config/sweeps/generated.yaml --out out/sweep_generated" in text
+
+
+def test_help_keeps_the_examples_lines_and_says_what_each_option_does():
+    text = sweep.build_parser().format_help()
+    assert "\nexample:\n  fpc_sweep config/sweeps/generated.yaml --out out/sweep_generated\n  fpc_sweep " \
+           "config/sweeps/kitti06_snippet.yaml --out out/sweep_kitti --backend local --workers 2\n  ray start" in text
+    flat = " ".join(text.split())
+    for phrase in ("folder for the cell cache, sweep.md/csv/json and plots/",
+                   "auto (default): Ray when installed, else a local process pool",
+                   "an existing Ray cluster (HOST:PORT of `ray start --head`); default: a local instance",
+                   "cells in parallel on this machine (default: one per core; 1 runs them in this process)",
+                   "run cached failed cells again", "--out OUT", "--backend {auto,ray,local}", "--address ADDRESS",
+                   "--workers WORKERS", "[--retry-failed] [--no-progress] grid"):
+        assert phrase in flat, phrase
