@@ -3,7 +3,7 @@ pyramid and the packed neighbourhoods, a per-sample trilinear lookup, and the do
 import numpy as np
 import pytest
 
-from fpc_ros.datasets.textures import STYLES, TextureBank, add_rects, band_noise, make_texture
+from fpc_ros.datasets.textures import STYLES, TextureBank, add_rects, add_windows, band_noise, make_texture
 
 
 def _pyramid(tex, n_levels):
@@ -157,3 +157,34 @@ def test_add_rects_blends_wrapped_rectangles():
     add_rects(tex, np.random.default_rng(0), 1, 3, 2.5, 1.0, alpha_range=(1.0, 1.0))
     rows, cols = np.nonzero(tex != 0)
     assert len(set(rows)) == 4 and len(set(cols)) == 4
+
+
+def test_add_windows_frame_pane_and_bar():
+    """One window at a time, replayed from the same draws (size, place, frame width, frame tone, the pane's
+    reflection noise and tone, whether a glazing bar): the frame's ring, the pane (its tone plus 0.08 x the
+    reflections, tiled from the pane's corner) and the bar across the middle row(s), wrapping; nothing else."""
+    s, contrast = 64, 0.7
+    bars = 0
+    for seed in range(10):
+        tex = np.full((s, s), -1.0)
+        add_windows(tex, np.random.default_rng(seed), 1, contrast)
+        r = np.random.default_rng(seed)
+        h, w = int(r.uniform(0.06, 0.2) * s), int(r.uniform(0.05, 0.15) * s)
+        y0, x0 = (int(v) for v in r.integers(0, s, 2))
+        f = max(2, int(r.uniform(0.06, 0.15) * min(h, w)))
+        frame = 0.5 + contrast * r.uniform(0.1, 0.5)
+        refl = band_noise(r, 64, 1 / 32, 1 / 4)
+        pane = 0.5 - contrast * r.uniform(0.2, 0.5)
+        bar = r.random() < 0.7
+        bars += bar
+        want = np.full((s, s), -1.0)
+        for dy in range(h):
+            for dx in range(w):
+                inside = f <= dy < h - f and f <= dx < w - f
+                want[(y0 + dy) % s, (x0 + dx) % s] = pane + 0.08 * refl[dy - f, dx - f] if inside else frame
+        if bar:
+            for dy in range(max(f // 2, 1)):
+                for dx in range(w):
+                    want[(y0 + h // 2 + dy) % s, (x0 + dx) % s] = 0.5 + contrast * 0.3
+        np.testing.assert_allclose(tex, want, rtol=0, atol=1e-12, err_msg=str(seed))
+    assert 0 < bars < 10  # both cases met
