@@ -382,6 +382,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
     "fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_43": "is_tri's dtype=bool dropped: the column holds "
         "Python bools (quad's False, triangle's True), which np.array stores as bool",
+    "fpc_ros.datasets.textures.x_add_windows__mutmut_164": "rng.random() <= 0.7 for < 0.7: a draw of exactly 0.7 "
+        "(probability 2^-53 per window)",
     "fpc_ros.datasets.textures.x_add_blobs__mutmut_24": "int(min(a, s / 2 - 1)) for int(min(a, s // 2 - 1)), a > 0, "
         "s >= 2: s / 2 - 1 is at most 0.5 above s // 2 - 1, which int() drops",
     "fpc_ros.datasets.kitti.x_write_kitti__mutmut_88": "np.array of the Python int stamps without dtype is int64, "
