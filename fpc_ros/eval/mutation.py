@@ -109,7 +109,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "base": ("test/datasets/test_kitti.py", "test/datasets/test_euroc.py", "test/datasets/test_base_mutants.py",
                  "test/datasets/test_blind_frames.py"),
         "convert": ("test/datasets/test_convert.py", "test/datasets/test_dataset_convert_mutants.py"),
-        "euroc": ("test/datasets/test_euroc.py",),
+        "euroc": ("test/datasets/test_euroc.py", "test/datasets/test_euroc_mutants.py"),
         "kitti": ("test/datasets/test_kitti.py", "test/datasets/test_kitti_mutants.py"),
         "mcap_safe": ("test/tools/test_record_durability.py", "test/reliability/test_recorder_faults.py"),
         "photos": ("test/train/test_geometry_supervision.py", "test/datasets/test_photos_mutants.py"),
@@ -379,6 +379,7 @@ EQUIVALENT: dict[str, str] = {
         "connections: _conns reads it only in the 'topic not found' error, which required=False never raises",
     "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_163": "gt_s without dtype: Trajectory stores its stamps as "
         "int64 (np.asarray(dtype=np.int64)) whatever the list gives, an empty one included",
+    "fpc_ros.datasets.euroc.x_write_euroc__mutmut_81": "astype(None) is float64",
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
     "fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_43": "is_tri's dtype=bool dropped: the column holds "
         "Python bools (quad's False, triangle's True), which np.array stores as bool",
