@@ -381,8 +381,12 @@ EQUIVALENT: dict[str, str] = {
         "int64 (np.asarray(dtype=np.int64)) whatever the list gives, an empty one included",
     "fpc_ros.datasets.euroc.x_write_euroc__mutmut_81": "astype(None) is float64",
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
-    "fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_43": "is_tri's dtype=bool dropped: the column holds "
-        "Python bools (quad's False, triangle's True), which np.array stores as bool",
+    **{f"fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_{k}": "is_tri's dtype=bool dropped: the column holds "
+       "Python bools (quad's False, triangle's True), which np.array stores as bool" for k in (43, 45)},
+    "fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_63": "uvb's dtype=float dropped: quad's rows are tuples of "
+        "Python floats, triangle's float64 arrays (a difference with the float64 uv0)",
+    "fpc_ros.datasets.world.xǁSceneBuilderǁ__init____mutmut_9": "light_dir's dtype=float dropped: the next line "
+        "divides it by its norm into a new float64 array",
     "fpc_ros.datasets.textures.x_add_windows__mutmut_164": "rng.random() <= 0.7 for < 0.7: a draw of exactly 0.7 "
         "(probability 2^-53 per window)",
     "fpc_ros.datasets.textures.x_add_blobs__mutmut_24": "int(min(a, s / 2 - 1)) for int(min(a, s // 2 - 1)), a > 0, "
