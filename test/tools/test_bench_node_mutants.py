@@ -150,7 +150,7 @@ class World:
         mod.executors = ex
         return mod, ex
 
-    def popen(self, exit_code=None, log_text="", tum=None, hang=False):
+    def popen(self, exit_code=None, log_text="", tum=None, hang=False, remove_dir=False):
         w = self
 
         class Proc:
@@ -174,6 +174,8 @@ class World:
                 self.signals.append(sig)
                 if tum is not None and "--tum" in self.args:
                     Path(self.args[self.args.index("--tum") + 1]).write_text(tum)
+                if remove_dir and "--tum" in self.args:
+                    Path(self.args[self.args.index("--tum") + 1]).parent.rmdir()
 
             def wait(self, timeout):
                 self.waits.append(timeout)
@@ -286,6 +288,11 @@ def test_with_the_recorder_the_feed_waits_for_its_subscription_and_counts_its_po
 def test_a_recorder_that_wrote_nothing_recorded_no_pose(world):
     world()
     assert _run(record=True)["recorded_poses"] == 0
+
+
+def test_a_recorder_folder_already_gone_is_no_error(world, tmp_path):
+    world(popen_kw={"remove_dir": True})
+    assert _run(record=True)["recorded_poses"] == 0 and list(tmp_path.iterdir()) == []
 
 
 def test_a_silent_node_gives_the_defaults_and_no_latency(world):
