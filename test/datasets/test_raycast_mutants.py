@@ -1,0 +1,146 @@
+"""The ray caster on worlds whose images are known by hand: a camera at the origin looking along +z at
+fronto-parallel quads (depth = their distance, radiance = texture x shade, nearer ones hiding farther ones), a
+triangle's half, a floor that reaches behind the camera (depth 1 / y_n: the near-plane clipping), the sky;
+the pixel rays and footprints of a pinhole and of a distorted camera, and the near-plane clip."""
+import cv2
+import numpy as np
+import pytest
+
+from fpc_ros.core.geometry import make_T
+from fpc_ros.datasets.raycast import NEAR_M, TILE, RayGrid, _clip_near, _normalised, render_view
+from fpc_ros.datasets.textures import TextureBank
+from fpc_ros.datasets.world import SceneBuilder
+
+W = H = 40
+F, C = 20.0, 19.5
+K = np.array([[F, 0, C], [0, F, C], [0, 0, 1.0]])
+XN = (np.arange(W) - C) / F  # normalised x (and y) of each pixel centre
+
+
+def _bank(*values):
+    return TextureBank([np.full((16, 16), v, np.float32) for v in values])
+
+
+def _texel(v):
+    """The 8-bit texel the bank stores for a float32 texture value v."""
+    return np.float32(np.rint(float(np.float32(v)) * 255.0) / 255.0)
+
+
+def _front_quad(b, x0, x1, y0, y1, z, tex, **kw):
+    """A quad at depth z over x0..x1, y0..y1 (camera = world frame), facing the camera (normal -z)."""
+    b.quad((x0, y0, z), (0.0, y1 - y0, 0.0), (x1 - x0, 0.0, 0.0), tex, 0.01, **kw)
+
+
+@pytest.mark.parametrize("cull", [True, False])
+def test_fronto_parallel_quads_depth_radiance_and_occlusion(cull):
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0), ambient=0.5)  # the light behind the camera: shade = gain
+    _front_quad(b, -1.0, 1.0, -1.0, 1.0, 2.0, 0, gain=0.9)  # spans x_n, y_n in [-0.5, 0.5]
+    _front_quad(b, 0.0, 0.5, -0.5, 0.5, 1.0, 1)  # nearer: x_n in [0, 0.5], y_n in [-0.5, 0.5]
+    scene = b.build(_bank(0.25, 0.75), sky_tex=-1)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H), cull=cull)
+    assert img.shape == depth.shape == (H, W) and img.dtype == depth.dtype == np.float32
+    far = (np.abs(XN)[None, :] <= 0.5) & (np.abs(XN)[:, None] <= 0.5)
+    near = (XN[None, :] >= 0) & (XN[None, :] <= 0.5) & (np.abs(XN)[:, None] <= 0.5)
+    want_d = np.where(near, 1.0, np.where(far, 2.0, np.inf))
+    np.testing.assert_allclose(depth, want_d, rtol=1e-5)
+    want_i = np.where(near, _texel(0.75), np.where(far, 0.9 * _texel(0.25), 0.0))
+    np.testing.assert_allclose(img, want_i, atol=2e-6)
+
+
+def test_a_triangle_covers_its_half_and_the_sky_is_its_texture():
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    # corners (-1, -1), (1, -1), (-1, 1) at z = 2, counter-clockwise seen from the camera
+    b.triangle((-1.0, -1.0, 2.0), (-1.0, 1.0, 2.0), (1.0, -1.0, 2.0), 0, (0, 0), (0, 100), (100, 0))
+    scene = b.build(_bank(0.5, 0.3), sky_tex=1, sky_gain=0.5)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H))
+    x, y = XN[None, :], XN[:, None]
+    inside = (x >= -0.5) & (y >= -0.5) & (x + y <= 0.0)
+    assert inside.sum() > 100 and (~inside).sum() > 100
+    np.testing.assert_allclose(depth[inside], 2.0, rtol=1e-5)
+    assert np.isinf(depth[~inside]).all()
+    np.testing.assert_allclose(img[inside], _texel(0.5), atol=2e-6)
+    np.testing.assert_allclose(img[~inside], 0.5 * _texel(0.3), atol=2e-6)
+
+
+def test_a_floor_behind_and_in_front_of_the_camera():
+    b = SceneBuilder()
+    b.quad((-5.0, 1.0, -5.0), (10.0, 0.0, 0.0), (0.0, 0.0, 15.0), 0, 0.01)  # y = 1 (below), z -5..10, normal -y
+    scene = b.build(_bank(0.5))
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H))
+    for r in range(H):
+        y = XN[r]
+        t = 1.0 / y if y > 0 else np.inf
+        hit = (t <= 10.0) & (np.abs(XN * t) <= 5.0)
+        np.testing.assert_allclose(depth[r], np.where(hit, t, np.inf), rtol=1e-5, err_msg=str(r))
+        assert (img[r][~hit] == 0).all() and (img[r][hit] > 0).all()
+
+
+def test_pinhole_rays_tiles_and_footprint():
+    g = RayGrid(K, None, 37, 21)
+    ty, tx = -(-21 // TILE), -(-37 // TILE)
+    assert g.n_tiles == ty * tx == 6 and g.rays.shape == (6, TILE * TILE, 3)
+    # each tile's rays are the pixels of its 16 x 16 block, the last row / column repeated at the image's edge
+    for t in range(g.n_tiles):
+        r0, c0 = (t // tx) * TILE, (t % tx) * TILE
+        rows = np.minimum(np.arange(r0, r0 + TILE), 20)
+        cols = np.minimum(np.arange(c0, c0 + TILE), 36)
+        want = (rows[:, None] * 37 + cols[None, :]).ravel()
+        np.testing.assert_array_equal(g.flat_index[t], want)
+        np.testing.assert_allclose(g.rays[t, :, 0], (want % 37 - C) / F, rtol=1e-6)
+        np.testing.assert_allclose(g.rays[t, :, 1], (want // 37 - C) / F, rtol=1e-6)
+        assert (g.rays[t, :, 2] == 1).all()
+        np.testing.assert_allclose(g.tile_bounds[t], [g.rays[t, :, 0].min(), g.rays[t, :, 0].max(),
+                                                      g.rays[t, :, 1].min(), g.rays[t, :, 1].max()])
+    np.testing.assert_allclose(g.fp_image, 1.0 / F, rtol=1e-6)  # one pixel is 1 / f in normalised units
+    np.testing.assert_allclose(g.bounds, [(0 - C) / F, (36 - C) / F, (0 - C) / F, (20 - C) / F], rtol=1e-6)
+
+
+def test_supersampled_sub_rays():
+    g = RayGrid(K, None, 20, 18, supersample=2)
+    assert g.sub_x.shape == g.sub_y.shape == (20 * 18, 4)
+    p = 5 * 20 + 7  # row 5, column 7
+    np.testing.assert_allclose(sorted(g.sub_x[p]), np.array([6.75, 6.75, 7.25, 7.25]) / F - C / F, rtol=1e-6)
+    np.testing.assert_allclose(sorted(g.sub_y[p]), np.array([4.75, 4.75, 5.25, 5.25]) / F - C / F, rtol=1e-6)
+    assert not hasattr(RayGrid(K, None, 20, 18), "sub_x")
+
+
+def test_distorted_rays_project_back_onto_their_pixels():
+    D = np.array([-0.28, 0.07, 2e-4, 2e-5])
+    pts = np.array([[0.0, 0.0], [39.0, 0.0], [13.0, 27.0], [39.0, 39.0]])
+    xn = _normalised(K, D, pts)
+    back, _ = cv2.projectPoints(np.hstack([xn, np.ones((4, 1))]), np.zeros(3), np.zeros(3), K, D)
+    np.testing.assert_allclose(back.reshape(-1, 2), pts, atol=1e-6)
+    assert np.abs(xn - (pts - C) / F).max() > 0.05  # really distorted
+    np.testing.assert_allclose(_normalised(K, np.zeros(4), pts), (pts - C) / F)
+
+
+def test_clip_near():
+    sq = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, -1.0], [1.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    out = _clip_near(sq)
+    want = [[1.0, 0.0, NEAR_M], [1.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, NEAR_M]]
+    np.testing.assert_allclose(out, want, atol=1e-12)
+    assert _clip_near(sq * np.array([1, 1, -1]) - [0, 0, 2]).shape == (0, 3)  # wholly behind
+    np.testing.assert_allclose(_clip_near(sq + [0, 0, 2]), sq + [0, 0, 2])  # wholly in front
+    tri = np.array([[0.0, 0.0, 2.0], [1.0, 0.0, 2.0], [0.0, 1.0, 0.0]])
+    out = _clip_near(tri)  # one corner behind: a quadrilateral
+    assert len(out) == 4 and (out[:, 2] >= NEAR_M - 1e-12).all()
+
+
+def test_a_moved_rig_in_a_moved_world_sees_the_same():
+    """The two quads and the floor, world and camera moved by one rigid motion M: the same image and depth."""
+    def world(M):
+        b = SceneBuilder(light_dir=M[:3, :3] @ np.array([0.0, 0.0, -1.0]), ambient=0.5)
+        tr = lambda p: M[:3, :3] @ np.asarray(p, float) + M[:3, 3]
+        rot = lambda e: M[:3, :3] @ np.asarray(e, float)
+        b.quad(tr((-1, -1, 2)), rot((0, 2, 0)), rot((2, 0, 0)), 0, 0.01, gain=0.9)
+        b.quad(tr((0, -0.5, 1)), rot((0, 1, 0)), rot((0.5, 0, 0)), 1, 0.01)
+        b.quad(tr((-5, 1, -5)), rot((10, 0, 0)), rot((0, 0, 15)), 0, 0.01)
+        return b.build(_bank(0.25, 0.75), sky_tex=-1)
+
+    M = make_T(cv2.Rodrigues(np.array([0.3, -0.5, 0.8]))[0], [4.0, -2.0, 7.0])
+    grid = RayGrid(K, None, W, H)
+    img0, d0 = render_view(world(np.eye(4)), np.eye(4), grid)
+    img1, d1 = render_view(world(M), M, grid)
+    assert np.isfinite(d0).sum() > 500
+    np.testing.assert_allclose(d1, d0, rtol=1e-4)
+    np.testing.assert_allclose(img1, img0, atol=1e-3)
