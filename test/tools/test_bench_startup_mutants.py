@@ -264,3 +264,17 @@ def test_bare_without_an_image_is_an_error_with_its_log(world):
     with pytest.raises(InputError) as e:
         _one(bare=True, timeout_s=1.0)
     assert str(e.value) == "the bare subscriber got no image within 1.0 s: bare: subscribed\n"
+
+
+def test_the_camera_and_log_threads_never_keep_the_process_alive(world, monkeypatch):
+    """Both helper threads are daemons: a camera or a log reader still running cannot stop the interpreter
+    from exiting."""
+    world(lines=LINES, odom_at=2.0)
+    made = []
+
+    def thread(**kw):
+        made.append(threading.Thread(**kw))
+        return made[-1]
+    monkeypatch.setattr(bs, "threading", types.SimpleNamespace(Thread=thread, Event=threading.Event))
+    _one()
+    assert len(made) == 2 and all(t.daemon for t in made)
