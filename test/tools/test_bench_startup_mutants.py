@@ -278,3 +278,16 @@ def test_the_camera_and_log_threads_never_keep_the_process_alive(world, monkeypa
     monkeypatch.setattr(bs, "threading", types.SimpleNamespace(Thread=thread, Event=threading.Event))
     _one()
     assert len(made) == 2 and all(t.daemon for t in made)
+
+
+def test_the_texture_is_random_4_px_blocks_and_the_same_every_run():
+    def left_image():
+        node = Node()
+        bs._camera(node, 64, 48)(1)
+        return cv.image_to_gray(node.pubs["stereo/left/image_raw"][2][-1])
+    left = left_image()
+    blocks = left.reshape(12, 4, 16, 4)
+    assert (blocks == blocks[:, :1, :, :1]).all()                   # constant over each 4 x 4 block
+    b = blocks[:, 0, :, 0]
+    assert (b[1:] != b[:-1]).mean() > 0.9 and (b[:, 1:] != b[:, :-1]).mean() > 0.9
+    np.testing.assert_array_equal(left_image(), left)
