@@ -470,6 +470,15 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.tools.results_doc.x_evo_check__mutmut_77": "correct_scale None for False: evo reads it as a truth value",
     "fpc_ros.tools.results_doc.x_build_parser__mutmut_46": "--config's default=None left out: argparse's default is "
                                                            "None",
+    # tools/bench_node.py, tools/bench_startup.py
+    "fpc_ros.tools.bench_node.x__run_node__mutmut_219": "'break' for 'continue' on a None process in (proc, rec): "
+                                                       "only rec can be None and it is the last",
+    "fpc_ros.tools.bench_startup.x__camera__mutmut_25": "the texture's seed 1 for 0: another random texture, the same "
+                                                        "in every run",
+    "fpc_ros.tools.bench_startup.x__camera__mutmut_33": "one more row of random blocks: numpy fills row by row, so the "
+                                                        "rows kept are the same values, and the extra one is cropped",
+    "fpc_ros.tools.bench_startup.x__camera__mutmut_45": "the block kernel's dtype float64 for uint8: the image holds "
+                                                        "the same integers 0..255, cast to uint8 by array_to_image",
 }
 
 #: message-text mutants, not generated unless --strings
