@@ -1,10 +1,12 @@
 """Generated sequences: SyntheticConfig's limits at their edges, its derived values (size, distortion, frame
-period, label), the intrinsics scaled about the pixel corner, and the frame cache's byte budget; hand-computed
-values, no rendering beyond a few tiny frames."""
+period, label), the intrinsics scaled about the pixel corner, the frame cache's byte budget, the image model
+(blur, gain, offset, noise, clipping) and the progress bars; tiny frames only."""
+import cv2
 import numpy as np
 import pytest
 
-from fpc_ros.datasets.synthetic import PRESETS, SyntheticConfig, _K, render_sequence
+from fpc_ros.datasets.raycast import render_view
+from fpc_ros.datasets.synthetic import PRESETS, SyntheticConfig, _K, render_sequence, write_sequence
 from fpc_ros.errors import InputError
 
 
@@ -66,3 +68,41 @@ def test_the_frame_cache_keeps_what_its_byte_budget_holds():
     assert again[0] is not first[2][0]  # rendered afresh, the same image
     np.testing.assert_array_equal(again[0], first[2][0])
     assert first[0][0].shape == (20, 32) and first[0][0].dtype == np.uint8
+
+
+@pytest.mark.parametrize("kind", ["car", "drone"])
+def test_render_applies_blur_gain_offset_and_noise_as_documented(kind):
+    """Each image is the radiance blurred (Gaussian, replicated border), times 255 g, plus o, plus noise, rounded
+    and clipped to 0..255; g = 1 + J U(-1, 1) and o = 40 J U(-1, 1) per frame (and per camera), the noise
+    sigma-scaled standard normals, all drawn from the generator seeded by (seed, frame, 1) in that order."""
+    J, sigma, blur = 0.9, 2.0, 0.7
+    w, h = (64, 20) if kind == "car" else (48, 32)  # the presets' aspect ratios
+    seq = render_sequence(SyntheticConfig(kind=kind, n_frames=4, width=w, height=h, texture_size=64, seed=2,
+                                          brightness_jitter=J, brightness_per_camera=True, noise_sigma=sigma,
+                                          blur_sigma_px=blur, supersample=1))
+    r = seq.renderer
+    saturated = 0
+    for i in range(4):
+        f = seq.render(i)
+        T_l = r.T_world_cam0[i]
+        rad = [render_view(r.scene, T_l, r.grid_left)[0], render_view(r.scene, T_l @ r.T_left_right, r.grid_right)[0]]
+        rng = np.random.default_rng([2, i, 1])
+        gains = [(1 + J * rng.uniform(-1, 1), 40 * J * rng.uniform(-1, 1)) for _ in range(2)]
+        for got, rd, (g, o) in zip((f.left, f.right), rad, gains):
+            img = cv2.GaussianBlur(rd, (0, 0), blur, borderType=cv2.BORDER_REPLICATE) * np.float32(255.0 * g) \
+                + np.float32(o)
+            img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(sigma)
+            want = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+            np.testing.assert_array_equal(got, want, err_msg=f"frame {i}")
+            saturated += int((got == 255).sum())
+    assert saturated > 0  # some pixels clipped at 255
+
+
+def test_progress_bars_only_when_asked(tmp_path, capsys):
+    for kind, layout, w in (("car", "kitti", 64), ("drone", "euroc", 32)):
+        cfg = SyntheticConfig(kind=kind, n_frames=2, width=w, height=20, texture_size=64, supersample=1, seed=2)
+        write_sequence(cfg, tmp_path / f"{kind}_quiet")
+        assert capsys.readouterr().err == ""
+        write_sequence(cfg, tmp_path / f"{kind}_bar", progress=True)
+        err = capsys.readouterr().err
+        assert f"{layout}: 100%" in err and "2/2" in err and "frame/s" in err
