@@ -115,7 +115,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "photos": ("test/train/test_geometry_supervision.py", "test/datasets/test_photos_mutants.py"),
         "raycast": ("test/datasets/test_synthetic.py",),
         "scenes": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py"),
-        "synthetic": ("test/datasets/test_synthetic.py",),
+        "synthetic": ("test/datasets/test_synthetic.py", "test/datasets/test_synthetic_mutants.py"),
         "textures": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py",
                      "test/datasets/test_textures_mutants.py"),
         "world": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py",
@@ -387,6 +387,8 @@ EQUIVALENT: dict[str, str] = {
         "Python floats, triangle's float64 arrays (a difference with the float64 uv0)",
     "fpc_ros.datasets.world.xǁSceneBuilderǁ__init____mutmut_9": "light_dir's dtype=float dropped: the next line "
         "divides it by its norm into a new float64 array",
+    "fpc_ros.datasets.synthetic.xǁSyntheticRendererǁrender__mutmut_41": "rng.uniform(-1) for uniform(-1, 1): "
+        "numpy's default high is 1.0",
     "fpc_ros.datasets.textures.x_add_windows__mutmut_164": "rng.random() <= 0.7 for < 0.7: a draw of exactly 0.7 "
         "(probability 2^-53 per window)",
     "fpc_ros.datasets.textures.x_add_blobs__mutmut_24": "int(min(a, s / 2 - 1)) for int(min(a, s // 2 - 1)), a > 0, "
