@@ -1,12 +1,14 @@
-"""EuRoC reader and writer: the errors that name what is wrong (a skewed K refused by the writer, a YAML list, a
-data.csv that is not text, an implausible focal length put on its sensor.yaml line), OpenCV-tagged sequences, the
-camera rate read back."""
+"""EuRoC reader and writer: the errors that name what is wrong and where (a skewed K refused by the writer, a YAML
+list, a data.csv or sensor.yaml that is not text, bad sensor.yaml values and an implausible focal length put on
+their line, an unpaired row whose image is missing), OpenCV-tagged sequences, the camera rate read back, the log of
+a sequence without ground truth, a single ground-truth row."""
 import dataclasses
 
 import numpy as np
 import pytest
 from stereo_helpers import T0_NS, euroc_cameras, random_frames
 
+from fpc_ros.core.geometry import Trajectory, make_T
 from fpc_ros.datasets.euroc import load_opencv_yaml, read_euroc, read_euroc_camera, write_euroc
 from fpc_ros.errors import DatasetError
 
@@ -76,3 +78,71 @@ def test_the_camera_rate_is_read_back(tmp_path):
     p.write_text(p.read_text().replace("rate_hz: 30", "rate_hz: fast"))
     with pytest.raises(DatasetError, match=r"sensor.yaml line \d+: rate_hz 'fast' is not a number"):
         read_euroc_camera(p)
+
+
+def _line(path, key):
+    return next(n for n, t in enumerate(path.read_text().splitlines(), 1) if t.startswith(f"{key}:"))
+
+
+@pytest.mark.parametrize("key, new, text", [
+    ("resolution", "resolution: [64.5, 48]", r"resolution \[64.5, 48.0\] must be positive integers"),
+    ("resolution", "resolution: [64, 48.5]", r"resolution \[64.0, 48.5\] must be positive integers"),
+    ("intrinsics", "intrinsics: [0.0, 50.0, 32.0, 24.0]", r"intrinsics fu = 0, fv = 50: focal lengths must be > 0"),
+    ("camera_model", "camera_model: omni", r"camera_model 'omni', expected 'pinhole'"),
+])
+def test_bad_sensor_yaml_values_are_put_on_their_line(tmp_path, key, new, text):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    lines = p.read_text().splitlines()
+    n = _line(p, key)
+    lines[n - 1] = new
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=rf"cam0/sensor.yaml line {n}: {text}"):
+        read_euroc_camera(p)
+
+
+def test_a_T_BS_that_is_not_rigid_is_put_on_its_line(tmp_path):
+    c0, c1 = euroc_cameras()
+    T = c0.T_body_cam.copy()
+    T[:3, :3] *= 1.01
+    p = _root(tmp_path, c0=dataclasses.replace(c0, T_body_cam=T)) / "mav0/cam0/sensor.yaml"
+    with pytest.raises(DatasetError, match=rf"cam0/sensor.yaml line {_line(p, 'T_BS')}: T_BS is not a rigid transform"):
+        read_euroc_camera(p)
+
+
+def test_a_sensor_yaml_that_is_not_text_is_named(tmp_path):
+    p = tmp_path / "sensor.yaml"
+    p.write_bytes(b"%YAML:1.0\nrate_hz: \xff\n")
+    with pytest.raises(DatasetError, match=r"sensor.yaml line 2: byte 0xff .* \(expected an OpenCV YAML file\)"):
+        load_opencv_yaml(p)
+
+
+def test_an_unpaired_row_whose_image_is_missing_says_so(tmp_path):
+    root = _root(tmp_path)
+    s = STAMPS.copy()
+    s[1] += 10_000  # cam1's second row is 10 us off: both rows unpaired
+    (root / f"mav0/cam1/data/{STAMPS[1]}.png").rename(root / f"mav0/cam1/data/{s[1]}.png")
+    (root / "mav0/cam1/data.csv").write_text("#timestamp [ns],filename\n" + "".join(f"{v},{v}.png\n" for v in s))
+    (root / f"mav0/cam0/data/{STAMPS[1]}.png").unlink()
+    seq = read_euroc(root)
+    text = "\n".join(seq.skipped)
+    assert f"cam0/data.csv line 3: stamp {STAMPS[1]} has no cam1 row within 1000 ns; frame skipped (its image is " \
+           "missing too)" in text
+    assert f"cam1/data.csv line 3: stamp {s[1]} has no cam0 row within 1000 ns; frame skipped\n" in text + "\n"
+
+
+def test_no_ground_truth_is_logged(tmp_path, caplog):
+    root = _root(tmp_path)
+    with caplog.at_level("INFO", logger="fpc_ros"):
+        seq = read_euroc(root)
+    assert seq.ground_truth is None
+    assert "no ground truth (state_groundtruth_estimate0/data.csv absent)" in caplog.text
+
+
+def test_a_single_ground_truth_row(tmp_path):
+    c0, c1 = euroc_cameras()
+    T = make_T(np.eye(3), [1.0, 2.0, 3.0])
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS[:1]), Trajectory(STAMPS[:1], T[None]))
+    row = (root / "mav0/state_groundtruth_estimate0/data.csv").read_text().splitlines()[1].split(",")
+    assert int(row[0]) == STAMPS[0] and [float(v) for v in row[1:8]] == [1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0]
+    assert [float(v) for v in row[8:]] == [0.0] * 9  # no velocity from one pose
+    np.testing.assert_allclose(read_euroc(root).ground_truth.T_world_cam[0], T @ c0.T_body_cam, atol=1e-12)
