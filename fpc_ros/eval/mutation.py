@@ -380,6 +380,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_163": "gt_s without dtype: Trajectory stores its stamps as "
         "int64 (np.asarray(dtype=np.int64)) whatever the list gives, an empty one included",
     "fpc_ros.datasets.euroc.x_write_euroc__mutmut_81": "astype(None) is float64",
+    "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
+        "int64: parse_int refused every value outside the int64 range",
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
     **{f"fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_{k}": "is_tri's dtype=bool dropped: the column holds "
        "Python bools (quad's False, triangle's True), which np.array stores as bool" for k in (43, 45)},
