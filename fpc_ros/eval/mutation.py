@@ -404,6 +404,16 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.geometry.xǁTrajectoryǁ__post_init____mutmut_8": _NEG,
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_40": "clip(idx, 0, None): searchsorted(side='right') - 1 "
         "is at most N - 1 already",
+    # core/calibration.py
+    **{f"fpc_ros.core.calibration.{f}__mutmut_{k}": _NEG
+       for f, k in (("xǁStereoCalibrationǁfrom_raw", 34), ("xǁStereoCalibrationǁfrom_raw", 42),
+                    ("xǁCameraCalibrationǁ__post_init__", 63), ("x__fold_pixel", 76))},
+    "fpc_ros.core.calibration.x_check_camera_plausible__mutmut_1": "P[:, :4] for P[:, :3]: the check reads only "
+        "[0, 0], [1, 1], [0, 2] and [1, 2], the same in both",
+    "fpc_ros.core.calibration.xǁStereoCalibrationǁfrom_raw__mutmut_51": "t (3,) for (3, 1): cv2.stereoRectify reads "
+        "both layouts",
+    **{f"fpc_ros.core.calibration.xǁStereoCalibrationǁfrom_raw__mutmut_{k}": "stereoRectify's flags left at its "
+       "default, which is CALIB_ZERO_DISPARITY" for k in (131, 140)},
     "fpc_ros.core.fileio.x_check_output_dir__mutmut_13": "the second 'exists and is not a folder': unreachable, "
         "Path.mkdir(exist_ok=True) returns only when the path is a folder (else FileExistsError, caught before)",
     "fpc_ros.core.fileio.x_check_replaceable__mutmut_5": "why = '' for None: every later assignment is a non-empty "
