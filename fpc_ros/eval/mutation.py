@@ -56,7 +56,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     # key 'package.module'; the tests are the ones that exercise it (its own file(s), the behaviour tests
     # written against its classes of bugs, and the callers' tests where it has no file of its own)
     **{f"core.{m}": (f"fpc_ros/core/{m}.py", t) for m, t in {
-        "bundle": ("test/core/test_bundle.py", "test/core/test_right_cx_birge.py", "test/core/test_blind_bundle.py"),
+        "bundle": ("test/core/test_bundle.py", "test/core/test_right_cx_birge.py", "test/core/test_blind_bundle.py",
+                   "test/core/test_bundle_mutants.py"),
         "calibration": ("test/core/test_calibration.py", "test/core/test_calibration_is_rectified.py",
                         "test/core/test_calibration_mutants.py", "test/core/test_blind_calibration.py",
                         "test/core/test_blind_intrinsics.py"),
