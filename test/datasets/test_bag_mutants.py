@@ -1,16 +1,22 @@
 """datasets/bag.py: stamp reports (a repeated stamp is not a step back), camera_info changes down to the ROI, the
-errors that name a lone storage file, a failing scan and the messages read before corrupt data, and where a bag is
-written (beside its destination; an error mid-write reaches the caller)."""
+errors that name a lone storage file, a folder without metadata, a failing scan, the messages read before corrupt
+data, a bad ground-truth pose and a camera_info change before any pair, the earliest change ending the sequence,
+the sequence's name, time jumps, progress only when asked, and where a bag is written (beside its destination; an
+error mid-write reaches the caller)."""
 import copy
 import shutil
 import tempfile
 
 import numpy as np
 import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Writer
 
 import fpc_ros.datasets.bag as bagmod
 from fpc_ros.core.calibration import StereoCalibration
-from fpc_ros.datasets.bag import (camera_info_change, camera_info_msg, open_bag, read_bag_sequence, stamp_notes,
+from fpc_ros.core.geometry import Trajectory
+from fpc_ros.datasets.bag import (TOPIC_GT, TOPIC_LEFT, TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO, TYPESTORE,
+                                  camera_info_change, camera_info_msg, open_bag, read_bag_sequence, stamp_notes,
                                   write_bag)
 from fpc_ros.datasets.base import StereoSequence, in_memory_sequence
 from fpc_ros.errors import DatasetError
@@ -91,3 +97,107 @@ def test_an_error_mid_write_reaches_the_caller_even_if_the_temporary_folder_is_g
     with pytest.raises(RuntimeError, match="frame 1 could not be read"):
         write_bag(broken, tmp_path / "b")
     assert list(tmp_path.iterdir()) == []
+
+
+EDIT_STAMPS = 2_000_000_000 + 100_000_000 * np.arange(6)
+
+
+def _edited_bag(tmp_path, edit, gt=False):
+    """A 6-frame rectified bag (ground truth at every frame when gt) rewritten message by message:
+    edit(topic, k, msg) -> the k-th message of its topic (changed in place), or None to drop it."""
+    cal = StereoCalibration.rectified(64, 48, 60.0, 60.0, 32.0, 24.0, 0.1)
+    rng = np.random.default_rng(5)
+    imgs = [rng.integers(0, 255, (48, 64), dtype=np.uint8) for _ in EDIT_STAMPS]
+    T = Trajectory(EDIT_STAMPS, np.repeat(np.eye(4)[None], 6, axis=0)) if gt else None
+    good = write_bag(in_memory_sequence("s", cal, EDIT_STAMPS, imgs, imgs, T), tmp_path / "good")
+    out = tmp_path / "edited"
+    with AnyReader([good], default_typestore=TYPESTORE) as r, Writer(out, version=8) as w:
+        conns, seen = {}, {}
+        for conn, t, raw in r.messages():
+            if conn.topic not in conns:
+                conns[conn.topic] = w.add_connection(conn.topic, conn.msgtype, typestore=TYPESTORE)
+            k = seen[conn.topic] = seen.get(conn.topic, -1) + 1
+            m = edit(conn.topic, k, r.deserialize(raw, conn.msgtype))
+            if m is not None:
+                w.write(conns[conn.topic], t, TYPESTORE.serialize_cdr(m, conn.msgtype))
+    return out
+
+
+def _set(msg, field, i, v):
+    a = getattr(msg, field).copy()
+    a[i] = v
+    setattr(msg, field, a)
+    return msg
+
+
+def test_the_earliest_camera_info_change_ends_the_sequence(tmp_path):
+    def edit(topic, k, m):
+        if topic == TOPIC_LEFT_INFO and k >= 2:
+            return _set(m, "k", 0, 66.0)  # 'k[0]: 60 -> 66' at frame 2
+        if topic == TOPIC_RIGHT_INFO and k >= 4:
+            return _set(m, "d", 0, 0.1)  # 'd[0]: 0 -> 0.1' at frame 4
+        return m
+    seq = read_bag_sequence(_edited_bag(tmp_path, edit))
+    assert seq.stamps_ns.tolist() == EDIT_STAMPS[:2].tolist()
+    note = [s for s in seq.skipped if "changes at stamp" in s]
+    assert len(note) == 1 and f"{TOPIC_LEFT_INFO} changes at stamp {EDIT_STAMPS[2]} ns (k[0]: 60 -> 66)" in note[0]
+    assert "so the 4 frames from that stamp on are left out" in note[0]
+
+
+def test_a_change_before_any_pair_is_named(tmp_path):
+    def edit(topic, k, m):
+        if topic == TOPIC_LEFT and k == 0:
+            return None  # frame 0 has no left image
+        if topic == TOPIC_LEFT_INFO and k >= 1:
+            return _set(m, "k", 0, 66.0)
+        return m
+    with pytest.raises(DatasetError, match=r"edited: no stamp has both a /stereo/left/image_raw and a "
+                                           r"/stereo/right/image_raw image before the camera_info change$"):
+        read_bag_sequence(_edited_bag(tmp_path, edit))
+
+
+@pytest.mark.parametrize("what, text", [("quaternion", r"at stamp 2200000000 ns: .*quaternion"),
+                                        ("position", r"at stamp 2200000000 ns: position \[nan, 0.0, 0.0\] is not "
+                                                     r"finite")])
+def test_a_bad_ground_truth_pose_is_named(tmp_path, what, text):
+    def edit(topic, k, m):
+        if topic == TOPIC_GT and k == 2:
+            if what == "quaternion":
+                m.pose.orientation.w = 0.0
+            else:
+                m.pose.position.x = float("nan")
+        return m
+    with pytest.raises(DatasetError, match=rf"edited: /ground_truth/pose {text}"):
+        read_bag_sequence(_edited_bag(tmp_path, edit, gt=True))
+
+
+def test_the_sequence_is_named_after_the_bag_unless_named(tmp_path):
+    bag = write_bag(_tiny_sequence(), tmp_path / "drive_3")
+    assert read_bag_sequence(bag).name == "drive_3"
+    assert read_bag_sequence(bag, name="mine").name == "mine"
+
+
+def test_a_folder_without_metadata_gets_the_hint_that_fits(tmp_path):
+    (tmp_path / "cut").mkdir()
+    (tmp_path / "cut" / "cut_0.mcap").write_bytes(b"\x89MCAP0\r\n")
+    with pytest.raises(DatasetError, match=r"cut: missing metadata.yaml; a recording cut off by a kill or power loss: "
+                                           r"fpc_record --recover .*cut$"):
+        open_bag(tmp_path / "cut")
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("x")
+    with pytest.raises(DatasetError, match=r"other: missing metadata.yaml \(not a rosbag2 bag folder\)$"):
+        open_bag(tmp_path / "other")
+
+
+def test_a_time_jump_is_named_with_its_two_stamps():
+    notes, back = stamp_notes(np.array([0, 10, 20, 100, 110]), "left")
+    assert back == ""
+    assert notes == ["left: 1 time jump(s) over 5x the median frame interval 0.0 ms (first 20 -> 100 ns, 0.000 s)"]
+
+
+def test_write_bag_shows_progress_only_when_asked(tmp_path, capsys):
+    write_bag(_tiny_sequence(), tmp_path / "quiet")
+    assert capsys.readouterr().err == ""
+    write_bag(_tiny_sequence(), tmp_path / "loud", progress=True)
+    err = capsys.readouterr().err
+    assert "bag loud: 100%" in err and "3/3" in err
