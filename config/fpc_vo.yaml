@@ -84,7 +84,7 @@
       radius_px: 8.0           # association radii: radius_px, radius_px + growth_px_per_s * t lost, doubled
       growth_px_per_s: 10.0
       max_radius_px: 32.0
-      klt_max_lost_s: 1.5      # LK-refine the first radius's predictions while lost at most this long
+      klt_max_lost_s: 3.0      # LK-refine the first radius's predictions while lost at most this long
       min_inlier_fraction: 0.5 # accept with this fraction of candidates as inliers ...
       patch_max_lost_s: 1.0    # ... or, within this long, patches matching the last good image's
       min_patch_inliers: 30    # ... with at least this many inliers

@@ -331,7 +331,7 @@ class RelocaliseConfig:
                                "doublings follow", gt=0)
     growth_px_per_s: float = setting(10.0, "the radius widens by this for every second lost, pixels", ge=0)
     max_radius_px: float = setting(32.0, "widest association radius, pixels; at least radius_px", gt=0)
-    klt_max_lost_s: float = setting(1.5, "the first radius's predictions are LK-refined from the last good image "
+    klt_max_lost_s: float = setting(3.0, "the first radius's predictions are LK-refined from the last good image "
                                     "while lost at most this long, seconds", gt=0)
     min_inlier_fraction: float = setting(0.5, "a relocalised pose needs this fraction of its candidates as inliers "
                                          "(after the guided refinement) ...", gt=0, le=1)

@@ -28,7 +28,7 @@ from fpc_ros.core.geometry import rotation_angle, se3_inverse
 from fpc_ros.core.heatmap import check_gray
 from fpc_ros.core.landmarks import LandmarkMap
 from fpc_ros.core.relocalise import (KeptMap, RelocaliseOptions, agree, candidate_poses, keep, pose_distance,
-                                     radii_px, scaled_patch_ncc, sharpness, sharpness_ratio)
+                                     radii_px, scaled_patch_ncc, sharpness, sharpness_ratio, voted_candidates)
 from fpc_ros.core.pose import (PoseEstimate, estimate_pose, pose_covariance, refine_pose, refine_pose_depth_weighted,
                                reprojection_residuals)
 from fpc_ros.core.stereo import (StereoMatches, match_descriptors, match_epipolar, match_keypoints,
@@ -64,6 +64,9 @@ MIN_PATCH_NCC = 0.5
 NCC_SAMPLE = 48
 #: half size of those patches, pixels (7 x 7)
 NCC_HALF_PX = 3
+#: a shift_votes peak becomes a relocalisation candidate from this z-score on (the best of random keypoints
+#: against random predictions: 3.7-5.4 over 10 seeds; a turned drone's kept map after 2 s black: 13.6)
+VOTE_MIN_Z = 6.0
 
 #: keypoint_state values
 KP_NEW, KP_TRACKED, KP_INLIER = 0, 1, 2
@@ -618,12 +621,58 @@ class StereoOdometry:
         cands = candidate_poses(k, f.stamp_ns, self.reloc, _scale_motion)
         T_motion = cands[0][1] if cands[0][0] == "motion model" else None
         self.relocalise_tries = []
+        why, n_tried = self._try_candidates(f, k, cands, lost_s, dt_ns, T_motion, found, implausible, why)
+        if not found and not implausible and T_motion is not None:
+            # a turn the motion model does not know, found from the images: where the landmarks it predicts
+            # lie among the frame's keypoints (shift_votes), the motion model turned to bring them there
+            cands = self._voted_candidates(f, T_motion, lost_s)
+            why, n_voted = self._try_candidates(f, k, cands, lost_s, dt_ns, T_motion, found, implausible, why,
+                                                voted=True)
+            n_tried = max(n_tried, n_voted)
+        supported = found + implausible
+        if found and not self._consistent([t for _n, _r, t in supported]):
+            why = "ambiguous: " + ", ".join(f"{n} at {r:.0f} px" for n, r, _t in supported) + " give different poses"
+            found = []
+        if not found:
+            n_tried = max(n_tried, f.n_candidates)
+            k.failed = k.failed + 1 if n_tried >= self.cfg.pose.min_inliers else 0
+            self.map = LandmarkMap()
+            self._coast(f.stamp_ns)
+            f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3
+            return TrackingStatus.LOST, f"relocalising ({lost_s:.2f} s lost): {why}", False, False
+        # of poses that agree, the one that fits all of their inliers best (within guided_radius_px)
+        name, r, trk = max(found, key=lambda x: (self._explained(x[2].T_cam_world, [t for _n, _r, t in found],
+                                                                 self.cfg.tracking.guided_radius_px),
+                                                 int(x[2].inliers.sum())))
+        self._kept = None
+        self.n_relocalised += 1
+        self._report(f, trk)
+        self._T_world_rect = se3_inverse(trk.T_cam_world)
+        self._delta, self._kf_ref = None, None  # the next frame bootstraps its motion from this pose
+        seen_ids = self._update_map(f, trk)
+        is_kf = self._keyframe_decision(f, trk, seen_ids, adjust=False)
+        return TrackingStatus.TRACKING, (f"relocalised after {lost_s:.2f} s lost ({name}, {r:.0f} px): "
+                                         f"{f.n_inliers} inliers of {len(trk.li)} candidates"), is_kf, True
+
+    def _voted_candidates(self, f: _Frame, T_motion: np.ndarray, lost_s: float) -> list[tuple[str, np.ndarray]]:
+        """voted_candidates from the motion model's pose: peaks of VOTE_MIN_Z and pose.min_inliers votes."""
+        return voted_candidates(self.map.xyz_world, T_motion, self.K, self.calib.image_size, f.feats.xy, lost_s,
+                                self.reloc, VOTE_MIN_Z, self.cfg.pose.min_inliers)
+
+    def _try_candidates(self, f: _Frame, k: KeptMap, cands: list, lost_s: float, dt_ns: int, T_motion, found: list,
+                        implausible: list, why: str, voted: bool = False) -> tuple[str, int]:
+        """Each candidate pose in turn under its radii (radii_px; the voted ones from radius_px, their shift
+        known to a bin): association, P3P-RANSAC, polish, the acceptance gates. Poses accepted go to
+        ``found``, those the motion gate refuses to ``implausible``. (why the last try failed, the most
+        candidates any try had)."""
+        n_tried = 0
+        radii = radii_px(0.0, self.reloc) if voted else radii_px(lost_s, self.reloc)
         for name, T_cand in cands:
             # a candidate near a pose already found would only find it again
             if any(pose_distance(T_cand, se3_inverse(t.T_cam_world))[0] < self.reloc.ambiguity_m
                    for _n, _r, t in found + implausible):
                 continue
-            for i, r in enumerate(radii_px(lost_s, self.reloc)):
+            for i, r in enumerate(radii):
                 n_tried, f.n_candidates = max(n_tried, f.n_candidates), 0
                 trk, why = self._estimate(f, T_cand, [(T_cand, r)], klt=(i == 0 and lost_s <= self.reloc.klt_max_lost_s),
                                           dt_ns=dt_ns, rounds=self.reloc.rounds)
@@ -661,30 +710,7 @@ class StereoOdometry:
                 self.relocalise_tries[-1] = self.relocalise_tries[-1][:5] + ("found",)
                 found.append((name, r, trk))
                 break
-        supported = found + implausible
-        if found and not self._consistent([t for _n, _r, t in supported]):
-            why = "ambiguous: " + ", ".join(f"{n} at {r:.0f} px" for n, r, _t in supported) + " give different poses"
-            found = []
-        if not found:
-            n_tried = max(n_tried, f.n_candidates)
-            k.failed = k.failed + 1 if n_tried >= self.cfg.pose.min_inliers else 0
-            self.map = LandmarkMap()
-            self._coast(f.stamp_ns)
-            f.timings["tracking"], f.timings["pose"] = f.t_assoc_s * 1e3, f.t_pose_s * 1e3
-            return TrackingStatus.LOST, f"relocalising ({lost_s:.2f} s lost): {why}", False, False
-        # of poses that agree, the one that fits all of their inliers best (within guided_radius_px)
-        name, r, trk = max(found, key=lambda x: (self._explained(x[2].T_cam_world, [t for _n, _r, t in found],
-                                                                 self.cfg.tracking.guided_radius_px),
-                                                 int(x[2].inliers.sum())))
-        self._kept = None
-        self.n_relocalised += 1
-        self._report(f, trk)
-        self._T_world_rect = se3_inverse(trk.T_cam_world)
-        self._delta, self._kf_ref = None, None  # the next frame bootstraps its motion from this pose
-        seen_ids = self._update_map(f, trk)
-        is_kf = self._keyframe_decision(f, trk, seen_ids, adjust=False)
-        return TrackingStatus.TRACKING, (f"relocalised after {lost_s:.2f} s lost ({name}, {r:.0f} px): "
-                                         f"{f.n_inliers} inliers of {len(trk.li)} candidates"), is_kf, True
+        return why, n_tried
 
     def _explained(self, T_cam_world: np.ndarray, trks: list, tol_px: float) -> float:
         """Fraction of the inliers of ``trks`` (each landmark with its measurement) whose landmark, projected

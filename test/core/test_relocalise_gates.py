@@ -129,8 +129,9 @@ def test_tracking_does_not_go_on_through_blur(box):
 
 
 def test_candidates_turn_with_the_time_lost():
-    """After a second lost, the motion model's prediction turned by -/+ turn_deg_per_s * t about the
-    camera's vertical axis are candidates too (a turn begun while lost); not after 0.2 s (2 deg < 3)."""
+    """After a second lost, the motion model turning left and right are candidates too (a turn begun while
+    lost): its yaw rate changed by -/+ turn_deg_per_s about the camera's vertical axis and followed over the
+    time lost, an arc that ends turned by turn_deg_per_s * t and off to that side; not after 0.2 s (2 deg < 3)."""
     from fpc_ros.core.geometry import rotation_angle
     from fpc_ros.core.landmarks import LandmarkMap
     from fpc_ros.core.odometry import _scale_motion
@@ -142,9 +143,14 @@ def test_candidates_turn_with_the_time_lost():
     assert names == ["motion model", "last pose"]
     cands = dict(candidate_poses(kept, 1_000_000_000, o, _scale_motion))
     assert list(cands) == ["motion model", "motion model turned -10 deg", "motion model turned +10 deg", "last pose"]
-    T0, Tl = cands["motion model"], cands["motion model turned +10 deg"]
-    assert np.allclose(T0[:3, 3], [0, 0, 10]) and np.allclose(Tl[:3, 3], T0[:3, 3])
+    T0, Tl, Tr = cands["motion model"], cands["motion model turned +10 deg"], cands["motion model turned -10 deg"]
+    assert np.allclose(T0[:3, 3], [0, 0, 10])
     assert np.isclose(np.degrees(rotation_angle(Tl[:3, :3])), 10.0) and Tl[0, 2] > 0  # about y
+    # the arc by hand: ten 1 m steps, the k-th heading (k + 1) deg (the turn applied after each step's motion)
+    h = np.radians(np.arange(10))
+    arc = np.array([np.sin(h).sum(), 0.0, np.cos(h).sum()])
+    np.testing.assert_allclose(Tl[:3, 3], arc, atol=1e-9)
+    np.testing.assert_allclose(Tr[:3, 3], arc * [-1, 1, 1], atol=1e-9)
     assert [n for n, _T in candidate_poses(kept, 1_000_000_000, RelocaliseOptions(turn_deg_per_s=0.0),
                                            _scale_motion)] == ["motion model", "last pose"]
 
