@@ -485,6 +485,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.tools.results_doc.x_evo_check__mutmut_77": "correct_scale None for False: evo reads it as a truth value",
     "fpc_ros.tools.results_doc.x_build_parser__mutmut_46": "--config's default=None left out: argparse's default is "
                                                            "None",
+    **{f"fpc_ros.tools.sweep.x_build_parser__mutmut_{k}": "default=None left out (--address, --workers): argparse's "
+       "default is None" for k in (33, 40)},
     # tools/bench_node.py, tools/bench_startup.py
     "fpc_ros.tools.bench_node.x__run_node__mutmut_219": "'break' for 'continue' on a None process in (proc, rec): "
                                                        "only rec can be None and it is the last",
