@@ -2,6 +2,8 @@
 sequences (docs/results) hold for these worlds. Each world's primitive counts, texture ids, summed geometry,
 texture coordinates, shading, texels and path poses are compared with the values of the worlds as they are;
 a deliberate change to a generator updates them here (and the figures measured on it are re-measured)."""
+import functools
+
 import numpy as np
 import pytest
 
@@ -32,10 +34,15 @@ def _fingerprint(sc, path):
             float((sc.bank.packed & 0xFF).astype(np.float64).sum())]
 
 
+@functools.lru_cache(maxsize=None)
+def _world(kind):
+    return WORLDS[kind][0]()
+
+
 @pytest.mark.parametrize("kind", sorted(WORLDS))
 def test_the_world_is_the_one_the_figures_were_measured_on(kind):
-    make, want = WORLDS[kind]
-    got = _fingerprint(*make())
+    want = WORLDS[kind][1]
+    got = _fingerprint(*_world(kind))
     assert got[:5] == want[:5]
     np.testing.assert_allclose(got[5:], want[5:], rtol=1e-9)
 
@@ -51,3 +58,11 @@ def test_texture_bank_sky_id():
     assert sky == 2 and bank.offsets.shape[0] == 3
     level0 = (bank.packed[bank.offsets[2, 0]:bank.offsets[2, 0] + 256] & 0xFF) / 255.0
     assert level0.min() >= 0.62 - 1 / 255 and level0.max() <= 0.98 + 1 / 255 and level0.max() - level0.min() > 0.2
+
+
+def test_render_ranges_and_sky():
+    """Each world's far clip (car 100 m, highway 260 m: its structure stands up to 150 m from the road, drone
+    40 m: a closed hall) and sky (a textured one at gain 1 outdoors, none indoors)."""
+    for kind, rng_m, sky in (("car", 100.0, 10), ("highway", 260.0, 10), ("drone", 40.0, -1)):
+        sc, _ = _world(kind)
+        assert (sc.max_range_m, sc.sky_tex, sc.sky_gain) == (rng_m, sky, 1.0)
