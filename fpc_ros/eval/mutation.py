@@ -390,6 +390,10 @@ EQUIVALENT: dict[str, str] = {
         "Python floats, triangle's float64 arrays (a difference with the float64 uv0)",
     "fpc_ros.datasets.world.xǁSceneBuilderǁ__init____mutmut_9": "light_dir's dtype=float dropped: the next line "
         "divides it by its norm into a new float64 array",
+    "fpc_ros.datasets.scenes.x_make_road__mutmut_43": "the turn's sign: dividing by rng.choice([-1, 1]) is "
+        "multiplying by it",
+    "fpc_ros.datasets.scenes.xǁDronePathǁT_world_cam__mutmut_6": "t's dtype=float dropped: t enters only products "
+        "with the float64 path terms (an integer time gives the same poses)",
     "fpc_ros.datasets.synthetic.xǁSyntheticRendererǁrender__mutmut_41": "rng.uniform(-1) for uniform(-1, 1): "
         "numpy's default high is 1.0",
     "fpc_ros.datasets.textures.x_add_windows__mutmut_164": "rng.random() <= 0.7 for < 0.7: a draw of exactly 0.7 "
