@@ -64,7 +64,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "config": ("test/core/test_config.py", "test/core/test_config_mutants.py"),
         "covariance": ("test/core/test_covariance.py", "test/core/test_motion_covariance.py",
                        "test/core/test_relocalise_gates.py", "test/core/test_blind_covariance.py",
-                       "test/core/test_blind_drift_covariance.py"),
+                       "test/core/test_blind_drift_covariance.py", "test/core/test_covariance_mutants.py"),
         "fileio": ("test/core/test_fileio.py", "test/core/test_fileio_mutants.py"),
         "frontends": ("test/core/test_frontends.py", "test/core/test_frontends_mutants.py"),
         "geometry": ("test/core/test_geometry.py", "test/train/test_geometry_supervision.py",
@@ -409,6 +409,14 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.geometry.xǁTrajectoryǁ__post_init____mutmut_8": _NEG,
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_40": "clip(idx, 0, None): searchsorted(side='right') - 1 "
         "is at most N - 1 already",
+    # core/covariance.py
+    "fpc_ros.core.covariance.xǁDriftCovarianceǁ_common__mutmut_70": "px[0, 2] = p[2] for p[1]: the skew's third "
+        "column meets D's zero (no turn about the view axis) and drops out of px D px^T",
+    **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁreset__mutmut_{k}": "_T_origin / _S_anchor / _prev given another "
+       "start value: the first update sets all three before any read (it returns at once while _T_anchor is None)"
+       for k in (1, 3, 7)},
+    "fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_73": "moved=None for False: _common only tests it "
+        "for truth",
     # core/calibration.py
     **{f"fpc_ros.core.calibration.{f}__mutmut_{k}": _NEG
        for f, k in (("xǁStereoCalibrationǁfrom_raw", 34), ("xǁStereoCalibrationǁfrom_raw", 42),
