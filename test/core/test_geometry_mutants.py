@@ -78,3 +78,22 @@ def test_trajectory_converts_its_arrays():
     assert tr.T_world_cam.dtype == np.float64 and len(tr) == 2
     with pytest.raises(InputError, match=r"must be \(N, 4, 4\) with N=3, got \(2, 4, 4\)"):
         Trajectory([1, 2, 3], np.stack([np.eye(4)] * 2))
+
+
+def test_a_zero_quaternion_is_refused_with_its_values():
+    from fpc_ros.core.geometry import R_from_quat
+    for q in ([0.0, 0.0, 0.0, 0.0], [np.nan, 0.0, 0.0, 1.0]):
+        with pytest.raises(InputError) as e:
+            R_from_quat(q)
+        assert str(e.value) == f"quaternion {q} has zero or non-finite norm"
+
+
+def test_slerp_at_the_small_angle_threshold_is_still_exact():
+    """At dot(q0, q1) = 0.9995 exactly slerp is used (normalised lerp only above): the angle at u is u theta to
+    rounding (normalised lerp there is about 1e-6 rad off)."""
+    d = 0.9995
+    q0, q1 = np.array([1.0, 0, 0, 0]), np.array([d, np.sqrt(1 - d * d), 0, 0])
+    th = 2 * np.arccos(d)
+    for u in (0.1, 0.25, 0.3):
+        q = slerp(q0, q1, u)
+        assert 2 * np.arctan2(q[1], q[0]) == pytest.approx(u * th, abs=1e-12)
