@@ -75,3 +75,91 @@ def test_index_columns_are_read_as_flat_lists():
     assert pb.obs_pose.shape == pb.obs_point.shape == pb.obs_x_right.shape == (len(ip),)
     res = bundle_adjust(pb, CAM, BundleOptions(iterations=3))
     assert res.cost_final < 1e-12 and res.residual_px.shape == (len(ip),)
+
+
+# --- every refusal's full text ------------------------------------------------------------------------
+def _text(fn):
+    from fpc_ros.errors import InputError
+    with pytest.raises(InputError) as e:
+        fn()
+    return str(e.value)
+
+
+def test_camera_and_options_refusals_name_the_field_the_value_and_the_rule():
+    from fpc_ros.core.bundle import RightCxEstimate
+    base = dict(fx_px=500.0, fy_px=500.0, cx_px=320.0, cy_px=240.0, baseline_m=0.1, right_cx_offset_px=0.0)
+    for name in base:
+        for v in (float("nan"), "1"):
+            assert _text(lambda: StereoCamera(**{**base, name: v})) == \
+                f"StereoCamera.{name}: expected a finite number, got {v!r}"
+    for name in ("fx_px", "fy_px", "baseline_m"):
+        for v in (0.0, -1.0):
+            assert _text(lambda: StereoCamera(**{**base, name: v})) == f"StereoCamera.{name}: must be > 0, got {v}"
+    StereoCamera(**{**base, "cx_px": -5.0, "cy_px": 0.0, "right_cx_offset_px": -0.3})
+    assert _text(lambda: StereoCamera.from_K(np.eye(4), 0.1)) == "StereoCamera.from_K: K_rect must be (3, 3), got (4, 4)"
+    cam = StereoCamera.from_K([[510.0, 0, 300.0], [0, 490.0, 200.0], [0, 0, 1]], 0.2, 0.4)
+    assert (cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px, cam.baseline_m, cam.right_cx_offset_px) == \
+        (510.0, 490.0, 300.0, 200.0, 0.2, 0.4)
+    for v in (True, 1.5, -1):
+        assert _text(lambda: BundleOptions(iterations=v)) == f"BundleOptions.iterations: expected an integer >= 0, got {v!r}"
+    BundleOptions(iterations=0), BundleOptions(iterations=np.int64(3))
+    assert _text(lambda: BundleOptions(measure_right_cx=1)) == "BundleOptions.measure_right_cx: expected a bool, got 1"
+    assert _text(lambda: BundleOptions(loss="l2")) == "BundleOptions.loss: expected one of ('huber', 'cauchy'), got 'l2'"
+    for name in ("robust_scale_px", "min_depth_m", "initial_damping", "relative_tolerance"):
+        for v in (0.0, -1.0, float("inf"), "1"):
+            assert _text(lambda: BundleOptions(**{name: v})) == \
+                f"BundleOptions.{name}: expected a finite number > 0, got {v!r}"
+    for name, v in (("prior_sigma_px", 0.0), ("prior_sigma_px", True), ("deadband_px", -0.1),
+                    ("overlap", float("nan")), ("overlap", 0), ("deadband_px", "0")):
+        rule = ">= 0" if name == "deadband_px" else "> 0"
+        assert _text(lambda: RightCxEstimate(**{name: v})) == f"RightCxEstimate.{name}: expected a finite number {rule}, got {v!r}"
+    RightCxEstimate(deadband_px=0.0)
+    for args, what in (((None, CAM), "problem must be a BundleProblem, got NoneType"),
+                       ((BundleProblem(*_window(n_poses=1, n_pts=3)), "cam"), "camera must be a StereoCamera, got str"),
+                       ((BundleProblem(*_window(n_poses=1, n_pts=3)), CAM, {}), "options must be BundleOptions, got dict")):
+        assert _text(lambda: bundle_adjust(*args)) == f"bundle_adjust: {what}"
+
+
+def test_problem_refusals_name_the_field_the_value_and_the_rule():
+    T, pts, ip, ix, xy, xr = _window(n_poses=2, n_pts=3)
+    ok = dict(T_world_cam=T, points_world=pts, obs_pose=ip, obs_point=ix, obs_xy=xy, obs_x_right=xr)
+    bad = lambda **kw: _text(lambda: BundleProblem(**{**ok, **kw}))
+    for shape in ((0, 4, 4), (2, 3, 4), (4, 4)):
+        assert bad(T_world_cam=np.zeros(shape)) == f"BundleProblem.T_world_cam: expected (K >= 1, 4, 4), got {shape}"
+    assert bad(points_world=np.zeros((3, 2))) == "BundleProblem.points_world: expected (P, 3), got (3, 2)"
+    m = len(ip)
+    assert bad(obs_xy=xy[:-1]) == (f"BundleProblem: obs_pose ({m},), obs_point ({m},), obs_xy ({m - 1}, 2) and obs_x_right "
+                                   f"({m},) must describe the same M observations ((M,), (M,), (M, 2), (M,))")
+    for kw in (dict(obs_point=ix[:-1]), dict(obs_x_right=xr[:-1]), dict(obs_xy=xy.ravel())):
+        assert bad(**kw).startswith("BundleProblem: obs_pose ")
+    assert bad(obs_pose=ip.astype(float)) == "BundleProblem.obs_pose: expected integers, got dtype float64"
+    assert bad(obs_point=ix.astype(float)) == "BundleProblem.obs_point: expected integers, got dtype float64"
+    for name, n, lo, hi in (("obs_pose", 2, 0, 2), ("obs_pose", 2, -1, 1), ("obs_point", 3, 0, 3), ("obs_point", 3, -1, 2)):
+        idx = (ip if name == "obs_pose" else ix).copy()
+        idx[0], idx[1] = lo, hi
+        idx = np.clip(idx, lo, hi)
+        assert bad(**{name: idx}) == f"BundleProblem.{name}: indices must lie in [0, {n}), got [{lo}, {hi}]"
+    for name, a in (("T_world_cam", T), ("points_world", pts), ("obs_xy", xy)):
+        a = a.copy()
+        a.reshape(-1)[0] = np.nan
+        assert bad(**{name: a}) == f"BundleProblem.{name}: holds NaN or inf"
+    assert bad(obs_x_right=np.where(np.arange(m) == 0, np.inf, xr)) == \
+        "BundleProblem.obs_x_right: holds inf (NaN marks a missing right match)"
+    rigid = "BundleProblem.T_world_cam: every pose must be a rigid transform (orthonormal R, last row 0 0 0 1)"
+    T2 = T.copy()
+    T2[1, 3, 0] = 0.5
+    assert bad(T_world_cam=T2) == rigid
+    T2 = T.copy()
+    T2[1, :3, :3] *= 1.01
+    assert bad(T_world_cam=T2) == rigid
+    for v in (True, 1.0, 0, 3):
+        assert bad(n_fixed=v) == f"BundleProblem.n_fixed: expected an integer in [1, 2], got {v!r}"
+    assert BundleProblem(**ok, n_fixed=np.int64(2)).n_fixed == 2
+
+
+def test_an_empty_window_is_accepted_and_comes_back_as_it_was():
+    T = _window(n_poses=2, n_pts=1)[0]
+    pb = BundleProblem(T, [], np.zeros(0, np.int64), np.zeros(0, np.int64), [], [])
+    assert pb.points_world.shape == (0, 3) and pb.obs_xy.shape == (0, 2)
+    res = bundle_adjust(pb, CAM)
+    assert np.array_equal(res.T_world_cam, T) and res.iterations == 0 and res.converged and res.cost_final == 0.0
