@@ -508,6 +508,10 @@ EQUIVALENT: dict[str, str] = {
                                                         "rows kept are the same values, and the extra one is cropped",
     "fpc_ros.tools.bench_startup.x__camera__mutmut_45": "the block kernel's dtype float64 for uint8: the image holds "
                                                         "the same integers 0..255, cast to uint8 by array_to_image",
+    "fpc_ros.tools.bench_startup.x__camera__mutmut_27": "the random blocks left float: array_to_image casts them to "
+                                                        "uint8 the way astype(np.uint8) does (truncation), same image",
+    "fpc_ros.tools.bench_startup.x__camera__mutmut_37": "one more column of random blocks (cropped): another random "
+                                                        "texture, the same in every run, as with another seed",
 }
 
 #: message-text mutants, not generated unless --strings

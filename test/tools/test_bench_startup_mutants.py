@@ -61,12 +61,13 @@ class World:
         self.lines, self.odom_at, self.exit_at, self.hang = list(lines), odom_at, exit_at, hang
         self.consumed = 0
         self.closed = False
-        self.calls, self.sleeps, self.stamps, self.procs = [], [], [], []
+        self.calls, self.sleeps, self.stamps, self.procs, self.threads, self.cam_waits = [], [], [], [], [], []
         self.start = None        # the clock when the process was started
         self.odom_cb = None
 
     def monotonic(self):
-        return self.t
+        th = threading.current_thread()
+        return th.clock if getattr(th, "camera", False) else self.t   # the camera thread keeps its own clock
 
     def sleep(self, s):
         self.sleeps.append(s)
@@ -132,6 +133,38 @@ class World:
         mod.executors = ex
         return mod, ex
 
+    def threading(self):
+        """Threads that record their joins (the camera's with its own clock, which its stop.wait advances)."""
+        w = self
+
+        class Thread(threading.Thread):
+            def __init__(self, **kw):
+                super().__init__(**kw)
+                self.camera, self.clock, self.joins = kw["target"].__name__ == "stream", w.t, []
+                w.threads.append(self)
+
+            def join(self, timeout=None):
+                self.joins.append(timeout)
+                super().join(timeout)
+
+        class Event:
+            def __init__(self):
+                self._e = threading.Event()
+
+            def set(self):
+                self._e.set()
+
+            def is_set(self):
+                return self._e.is_set()
+
+            def wait(self, timeout):
+                th = threading.current_thread()
+                if getattr(th, "camera", False):
+                    w.cam_waits.append(timeout)
+                    th.clock += timeout
+                self._e.wait(0.0005)
+        return types.SimpleNamespace(Thread=Thread, Event=Event)
+
     def popen(self):
         w = self
 
@@ -171,6 +204,7 @@ def world(monkeypatch):
         monkeypatch.setitem(sys.modules, "rclpy.executors", ex)
         monkeypatch.setattr(bs, "time", types.SimpleNamespace(monotonic=w.monotonic, sleep=w.sleep))
         monkeypatch.setattr(bs.subprocess, "Popen", w.popen())
+        monkeypatch.setattr(bs, "threading", w.threading())
         return w
     return make
 
@@ -207,6 +241,8 @@ def test_one_run_times_the_phases_from_the_log_and_the_first_odom(world):
     assert n >= 4 and w.stamps[:4] == [(f"stereo/{t}", 1, 0) for t in ("left/camera_info", "right/camera_info",
                                                                         "left/image_raw", "right/image_raw")]
     assert [s[1:] for s in w.stamps[::4]] == [divmod(1_000_000_000 + 10_000_000 * k, 10 ** 9) for k in range(n // 4)]
+    assert w.cam_waits and w.cam_waits == [pytest.approx(0.01, abs=1e-9)] * len(w.cam_waits)   # paced at 100 Hz
+    assert [th.joins for th in w.threads] == [[5], [5]]       # neither join waits for ever
     threading.Event().wait(0.1)
     assert len(w.stamps) == n
 
@@ -253,6 +289,7 @@ def test_a_node_that_does_not_stop_is_killed(world):
 def test_bare_runs_a_plain_subscriber_and_waits_for_its_first_image_even_after_it_exits(world):
     w = world(lines=[(0.25, "bare: subscribed\n"), (1.0, "bare: first image\n")], exit_at=0.5)
     out = _one(bare=True)
+    assert w.t - w.start == pytest.approx(1.0, abs=0.015)      # it stops at the first image, not at the timeout
     assert w.procs[0].cmd == [sys.executable, "-c", bs.BARE]
     assert out == {"constructed": pytest.approx(0.25, abs=0.015), "first_pair": pytest.approx(1.0, abs=0.015),
                    "first_odom": pytest.approx(1.0, abs=0.015)}
@@ -260,24 +297,19 @@ def test_bare_runs_a_plain_subscriber_and_waits_for_its_first_image_even_after_i
 
 
 def test_bare_without_an_image_is_an_error_with_its_log(world):
-    world(lines=[(0.25, "bare: subscribed\n")])
+    lines = [(0.25, "bare: subscribed\n")] + [(0.5 + k / 64, f"{k:04d}" + "x" * 95 + "\n") for k in range(30)]
+    world(lines=lines)
     with pytest.raises(InputError) as e:
         _one(bare=True, timeout_s=1.0)
-    assert str(e.value) == "the bare subscriber got no image within 1.0 s: bare: subscribed\n"
+    assert str(e.value) == "the bare subscriber got no image within 1.0 s: " + "".join(t for _, t in lines)[-2000:]
 
 
 def test_the_camera_and_log_threads_never_keep_the_process_alive(world, monkeypatch):
     """Both helper threads are daemons: a camera or a log reader still running cannot stop the interpreter
     from exiting."""
-    world(lines=LINES, odom_at=2.0)
-    made = []
-
-    def thread(**kw):
-        made.append(threading.Thread(**kw))
-        return made[-1]
-    monkeypatch.setattr(bs, "threading", types.SimpleNamespace(Thread=thread, Event=threading.Event))
+    w = world(lines=LINES, odom_at=2.0)
     _one()
-    assert len(made) == 2 and all(t.daemon for t in made)
+    assert len(w.threads) == 2 and all(t.daemon for t in w.threads)
 
 
 def test_the_texture_is_random_4_px_blocks_and_the_same_every_run():
