@@ -512,6 +512,8 @@ EQUIVALENT: dict[str, str] = {
                                                         "uint8 the way astype(np.uint8) does (truncation), same image",
     "fpc_ros.tools.bench_startup.x__camera__mutmut_37": "one more column of random blocks (cropped): another random "
                                                         "texture, the same in every run, as with another seed",
+    "fpc_ros.tools.bench_startup.x_one_run__mutmut_109": "'<=' for '<' against the wait's deadline: only a clock "
+                                                         "reading the deadline exactly differs, by one more 10 ms spin",
 }
 
 #: message-text mutants, not generated unless --strings
