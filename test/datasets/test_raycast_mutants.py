@@ -144,3 +144,44 @@ def test_a_moved_rig_in_a_moved_world_sees_the_same():
     assert np.isfinite(d0).sum() > 500
     np.testing.assert_allclose(d1, d0, rtol=1e-4)
     np.testing.assert_allclose(img1, img0, atol=1e-3)
+
+
+@pytest.mark.parametrize("where", ["off_screen", "facing_away", "empty"])
+def test_nothing_in_view_is_all_sky(where):
+    b = SceneBuilder()
+    if where == "off_screen":
+        _front_quad(b, 10.0, 12.0, -1.0, 1.0, 2.0, 0)  # facing the camera, x_n 5..6: outside the image
+    elif where == "facing_away":
+        b.quad((-1.0, -1.0, 2.0), (2.0, 0.0, 0.0), (0.0, 2.0, 0.0), 0, 0.01)  # normal +z: its back seen
+    else:
+        b.quad((-1.0, -1.0, -2.0), (0.0, 2.0, 0.0), (2.0, 0.0, 0.0), 0, 0.01)  # behind the camera
+    img, depth = render_view(b.build(_bank(0.5), sky_tex=-1), np.eye(4), RayGrid(K, None, W, H))
+    assert np.isinf(depth).all() and (img == 0).all()
+
+
+def test_a_quad_touching_tiles_at_their_last_ray_is_drawn_there():
+    """Rays at exact binary fractions (f = 16, c = 19): the quad's top edge is the last ray row of the first tile
+    row and its left edge the last ray column of the first tile column; culling must keep those tiles."""
+    K16 = np.array([[16.0, 0, 19.0], [0, 16.0, 19.0], [0, 0, 1.0]])
+    b = SceneBuilder()
+    _front_quad(b, -0.5, 0.5, -0.5, 0.5, 2.0, 0)  # x_n, y_n in [-0.25, 0.25]: columns and rows 15..23
+    scene = b.build(_bank(0.5))
+    grid = RayGrid(K16, None, W, H)
+    for cull in (True, False):
+        _, depth = render_view(scene, np.eye(4), grid, cull=cull)
+        hit = np.isfinite(depth)
+        rows, cols = np.nonzero(hit)
+        assert (rows.min(), rows.max(), cols.min(), cols.max()) == (15, 23, 15, 23), cull
+        assert hit.sum() == 81
+
+
+def test_far_texture_coordinates_wrap_exactly():
+    """A texture offset of 2^20 periods changes nothing: the offset is taken off in float64 before float32 maths."""
+    tex = np.random.default_rng(3).uniform(0.1, 0.9, (16, 16)).astype(np.float32)
+    imgs = []
+    for off in (0.0, 16.0 * 2 ** 20):
+        b = SceneBuilder()
+        _front_quad(b, -1.0, 1.0, -1.0, 1.0, 2.0, 0, uv0=(0.25 + off, 0.5 + off))
+        imgs.append(render_view(b.build(TextureBank([tex])), np.eye(4), RayGrid(K, None, W, H))[0])
+    assert np.ptp(imgs[0][np.isfinite(imgs[0]) & (imgs[0] > 0)]) > 0.05  # textured
+    np.testing.assert_allclose(imgs[1], imgs[0], atol=1e-6)
