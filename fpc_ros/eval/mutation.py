@@ -114,7 +114,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "kitti": ("test/datasets/test_kitti.py", "test/datasets/test_kitti_mutants.py"),
         "mcap_safe": ("test/tools/test_record_durability.py", "test/reliability/test_recorder_faults.py"),
         "photos": ("test/train/test_geometry_supervision.py", "test/datasets/test_photos_mutants.py"),
-        "raycast": ("test/datasets/test_synthetic.py",),
+        "raycast": ("test/datasets/test_synthetic.py", "test/datasets/test_raycast_mutants.py"),
         "scenes": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py"),
         "synthetic": ("test/datasets/test_synthetic.py", "test/datasets/test_synthetic_mutants.py"),
         "textures": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py",
@@ -390,6 +390,8 @@ EQUIVALENT: dict[str, str] = {
         "Python floats, triangle's float64 arrays (a difference with the float64 uv0)",
     "fpc_ros.datasets.world.xǁSceneBuilderǁ__init____mutmut_9": "light_dir's dtype=float dropped: the next line "
         "divides it by its norm into a new float64 array",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_2": "cull=False by default: the brute-force path renders the "
+        "same images (it is the reference the culling is tested against), only slower",
     "fpc_ros.datasets.scenes.x_make_road__mutmut_43": "the turn's sign: dividing by rng.choice([-1, 1]) is "
         "multiplying by it",
     "fpc_ros.datasets.scenes.xǁDronePathǁT_world_cam__mutmut_6": "t's dtype=float dropped: t enters only products "
