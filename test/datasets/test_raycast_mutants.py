@@ -2,6 +2,8 @@
 fronto-parallel quads (depth = their distance, radiance = texture x shade, nearer ones hiding farther ones), a
 triangle's half, a floor that reaches behind the camera (depth 1 / y_n: the near-plane clipping), the sky;
 the pixel rays and footprints of a pinhole and of a distorted camera, and the near-plane clip."""
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -185,3 +187,39 @@ def test_far_texture_coordinates_wrap_exactly():
         imgs.append(render_view(b.build(TextureBank([tex])), np.eye(4), RayGrid(K, None, W, H))[0])
     assert np.ptp(imgs[0][np.isfinite(imgs[0]) & (imgs[0] > 0)]) > 0.05  # textured
     np.testing.assert_allclose(imgs[1], imgs[0], atol=1e-6)
+
+
+def test_timings_name_every_stage():
+    b = SceneBuilder()
+    _front_quad(b, -1.0, 1.0, -1.0, 1.0, 2.0, 0)
+    t = {}
+    render_view(b.build(_bank(0.5)), np.eye(4), RayGrid(K, None, W, H, supersample=2), timings=t)
+    assert sorted(t) == ["antialias", "pairs", "project", "shade", "zbuffer"]
+    assert all(v >= 0 for v in t.values())
+
+
+def test_the_sky_is_its_texture_by_world_direction():
+    """Per sky ray: the world direction's azimuth and elevation index the sky texture (u = (az / 2 pi + 1/2)
+    size, v = (1/2 - el / pi) size), at the mip level of the ray's angular footprint (the pixel footprint over
+    |d|, in texels: size / pi per radian); a tilted, turned camera with a wide view."""
+    size = 32
+    sky = np.random.default_rng(8).uniform(0.1, 0.9, (size, size)).astype(np.float32)
+    bank = TextureBank([np.full((size, size), 0.5, np.float32), sky])
+    b = SceneBuilder()
+    _front_quad(b, 50.0, 51.0, 50.0, 51.0, 2.0, 0)  # off screen: every ray sees the sky
+    scene = b.build(bank, sky_tex=1, sky_gain=0.8)
+    Kw = np.array([[12.0, 0, 19.5], [0, 12.0, 19.5], [0, 0, 1.0]])  # about 118 deg across
+    T = make_T(cv2.Rodrigues(np.array([0.4, 0.2, -0.3]))[0], [1.0, 2.0, 3.0])
+    grid = RayGrid(Kw, None, W, H)
+    img, depth = render_view(scene, T, grid)
+    assert np.isinf(depth).all()
+    R = T[:3, :3]
+    for r in range(0, H, 3):
+        for c in range(0, W, 3):
+            d = np.array([(c - 19.5) / 12.0, (r - 19.5) / 12.0, 1.0])
+            w = R @ d
+            az, el = math.atan2(w[1], w[0]), math.atan2(w[2], math.hypot(w[0], w[1]))
+            lod = math.log2(max(grid.fp_image[r * W + c] / np.linalg.norm(d) * size / math.pi, 1e-6))
+            want = 0.8 * bank.sample(np.array([1]), np.array([(az / (2 * math.pi) + 0.5) * size]),
+                                     np.array([(0.5 - el / math.pi) * size]), np.array([lod]))[0]
+            assert img[r, c] == pytest.approx(want, abs=2e-3), (r, c)
