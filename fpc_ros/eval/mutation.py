@@ -392,6 +392,9 @@ EQUIVALENT: dict[str, str] = {
         "divides it by its norm into a new float64 array",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_2": "cull=False by default: the brute-force path renders the "
         "same images (it is the reference the culling is tested against), only slower",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_156": "the z-buffer's dtype=float32 dropped: it starts at "
+        "max_range_m and takes only float32 hit depths t, so every t < z test decides the same, and the depth image "
+        "is float32",
     "fpc_ros.datasets.scenes.x_make_road__mutmut_43": "the turn's sign: dividing by rng.choice([-1, 1]) is "
         "multiplying by it",
     "fpc_ros.datasets.scenes.xǁDronePathǁT_world_cam__mutmut_6": "t's dtype=float dropped: t enters only products "
