@@ -201,3 +201,16 @@ def test_write_bag_shows_progress_only_when_asked(tmp_path, capsys):
     write_bag(_tiny_sequence(), tmp_path / "loud", progress=True)
     err = capsys.readouterr().err
     assert "bag loud: 100%" in err and "3/3" in err
+
+
+def test_a_bag_that_does_not_open_names_the_reader_error(tmp_path):
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "metadata.yaml").write_text("not: a bag\n")
+    with pytest.raises(DatasetError, match=r"junk: cannot open as a rosbag2 bag: ReaderError: A metadata key is "
+                                           r"missing"):
+        open_bag(tmp_path / "junk")
+
+
+def test_an_unknown_compressed_format_lists_the_known_ones():
+    with pytest.raises(DatasetError, match=r"^compressed format 'webp': expected one of \['jpeg', 'png'\]$"):
+        bagmod.compressed_image_msg(0, "cam", np.zeros((4, 4), np.uint8), "webp")
