@@ -374,8 +374,10 @@ EQUIVALENT: dict[str, str] = {
     f"{_PR}push__mutmut_64": "popitem(last=None): None is false, the same oldest-first pop as last=False",
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_79": "T[i + 1][:4, :3] for [:3, :3]: quat_from_R reads "
         "only the first three rows' entries and np.trace of the (4, 3) block is the same sum",
-    "fpc_ros.datasets.bag.x_camera_info_msg__mutmut_44": "np.array(cam.D) without dtype: CameraCalibration "
-        "holds D as float64 already",
+    **{f"fpc_ros.datasets.bag.x_camera_info_msg__mutmut_{k}": "np.array(cam.D / R / P) without dtype: "
+       "CameraCalibration holds them as float64 already" for k in (44, 55, 63)},
+    "fpc_ros.datasets.bag.x_stamp_notes__mutmut_56": "med >= 0 for med > 0: the gaps between unique stamps are > 0, "
+        "so the median is 0 only when there is no gap, and there is no jump to find then",
     "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_33": "the bag path None for the ground-truth topic's "
         "connections: _conns reads it only in the 'topic not found' error, which required=False never raises",
     "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_163": "gt_s without dtype: Trajectory stores its stamps as "
