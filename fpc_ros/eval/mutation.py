@@ -507,6 +507,8 @@ EQUIVALENT: dict[str, str] = {
     **{f"fpc_ros.tools.sweep.x_build_parser__mutmut_{k}": "default=None left out (--address, --workers): argparse's "
        "default is None" for k in (33, 40)},
     # tools/bench_node.py, tools/bench_startup.py
+    **{f"fpc_ros.tools.bench_node.x__parser__mutmut_{k}": "default=None left out (--frames, --domain-id): argparse's "
+       "default is None" for k in (77, 91)},
     "fpc_ros.tools.bench_node.x__run_node__mutmut_219": "'break' for 'continue' on a None process in (proc, rec): "
                                                        "only rec can be None and it is the last",
     "fpc_ros.tools.bench_startup.x__camera__mutmut_25": "the texture's seed 1 for 0: another random texture, the same "
