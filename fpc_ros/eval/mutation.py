@@ -506,6 +506,11 @@ EQUIVALENT: dict[str, str] = {
                                                            "None",
     **{f"fpc_ros.tools.sweep.x_build_parser__mutmut_{k}": "default=None left out (--address, --workers): argparse's "
        "default is None" for k in (33, 40)},
+    # datasets/base.py
+    "fpc_ros.datasets.base.x_read_gray__mutmut_25": "OpenCV's BGR2GRAY and BGRA2GRAY are one conversion taking 3 or 4 "
+                                                   "channels (same weights): either code gives the same grey",
+    "fpc_ros.datasets.base.x_seconds_to_ns__mutmut_18": "quantize's rounding left out: the decimal context's default "
+                                                       "is ROUND_HALF_EVEN, and the project never changes it",
     # tools/bench_node.py, tools/bench_startup.py
     **{f"fpc_ros.tools.bench_node.x__parser__mutmut_{k}": "default=None left out (--frames, --domain-id): argparse's "
        "default is None" for k in (77, 91)},

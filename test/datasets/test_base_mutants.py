@@ -145,3 +145,23 @@ def test_missing_files_are_named(tmp_path):
 
 def test_ground_truth_range_defaults_to_every_frame():
     assert _seq(gt_at=[0, 1, 2, 3]).ground_truth_range().stamps_ns.tolist() == [100, 200, 300, 400]
+
+
+def test_ground_truth_off_the_frame_stamps_is_named_with_the_first_one():
+    gt = Trajectory(np.array([200, 250, 260], np.int64), np.stack([np.eye(4)] * 3))
+    with pytest.raises(DatasetError) as e:
+        in_memory_sequence("seq", CAL, [100, 200, 300], [_img(0)] * 3, [_img(1)] * 3, gt)
+    assert str(e.value) == ("seq: 2 ground-truth stamps are not frame stamps (first 250 ns); ground truth must be "
+                            "given at frame stamps")
+
+
+def test_parse_int_takes_the_whole_int64_range_and_nothing_below():
+    from pathlib import Path
+
+    from fpc_ros.datasets.base import parse_int
+    assert parse_int(" -9223372036854775808 ", Path("t.txt"), 3, "a count") == -2 ** 63
+    assert parse_int("9223372036854775807", Path("t.txt"), 3, "a count") == 2 ** 63 - 1
+    for bad in ("-9223372036854775809", "9223372036854775808"):
+        with pytest.raises(DatasetError, match=rf"^t.txt line 3: {bad} is outside the int64 range \(expected a count; "
+                                               r"at most 9223372036854775807\)$"):
+            parse_int(bad, Path("t.txt"), 3, "a count")
