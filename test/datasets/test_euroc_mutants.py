@@ -146,3 +146,62 @@ def test_a_single_ground_truth_row(tmp_path):
     assert int(row[0]) == STAMPS[0] and [float(v) for v in row[1:8]] == [1.0, 2.0, 3.0, 1.0, 0.0, 0.0, 0.0]
     assert [float(v) for v in row[8:]] == [0.0] * 9  # no velocity from one pose
     np.testing.assert_allclose(read_euroc(root).ground_truth.T_world_cam[0], T @ c0.T_body_cam, atol=1e-12)
+
+
+def test_more_camera_and_yaml_errors(tmp_path):
+    c0, c1 = euroc_cameras()
+    with pytest.raises(DatasetError, match=r"^cam1: EuRoC radial-tangential distortion takes 4 coefficients, got 5$"):
+        write_euroc(tmp_path / "V", c0, dataclasses.replace(c1, D=np.zeros(5)), random_frames(STAMPS))
+    p = tmp_path / "bad.yaml"
+    p.write_text("%YAML:1.0\na: [1, 2\nb: 3\n")
+    with pytest.raises(DatasetError, match=r"bad.yaml line 3: not valid YAML \(expected ',' or '\]', but got ':'\); "
+                                           r"expected 'key: value' lines$"):
+        load_opencv_yaml(p)
+
+
+def test_a_one_row_high_camera_is_a_valid_resolution(tmp_path):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    p.write_text(p.read_text().replace("resolution: [64, 48]", "resolution: [64, 1]"))
+    assert (read_euroc_camera(p).width, read_euroc_camera(p).height) == (64, 1)
+
+
+def test_the_mav0_folder_itself_can_be_given(tmp_path):
+    root = _root(tmp_path)
+    assert read_euroc(root / "mav0").stamps_ns.tolist() == read_euroc(root).stamps_ns.tolist()
+
+
+def test_missing_images_are_counted_in_the_warning(tmp_path, caplog):
+    root = _root(tmp_path)
+    (root / f"mav0/cam0/data/{STAMPS[1]}.png").unlink()
+    with caplog.at_level("WARNING", logger="fpc_ros"):
+        read_euroc(root)
+    assert "skipped rows: 1 cam0 rows with missing images (of 3), 0 cam1 (of 3), 0 unpaired stamps; 2 stereo " \
+           "frames remain" in caplog.text
+
+
+def test_ground_truth_rows_of_eight_fields_and_a_bad_stamp(tmp_path):
+    root = _root(tmp_path)
+    d = root / "mav0/state_groundtruth_estimate0"
+    d.mkdir()
+    rows = [f"{s},{k}.0,0.0,0.0,1.0,0.0,0.0,0.0" for k, s in enumerate(STAMPS)]  # the short #time(ns),px.. form
+    (d / "data.csv").write_text("#time(ns),px,py,pz,qw,qx,qy,qz\n" + "\n".join(rows) + "\n")
+    gt = read_euroc(root).ground_truth
+    c0 = euroc_cameras()[0]
+    np.testing.assert_allclose(gt.T_world_cam[2], make_T(np.eye(3), [2.0, 0, 0]) @ c0.T_body_cam, atol=1e-12)
+    (d / "data.csv").write_text("#time(ns),px,py,pz,qw,qx,qy,qz\nsoon,0,0,0,1,0,0,0\n")
+    with pytest.raises(DatasetError, match=r"data.csv line 2: 'soon' is not an integer \(expected a timestamp in "
+                                           r"ns\)"):
+        read_euroc(root)
+
+
+def test_ground_truth_velocities_are_exact_differences(tmp_path):
+    """A body moving at (2, -1, 0.5) m/s: every written velocity is that, to rounding (stamps near 1.4e18 ns)."""
+    c0, c1 = euroc_cameras()
+    s = STAMPS[0] + np.array([0, 5_000_000, 10_000_000, 20_000_000, 30_000_000])
+    t = (s - s[0]) * 1e-9
+    T = np.repeat(np.eye(4)[None], len(s), axis=0)
+    T[:, :3, 3] = np.outer(t, [2.0, -1.0, 0.5])
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(s[:1]), Trajectory(s, T))
+    rows = (root / "mav0/state_groundtruth_estimate0/data.csv").read_text().splitlines()[1:]
+    v = np.array([[float(x) for x in r.split(",")[8:11]] for r in rows])
+    np.testing.assert_allclose(v, np.tile([2.0, -1.0, 0.5], (len(s), 1)), rtol=1e-9)
