@@ -383,6 +383,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_163": "gt_s without dtype: Trajectory stores its stamps as "
         "int64 (np.asarray(dtype=np.int64)) whatever the list gives, an empty one included",
     "fpc_ros.datasets.euroc.x_write_euroc__mutmut_81": "astype(None) is float64",
+    "fpc_ros.datasets.euroc.x_poses_at__mutmut_5": "the query stamps' dtype=int64 dropped: read_euroc, the only "
+        "caller, passes an int64 array",
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
         "int64: parse_int refused every value outside the int64 range",
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
@@ -416,6 +418,9 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.geometry.xǁTrajectoryǁ__post_init____mutmut_8": _NEG,
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_40": "clip(idx, 0, None): searchsorted(side='right') - 1 "
         "is at most N - 1 already",
+    # core/bundle.py
+    **{f"fpc_ros.core.bundle.{f}__mutmut_{k}": _NEG
+       for f, k in (("x__reduced_system", 66), ("xǁBundleProblemǁ__post_init__", 54))},
     # core/covariance.py
     "fpc_ros.core.covariance.xǁDriftCovarianceǁ_common__mutmut_70": "px[0, 2] = p[2] for p[1]: the skew's third "
         "column meets D's zero (no turn about the view axis) and drops out of px D px^T",
@@ -434,6 +439,28 @@ EQUIVALENT: dict[str, str] = {
         "both layouts",
     **{f"fpc_ros.core.calibration.xǁStereoCalibrationǁfrom_raw__mutmut_{k}": "stereoRectify's flags left at its "
        "default, which is CALIB_ZERO_DISPARITY" for k in (131, 140)},
+    **{f"fpc_ros.core.calibration.xǁStereoCalibrationǁfrom_raw__mutmut_{k}": "fisheye.stereoRectify's balance / "
+       "fov_scale None or left out: its defaults, 0 and 1, the values given (the same R1, R2, P1, P2 measured)"
+       for k in (97, 98, 107, 108)},
+    **{f"fpc_ros.core.calibration.{f}__mutmut_{k}": "D (4,) for (4, 1): OpenCV's fisheye functions read both "
+       "(the same output measured)" for f, k in (("xǁStereoCalibrationǁfrom_raw", 112),
+                                                ("xǁStereoCalibrationǁfrom_raw", 118),
+                                                ("xǁStereoCalibrationǁrectification_maps", 19),
+                                                ("x__undistorted_focal", 16), ("x__fold_pixel", 100))},
+    **{f"fpc_ros.core.calibration.xǁStereoCalibrationǁrectification_maps__mutmut_{k}": "P (3, 4) for P[:, :3] as "
+       "the new camera matrix: initUndistortRectifyMap reads its 3x3 part (the same maps measured)" for k in (22, 36)},
+    **{f"fpc_ros.core.calibration.x__undistorted_focal__mutmut_{k}": why for k, why in (
+        (6, "R None for np.eye(3): the function's default rotation is the identity (the same matrix measured)"),
+        (7, "balance None: its default, 0, the value given"), (12, "balance left out: its default, 0, the value given"),
+        (28, "alpha None: read as 0, the value given (the same matrix measured)"))},
+    **{f"fpc_ros.core.calibration.x__fold_pixel__mutmut_{k}": why for k, why in (
+        (12, _DTYPE), (14, _DTYPE),
+        (133, "px + c for px - c in the outward distance: a constant per ray, which np.diff removes"),
+        (134, "the ray's unit direction scaled by a positive number per ray: the outward distance's differences keep "
+              "their signs"), (140, "as 134: the normaliser changed by a positive factor per ray"),
+        (144, "as 134: the normaliser changed by a positive factor per ray"),
+        (160, "ax <= 0 and ay <= 0: with one half-axis 0 every sample's ellipse test divides by 0 (inf or nan), "
+              "none is inside, None all the same"), (161, "as 160, ax < 0"), (163, "as 160, ay < 0"))},
     "fpc_ros.core.fileio.x_check_output_dir__mutmut_13": "the second 'exists and is not a folder': unreachable, "
         "Path.mkdir(exist_ok=True) returns only when the path is a folder (else FileExistsError, caught before)",
     "fpc_ros.core.fileio.x_check_replaceable__mutmut_5": "why = '' for None: every later assignment is a non-empty "
