@@ -533,6 +533,8 @@ EQUIVALENT: dict[str, str] = {
                                                            "None",
     **{f"fpc_ros.tools.sweep.x_build_parser__mutmut_{k}": "default=None left out (--address, --workers): argparse's "
        "default is None" for k in (33, 40)},
+    # train/losses.py
+    "fpc_ros.train.losses.x_warp_map__mutmut_18": "padding_mode='zeros' left out: it is grid_sample's default",
     # datasets/base.py
     "fpc_ros.datasets.base.x_read_gray__mutmut_25": "OpenCV's BGR2GRAY and BGRA2GRAY are one conversion taking 3 or 4 "
                                                    "channels (same weights): either code gives the same grey",

@@ -70,3 +70,68 @@ def test_self_targets_are_gaussian_blobs_of_peak_one():
     assert float(s1[0, 0, 5, 5]) == pytest.approx(1.0) and float(s2[0, 0, 6, 7]) == pytest.approx(1.0)
     assert float(s1[0, 0, 5, 6]) == pytest.approx(math.exp(-1 / (2 * 1.5 ** 2)), rel=1e-5)
     assert float(s2[0, 0, 8, 7]) == pytest.approx(math.exp(-4 / (2 * 1.5 ** 2)), rel=1e-5)
+
+
+def test_self_targets_of_a_batch_are_each_images_own():
+    """Two images in one batch (the second's peaks elsewhere) give what each gives alone."""
+    l1, l2, _, _, map12 = _pair()
+    l1b, l2b = torch.roll(l1, (3, -2), (2, 3)), torch.roll(l2, (3, -2), (2, 3))
+    p1, p2 = torch.sigmoid(torch.cat([l1, l1b])), torch.sigmoid(torch.cat([l2, l2b]))
+    s1, s2, n = self_repeatable_targets(p1, p2, torch.cat([map12, map12]), 1, 9, 2.0, 1.5)
+    for k in range(2):
+        a1, a2, na = self_repeatable_targets(p1[k:k + 1], p2[k:k + 1], map12, 1, 9, 2.0, 1.5)
+        assert float(na) == 1.0
+        assert torch.equal(s1[k:k + 1], a1) and torch.equal(s2[k:k + 1], a2)
+    assert float(n) == 1.0
+
+
+def test_peaks_stand_above_their_own_images_mean():
+    """A faint image's peak counts even when the other image of the batch is bright everywhere."""
+    from fpc_ros.train.losses import _peaks
+    prob = torch.full((2, 1, 8, 8), 0.1)
+    prob[0, 0, 2, 3] = 0.3
+    prob[1] = 0.9
+    prob[1, 0, 5, 6] = 0.95
+    xy, score = _peaks(prob, 1, 3)
+    assert xy.tolist() == [[[3.0, 2.0]], [[6.0, 5.0]]]
+    assert score.tolist() == [[pytest.approx(0.3)], [pytest.approx(0.95)]]
+
+
+def test_kl_counts_only_pixels_valid_above_one_half():
+    torch.manual_seed(1)
+    l1, l2 = torch.randn(1, 1, 4, 4), torch.randn(1, 1, 4, 4)
+    cfg = LossConfig()
+    v = torch.ones(1, 1, 4, 4)
+    half, off, most = v.clone(), v.clone(), v.clone()
+    half[0, 0, 1, 2], off[0, 0, 1, 2], most[0, 0, 1, 2] = 0.5, 0.0, 0.51
+    assert float(kl_consistency(l1, l2, half, cfg)) == pytest.approx(float(kl_consistency(l1, l2, off, cfg)))
+    assert float(kl_consistency(l1, l2, most, cfg)) == pytest.approx(float(kl_consistency(l1, l2, v, cfg)))
+    assert float(kl_consistency(l1, l2, half, cfg)) != pytest.approx(float(kl_consistency(l1, l2, v, cfg)))
+
+
+def test_the_focal_teacher_loss_uses_the_mask():
+    from fpc_ros.train.losses import teacher_loss
+    torch.manual_seed(2)
+    logits, target = torch.randn(1, 1, 8, 8), torch.rand(1, 1, 8, 8)
+    mask = torch.zeros(1, 1, 8, 8)
+    mask[..., :4, :] = 1.0
+    cfg = dataclasses.replace(LossConfig(), teacher_loss="focal")
+    got = float(teacher_loss(logits, target, cfg, mask=mask))
+    assert got == pytest.approx(float(focal_loss(logits, target, cfg, mask=mask)))
+    assert got != pytest.approx(float(focal_loss(logits, target, cfg)))
+
+
+def test_phase2_teacher_term_ignores_view_2_outside_valid2():
+    torch.manual_seed(3)
+    l1, l2 = torch.randn(1, 1, 16, 16), torch.randn(1, 1, 16, 16)
+    t1, t2 = torch.rand(1, 1, 16, 16), torch.rand(1, 1, 16, 16)
+    valid2 = torch.ones(1, 1, 16, 16)
+    valid2[..., 10:, :] = 0.0
+    H = torch.tensor([[[1.0, 0.0, 0.5], [0.0, 1.0, 0.25], [0.0, 0.0, 1.0]]])
+    cfg = dataclasses.replace(LossConfig(), teacher_loss="focal")
+    base = phase2_loss(l1, l2, t1, t2, valid2, H, cfg)["focal"]
+    out_t2, in_t2 = t2.clone(), t2.clone()
+    out_t2[..., 12, 3] = 1.0 - out_t2[..., 12, 3]        # a pixel valid2 leaves out
+    in_t2[..., 2, 3] = 1.0 - in_t2[..., 2, 3]            # a pixel it keeps
+    assert float(phase2_loss(l1, l2, t1, out_t2, valid2, H, cfg)["focal"]) == pytest.approx(float(base))
+    assert float(phase2_loss(l1, l2, t1, in_t2, valid2, H, cfg)["focal"]) != pytest.approx(float(base))
