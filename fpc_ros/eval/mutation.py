@@ -459,8 +459,8 @@ EQUIVALENT: dict[str, str] = {
         (134, "the ray's unit direction scaled by a positive number per ray: the outward distance's differences keep "
               "their signs"), (140, "as 134: the normaliser changed by a positive factor per ray"),
         (144, "as 134: the normaliser changed by a positive factor per ray"),
-        (160, "ax <= 0 and ay <= 0: with one half-axis 0 every sample's ellipse test divides by 0 (inf or nan), "
-              "none is inside, None all the same"), (161, "as 160, ax < 0"), (163, "as 160, ay < 0"))},
+        (161, "ax < 0 for ax <= 0: they differ at ax = 0 only, where every sample's ellipse test divides by 0 (inf "
+              "or nan) and none is inside: None all the same"), (163, "as 161, for ay"))},
     "fpc_ros.core.fileio.x_check_output_dir__mutmut_13": "the second 'exists and is not a folder': unreachable, "
         "Path.mkdir(exist_ok=True) returns only when the path is a folder (else FileExistsError, caught before)",
     "fpc_ros.core.fileio.x_check_replaceable__mutmut_5": "why = '' for None: every later assignment is a non-empty "

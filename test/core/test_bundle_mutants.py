@@ -163,3 +163,62 @@ def test_an_empty_window_is_accepted_and_comes_back_as_it_was():
     assert pb.points_world.shape == (0, 3) and pb.obs_xy.shape == (0, 2)
     res = bundle_adjust(pb, CAM)
     assert np.array_equal(res.T_world_cam, T) and res.iterations == 0 and res.converged and res.cost_final == 0.0
+
+
+def test_a_point_with_one_valid_stereo_observation_is_free():
+    """Seen in stereo by the first keyframe and again by a second one it lies behind (left out): the one valid
+    stereo observation still fixes it, and it moves to where that observation puts it."""
+    T = np.stack([np.eye(4), make_T(np.eye(3), [0.0, 0.0, 10.0])])    # the second keyframe 10 m ahead
+    X = np.array([[0.4, -0.2, 5.0]])
+    u, v = CAM.fx_px * 0.4 / 5 + CAM.cx_px, CAM.fy_px * -0.2 / 5 + CAM.cy_px
+    xy = np.array([[u, v], [300.0, 200.0]])
+    xr = np.array([u - CAM.fx_px * CAM.baseline_m / 5, np.nan])
+    pb = BundleProblem(T, X + [0.05, 0.05, 0.4], np.array([0, 1]), np.array([0, 0]), xy, xr, n_fixed=2)
+    res = bundle_adjust(pb, CAM, BundleOptions(iterations=20))
+    assert res.weights[1] == 0.0 and res.n_free_points == 1
+    assert np.allclose(res.points_world, X, atol=1e-6)
+
+
+def test_the_solver_stops_once_a_step_gains_less_than_the_tolerance():
+    """Noisy observations (a minimum above zero): a few accepted steps, then one that gains under 1e-6 of the
+    cost ends the search, converged; far fewer than the 13 refusals that end it at an exact minimum."""
+    T, pts, ip, ix, xy, xr = _window(seed=6)
+    rng = np.random.default_rng(7)
+    xy = xy + rng.normal(0, 0.3, xy.shape)
+    xr = xr + rng.normal(0, 0.3, xr.shape)
+    pb = BundleProblem(T, pts + rng.normal(0, 0.02, pts.shape), ip, ix, xy, xr)
+    res = bundle_adjust(pb, CAM, BundleOptions(iterations=100))
+    assert res.converged and res.iterations <= 8, res.iterations
+    more = bundle_adjust(pb, CAM, BundleOptions(iterations=100, relative_tolerance=1e-12))
+    assert more.iterations > res.iterations and more.cost_final <= res.cost_final
+    assert res.cost_final == pytest.approx(more.cost_final, rel=1e-5)
+
+
+@pytest.mark.parametrize("loss, k", [("cauchy", 2.0), ("cauchy", 0.5), ("huber", 2.0), ("huber", 0.5)])
+def test_robust_costs_at_known_residuals(loss, k):
+    """One held keyframe, points whose observations are off by known pixels in x: the cost is the loss's sum."""
+    X = np.array([[0.0, 0.0, 5.0], [1.0, 0.5, 8.0], [-1.0, 0.2, 6.0]])
+    off = np.array([0.3, 1.5, 4.0])
+    u = CAM.fx_px * X[:, 0] / X[:, 2] + CAM.cx_px
+    v = CAM.fy_px * X[:, 1] / X[:, 2] + CAM.cy_px
+    pb = BundleProblem(np.eye(4)[None], X, np.zeros(3, np.int64), np.arange(3), np.c_[u + off, v], np.full(3, np.nan))
+    res = bundle_adjust(pb, CAM, BundleOptions(iterations=0, loss=loss, robust_scale_px=k))
+    s = off
+    rho = 0.5 * k * k * np.log1p((s / k) ** 2) if loss == "cauchy" else np.where(s <= k, 0.5 * s * s, k * (s - k / 2))
+    assert res.cost_initial == pytest.approx(rho.sum(), rel=1e-12)
+    assert np.allclose(res.residual_px, s, atol=1e-9)
+    w = 1 / (1 + (s / k) ** 2) if loss == "cauchy" else np.minimum(1.0, k / s)
+    assert np.allclose(res.weights, w, rtol=1e-12)
+
+
+def test_the_birge_ratio_scales_three_measurements_that_scatter_too_much():
+    from fpc_ros.core.bundle import RightCxEstimate
+    e = RightCxEstimate(prior_sigma_px=0.5, deadband_px=0.0, overlap=3)
+    x, w = np.array([0.0, 1.0, 2.0]), 100.0
+    for xi in x:
+        e.add(float(xi), w)
+    m = x.mean()
+    birge = max(1.0, w * np.sum((x - m) ** 2) / (len(x) - 1))      # 100
+    info = 3 * w / (birge * 3) + 0.5 ** -2
+    assert e.sigma_px == pytest.approx(np.sqrt(1 / info), rel=1e-12)
+    assert e.mean_px == pytest.approx((3 * w / (birge * 3)) * m / info, rel=1e-12)

@@ -217,14 +217,18 @@ def test_from_raw_refusals():
                                        + str(ref.value).strip().splitlines()[-1])
 
 
+@pytest.mark.parametrize("form", ["array", "ints", "row"])
 @pytest.mark.parametrize("bad", ["left", "right"])
-def test_from_raw_names_the_camera_whose_distortion_breaks_the_rectified_focal_length(bad):
+def test_from_raw_names_the_camera_whose_distortion_breaks_the_rectified_focal_length(bad, form):
+    """Given as a float array, a list of ints or a (1, 5) row, the coefficients are shown as one list of floats."""
     from fpc_ros.core.calibration import StereoCalibration
     K, Z = _K(500, 500), np.zeros(5)
     Dbad = np.array([50.0, 0, 0, 0, 3e-7])          # 3e-7: shown as 0.0, rounded to 6 decimals
-    Dl, Dr = (Dbad, Z) if bad == "left" else (Z, Dbad)
+    given = {"array": Dbad, "ints": [50, 0, 0, 0, 0], "row": Dbad[None, :]}[form]
+    Dl, Dr = (given, Z) if bad == "left" else (Z, given)
     t = np.array([[-0.1], [0.0], [0.0]])
-    P1 = cv2.stereoRectify(K, Dl, K, Dr, (W, H), np.eye(3), t, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)[2]
+    P1 = cv2.stereoRectify(K, np.ravel(Dl).astype(float), K, np.ravel(Dr).astype(float), (W, H), np.eye(3), t,
+                           flags=cv2.CALIB_ZERO_DISPARITY, alpha=0)[2]
     f = float(P1[0, 0])
     assert not 0.25 <= f / 500 <= 4
     fov = np.degrees(2 * np.arctan(W / (2 * f)))
@@ -332,28 +336,66 @@ def _fold_at(e):
     (640, 480, 200, 240, 500, 500, 220, "y"),      # principal point off centre: the horizontal half-axis is 200
     (640, 480, 320, 240, 400, 500, 290, "x"),      # fx != fy: the fold's pixel radius along x is fx r_d
     (640, 480, 320, 240, 500, 500, 200, "x"),      # inside the ellipse everywhere: found on the first ray (+x)
+    (640, 480, 440, 240, 500, 500, 220, "y"),      # principal point right of centre: the horizontal half-axis is 200
+    (480, 640, 240, 320, 500, 500, 316, "y only"),  # inside only near the vertical axis: found on the ray along +y
 ])
 def test_a_fold_inside_the_inscribed_ellipse_is_found_where_it_is(w, h, cx, cy, fx, fy, rho, where):
-    k1 = _k1_for_fold(fx if where == "x" else fy, rho)
-    assert _fold_radius_px(fx if where == "x" else fy, k1) == pytest.approx(rho)
+    f = fx if where == "x" else fy
+    k1 = _k1_for_fold(f, rho)
+    assert _fold_radius_px(f, k1) == pytest.approx(rho)
     K = _K(fx, fy, cx, cy)
     with pytest.raises(CalibrationError, match=r"fold the image") as e:
         CameraCalibration(w, h, K, [k1, 0, 0, 0, 0], "plumb_bob", np.eye(3), np.hstack([K, np.zeros((3, 1))]), "left")
     u, v = _fold_at(e.value)
-    f = fx if where == "x" else fy
-    # on the fold's circle (in the undistorted image's normalised units) and inside the inscribed ellipse
-    assert np.hypot((u - cx) / fx, (v - cy) / fy) * f == pytest.approx(rho, abs=3)
+    # on the fold's circle (in the undistorted image's normalised units; the sampled maximum, printed to whole
+    # pixels) and inside the inscribed ellipse
+    assert np.hypot((u - cx) / fx, (v - cy) / fy) * f == pytest.approx(rho, abs=1.0)
     assert ((u - cx) / min(cx, w - cx)) ** 2 + ((v - cy) / min(cy, h - cy)) ** 2 <= 1.02
     if where == "x":              # the rays are searched from +x on: a fold inside along x is reported there
         assert abs(v - cy) <= 1 and u > cx
-    else:                         # outside the ellipse along x: reported off the x axis
+    elif where == "y":            # outside the ellipse along x: reported off the x axis
         assert abs(v - cy) > rho / 2
+    else:
+        assert (u, v) == (cx, cy + rho)
 
 
 @pytest.mark.parametrize("w, h, cx, cy, rho", [(640, 480, 320, 240, 330), (480, 640, 240, 320, 330),
-                                               (640, 480, 200, 240, 250)])
+                                               (640, 480, 200, 240, 250), (640, 480, 150, 300, 200)])
 def test_a_fold_outside_the_inscribed_ellipse_is_accepted(w, h, cx, cy, rho):
     K = _K(500, 500, cx, cy)
     k1 = _k1_for_fold(500, rho)
     cam = CameraCalibration(w, h, K, [k1, 0, 0, 0, 0], "plumb_bob", np.eye(3), np.hstack([K, np.zeros((3, 1))]), "left")
     assert not cam.is_rectified
+
+
+def test_from_raw_judges_a_fisheye_pair_with_the_fisheye_model():
+    """Both cameras distorted, the right one beyond any lens (fisheye k1 = -0.5 folds its field of view to a
+    point): named, with the rectified focal length of the fisheye rectification."""
+    from fpc_ros.core.calibration import StereoCalibration
+    K = _K(500, 500)
+    Dl, Dr = np.array([0.05, 0, 0, 0]), np.array([-0.5, 0, 0, 0])
+    t = np.array([[-0.1], [0.0], [0.0]])
+    P1 = cv2.fisheye.stereoRectify(K, Dl.reshape(4, 1), K, Dr.reshape(4, 1), (W, H), np.eye(3), t,
+                                   flags=cv2.CALIB_ZERO_DISPARITY, balance=0.0, fov_scale=1.0)[2]
+    f = float(P1[0, 0])
+    assert f / 500 < 0.25
+    _refused(lambda: StereoCalibration.from_raw(W, H, K, Dl, K, Dr, _T(t.ravel()), distortion_model="equidistant"),
+             f"right.D: rectified focal length fx' = {f:.0f} px is {f / 500:.3g}x the raw fx 500 px (sane 0.25x..4x; "
+             f"horizontal field of view {np.degrees(2 * np.arctan(W / (2 * f))):.1f} deg): the distortion coefficients "
+             "[-0.5, 0.0, 0.0, 0.0] do not describe this lens")
+
+
+def test_a_fisheye_fold_is_found_with_the_fisheye_projection():
+    """theta_d = theta (1 + k1 theta^2) turns back at theta = 1 / sqrt(-3 k1) (k1 = -0.38: 312 px at f 500). No
+    fisheye camera with such a fold gets past the undistorted-focal check, so the search is asked directly."""
+    from types import SimpleNamespace
+
+    from fpc_ros.core.calibration import _fold_pixel
+    k1 = -0.38
+    th = 1 / np.sqrt(-3 * k1)
+    rho = 500 * th * (1 + k1 * th * th)
+    cam = SimpleNamespace(K=_K(500, 500), width=W, height=H, D=np.array([k1, 0, 0, 0]), distortion_model="equidistant")
+    u, v = _fold_pixel(cam)
+    assert abs(v - 240) < 1e-6 and u - 320 == pytest.approx(rho, abs=1.0)
+    cam.D = np.array([-0.3, 0, 0, 0])                   # turns back at 337 px, outside the ellipse
+    assert _fold_pixel(cam) is None
