@@ -429,6 +429,9 @@ EQUIVALENT: dict[str, str] = {
        for k in (1, 3, 7)},
     "fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_73": "moved=None for False: _common only tests it "
         "for truth",
+    "fpc_ros.core.covariance.x_offset_scale_sensitivity__mutmut_11": _NEG,
+    **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_{k}": "frame_cov's dtype dropped: it enters "
+       "s * 0.5 * (C + C.T) with the float s, float64 whatever it was" for k in (10, 12)},
     # core/calibration.py
     **{f"fpc_ros.core.calibration.{f}__mutmut_{k}": _NEG
        for f, k in (("xǁStereoCalibrationǁfrom_raw", 34), ("xǁStereoCalibrationǁfrom_raw", 42),

@@ -50,3 +50,51 @@ def test_a_frame_is_not_relocalised_unless_said_and_without_a_loss_the_flag_chan
     assert np.trace(reloc) < np.trace(plain)               # the uncertainty grown while lost is dropped
     np.testing.assert_array_equal(_run(relocalised=True, lose=False, tracked_before=tracked_before),
                                   _run(relocalised=False, lose=False, tracked_before=tracked_before))
+
+
+def test_a_lost_frame_carries_the_offsets_scale_term():
+    """Three tracked frames 1 m apart along the view, k = 0.01 m / px each, offset applied 0.1 px, estimated
+    0.15 +- 0.02: g = 0.03 m / px, h = 0.003 m, b = 0.15 g - h; a lost frame adds b^2 + sigma^2 g^2 along z."""
+    def run(rc_lost):
+        dc = DriftCovariance(CovarianceConfig(offset_scale=True))
+        rc = (0.1, 0.15, 0.02)
+        dc.update(make_T(np.eye(3), [0, 0, 0.0]), ZERO, True, right_cx=rc, scale_per_px=0.01)
+        for z in (1.0, 2.0, 3.0):
+            dc.update(make_T(np.eye(3), [0, 0, z]), np.diag([1e-6] * 6), True, right_cx=rc, scale_per_px=0.01)
+        return dc.update(make_T(np.eye(3), [0, 0, 4.0]), NAN, False, has_estimate=False, right_cx=rc_lost)[0]
+    with_rc, without = run((0.1, 0.15, 0.02)), run(None)
+    g, h = 0.03, 0.1 * 0.03
+    b = 0.15 * g - h
+    expected = np.zeros((6, 6))
+    expected[2, 2] = b * b + 0.02 ** 2 * g * g
+    np.testing.assert_allclose(with_rc - without, expected, atol=1e-15)
+
+
+def test_frame_inputs_rotate_raw_landmarks_into_the_rectified_camera():
+    from types import SimpleNamespace
+
+    from fpc_ros.core.covariance import frame_inputs, offset_scale_sensitivity
+    X = np.array([[1.0, 0.5, 10.0], [-2.0, 1.0, 6.0], [3.0, -1.0, 14.0]])
+    R = cv2.Rodrigues(np.array([0.0, np.radians(40.0), 0.0]))[0]
+    r = SimpleNamespace(landmarks_cam=X, right_cx_offset_px=0.0, right_cx_estimate_px=0.0, right_cx_sigma_px=0.1)
+    K = np.array([[700.0, 0, 600], [0, 700, 180], [0, 0, 1]])
+    got = frame_inputs(r, K, 0.5, R_rect_raw=R)["scale_per_px"]
+    assert got == offset_scale_sensitivity(X @ R.T, 700.0, 350.0)
+    assert got != frame_inputs(r, K, 0.5)["scale_per_px"]
+
+
+def test_small_focal_lengths_are_accepted_and_the_state_starts_at_zero():
+    from fpc_ros.core.covariance import position_nees
+    from fpc_ros.errors import InputError
+    dc = DriftCovariance(focal_px=(0.5, 0.5))
+    assert dc.focal_px == (0.5, 0.5)
+    with pytest.raises(InputError) as e:
+        DriftCovariance(focal_px=(0.0, 500.0))
+    assert str(e.value) == "DriftCovariance.focal_px: expected two finite numbers > 0, got (0.0, 500.0)"
+    np.testing.assert_array_equal(dc.S, ZERO)
+    dc.update(np.eye(4), ZERO, True)
+    dc.update(make_T(np.eye(3), [0, 0, 1.0]), np.diag([1e-4] * 6), True)
+    dc.reset()
+    np.testing.assert_array_equal(dc.S, ZERO)
+    # a singular covariance: an error has no finite NEES
+    assert position_nees(np.eye(4), ZERO, [0.1, 0, 0]) == float("inf")
