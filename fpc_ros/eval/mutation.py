@@ -418,6 +418,11 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.geometry.xǁTrajectoryǁ__post_init____mutmut_8": _NEG,
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_40": "clip(idx, 0, None): searchsorted(side='right') - 1 "
         "is at most N - 1 already",
+    "fpc_ros.core.geometry.x_interpolate_poses__mutmut_54": "i == N + 1 (never) for i == N - 1: i is N - 1 only "
+        "for a query at the last stamp (later ones are refused), which s == stamps_ns[i] catches",
+    "fpc_ros.core.geometry.x_interpolate_poses__mutmut_75": "T[i][:3, :4] for [:3, :3]: quat_from_R reads only "
+        "the 3x3 part's entries",
+    "fpc_ros.core.geometry.x_make_T__mutmut_12": "t's dtype dropped: assigned into the float64 T",
     # core/bundle.py
     **{f"fpc_ros.core.bundle.{f}__mutmut_{k}": _NEG
        for f, k in (("x__reduced_system", 66), ("xǁBundleProblemǁ__post_init__", 54))},

@@ -97,3 +97,24 @@ def test_slerp_at_the_small_angle_threshold_is_still_exact():
     for u in (0.1, 0.25, 0.3):
         q = slerp(q0, q1, u)
         assert 2 * np.arctan2(q[1], q[0]) == pytest.approx(u * th, abs=1e-12)
+
+
+@pytest.mark.parametrize("phi", [1e-7, 1e-8])
+def test_the_quaternion_of_a_half_turn_next_to_the_y_axis_is_accurate(phi):
+    """R = 2 a a^T - I, a = (sin phi, cos phi, 0): q = (0, sin phi, cos phi, 0). Read from the largest diagonal
+    entry (R[1, 1]); the x branch would divide by 4 sin phi, computed from a difference that rounding dominates."""
+    a = np.array([np.sin(phi), np.cos(phi), 0.0])
+    q = quat_from_R(2 * np.outer(a, a) - np.eye(3))
+    np.testing.assert_allclose(q, [0.0, np.sin(phi), np.cos(phi), 0.0], rtol=0, atol=1e-13)
+
+
+def test_the_angle_of_a_rotation_a_rounding_above_the_identity_is_zero():
+    assert rotation_angle(np.eye(3) * (1 + 2 ** -52)) == 0.0
+    assert rotation_angle(-np.eye(3) * (1 + 2 ** -52) + 2 * np.diag([1.0, 0, 0]) * (1 + 2 ** -52)) == pytest.approx(np.pi)
+
+
+def test_trajectory_stamps_are_int64_and_the_path_length_sums_the_steps():
+    T = np.stack([make_T(np.eye(3), p) for p in ([0, 0, 0], [3, 4, 0], [3, 4, 12])])
+    tr = Trajectory([1.0, 2.0, 3.0], T)
+    assert tr.stamps_ns.dtype == np.int64 and tr.stamps_ns.tolist() == [1, 2, 3]
+    assert tr.path_length_m() == pytest.approx(17.0)
