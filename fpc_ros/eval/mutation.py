@@ -546,6 +546,9 @@ EQUIVALENT: dict[str, str] = {
     # datasets/base.py
     "fpc_ros.datasets.base.x_read_gray__mutmut_25": "OpenCV's BGR2GRAY and BGRA2GRAY are one conversion taking 3 or 4 "
                                                    "channels (same weights): either code gives the same grey",
+    **{f"fpc_ros.datasets.base.x_write_png__mutmut_{k}": "imencode's parameters left out: OpenCV's default PNG "
+       "compression is 1 too (only its zlib strategy differs): another lossless PNG of the same pixels"
+       for k in (11, 14)},
     "fpc_ros.datasets.base.x_seconds_to_ns__mutmut_18": "quantize's rounding left out: the decimal context's default "
                                                        "is ROUND_HALF_EVEN, and the project never changes it",
     # tools/bench_node.py, tools/bench_startup.py

@@ -165,3 +165,17 @@ def test_parse_int_takes_the_whole_int64_range_and_nothing_below():
         with pytest.raises(DatasetError, match=rf"^t.txt line 3: {bad} is outside the int64 range \(expected a count; "
                                                r"at most 9223372036854775807\)$"):
             parse_int(bad, Path("t.txt"), 3, "a count")
+
+
+def test_in_memory_sequence_keeps_its_skipped_reasons_as_a_list():
+    s = in_memory_sequence("seq", CAL, [1, 2], [_img(0)] * 2, [_img(1)] * 2, skipped=("frame 3: no pose",))
+    assert s.skipped == ["frame 3: no pose"]
+    assert _seq().skipped == []
+
+
+def test_frames_stops_at_the_count_when_the_source_yields_more():
+    """An iter_pairs source that ignores stop (a bag read to its end): frames() still gives exactly count frames."""
+    pairs = [(_img(k), _img(50 + k)) for k in range(4)]
+    s = StereoSequence("seq", CAL, np.array([100, 200, 300, 400]), iter_pairs=lambda a, b: iter(pairs[a:]))
+    assert [(t, int(left[0, 0])) for t, left, _ in s.frames(1, 2)] == [(200, 1), (300, 2)]
+    assert [t for t, _, _ in s.frames(2)] == [300, 400]
