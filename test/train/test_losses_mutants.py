@@ -135,3 +135,15 @@ def test_phase2_teacher_term_ignores_view_2_outside_valid2():
     in_t2[..., 2, 3] = 1.0 - in_t2[..., 2, 3]            # a pixel it keeps
     assert float(phase2_loss(l1, l2, t1, out_t2, valid2, H, cfg)["focal"]) == pytest.approx(float(base))
     assert float(phase2_loss(l1, l2, t1, in_t2, valid2, H, cfg)["focal"]) != pytest.approx(float(base))
+
+
+def test_a_zero_score_slot_of_the_top_k_is_no_consistent_point():
+    """View 1 has one peak but k = 2: the second top-k slot is a zero-score pixel, which must not pair with a
+    real view-2 peak next to it."""
+    from fpc_ros.train.losses import consistent_targets
+    p1, p2 = torch.full((1, 1, 16, 16), 0.1), torch.full((1, 1, 16, 16), 0.1)
+    p1[0, 0, 5, 5] = p2[0, 0, 5, 5] = p2[0, 0, 1, 1] = 0.9
+    cfg = dataclasses.replace(LossConfig(), consistent_top_k=2, consistent_nms=3)
+    t1, t2, n = consistent_targets(p1, p2, torch.eye(3)[None], torch.ones(1, 1, 16, 16), cfg)
+    assert float(n) == 1.0
+    assert float(t2[0, 0, 5, 5]) == pytest.approx(cfg.label_high) and float(t2[0, 0, 1, 1]) == pytest.approx(cfg.label_low)
