@@ -7,6 +7,7 @@ import copy
 import shutil
 import tempfile
 
+import cv2
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
@@ -214,3 +215,39 @@ def test_a_bag_that_does_not_open_names_the_reader_error(tmp_path):
 def test_an_unknown_compressed_format_lists_the_known_ones():
     with pytest.raises(DatasetError, match=r"^compressed format 'webp': expected one of \['jpeg', 'png'\]$"):
         bagmod.compressed_image_msg(0, "cam", np.zeros((4, 4), np.uint8), "webp")
+
+
+def test_the_default_jpeg_quality_is_95():
+    img = np.random.default_rng(1).integers(0, 256, (24, 32), dtype=np.uint8)
+    msg = bagmod.compressed_image_msg(0, "cam", img)
+    ok, want = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert ok and msg.format == "mono8; jpeg compressed mono8" and bytes(msg.data) == want.tobytes()
+
+
+def test_the_skipped_notes_are_logged_as_warnings(tmp_path, caplog):
+    def edit(topic, k, m):
+        return None if topic == TOPIC_LEFT and k == 3 else m
+    with caplog.at_level("WARNING", logger="fpc_ros"):
+        seq = read_bag_sequence(_edited_bag(tmp_path, edit))
+    assert seq.skipped and all(s in caplog.text for s in seq.skipped)
+    assert "1 /stereo/right/image_raw images have no partner at the same stamp" in caplog.text
+
+
+def test_stamp_notes_of_one_repeated_stamp_and_a_jump_in_seconds():
+    assert stamp_notes(np.array([5, 5]), "left") == (
+        ["left: 1 messages repeat a stamp (first 5 ns); one image per stamp is used"], "")
+    notes, _ = stamp_notes(np.array([0, 10, 20, 30, 30 + 1_000_500_001]), "left")
+    assert notes == ["left: 1 time jump(s) over 5x the median frame interval 0.0 ms (first 30 -> 1000500031 ns, "
+                     "1.001 s)"]
+
+
+def test_the_temporary_folder_is_named_after_the_bag(tmp_path):
+    seq = _tiny_sequence()
+    seen = []
+
+    def load(i):
+        seen.append(sorted(p.name for p in tmp_path.iterdir()))
+        return next(seq.frames(i, 1))[1:]
+    write_bag(StereoSequence("s", seq.calib, seq.stamps_ns, None, load_pair=load), tmp_path / "b")
+    assert len(seen[0]) == 1 and seen[0][0].startswith("b.tmp-")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b"]
