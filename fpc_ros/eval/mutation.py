@@ -387,6 +387,7 @@ EQUIVALENT: dict[str, str] = {
         "caller, passes an int64 array",
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
         "int64: parse_int refused every value outside the int64 range",
+    "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_181": _NEG,
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
     **{f"fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_{k}": "is_tri's dtype=bool dropped: the column holds "
        "Python bools (quad's False, triangle's True), which np.array stores as bool" for k in (43, 45)},
@@ -403,6 +404,11 @@ EQUIVALENT: dict[str, str] = {
         "multiplying by it",
     "fpc_ros.datasets.scenes.xǁDronePathǁT_world_cam__mutmut_6": "t's dtype=float dropped: t enters only products "
         "with the float64 path terms (an integer time gives the same poses)",
+    "fpc_ros.datasets.synthetic.xǁSyntheticConfigǁ__post_init____mutmut_54": "ts & (ts - 2) for ts & (ts - 1): odd "
+        "ts shares bit 0 with ts - 2, and for even ts = 2 m it is 2 (m & (m - 1)), zero exactly when ts is a power "
+        "of two",
+    "fpc_ros.datasets.synthetic.xǁSyntheticRendererǁposes_at__mutmut_6": "the stamps' dtype=int64 dropped: every "
+        "caller passes int64 stamps (the renderer's, write_sequence's ground-truth grid)",
     "fpc_ros.datasets.synthetic.xǁSyntheticRendererǁrender__mutmut_41": "rng.uniform(-1) for uniform(-1, 1): "
         "numpy's default high is 1.0",
     "fpc_ros.datasets.textures.x_add_windows__mutmut_164": "rng.random() <= 0.7 for < 0.7: a draw of exactly 0.7 "
