@@ -179,3 +179,20 @@ def test_frames_stops_at_the_count_when_the_source_yields_more():
     s = StereoSequence("seq", CAL, np.array([100, 200, 300, 400]), iter_pairs=lambda a, b: iter(pairs[a:]))
     assert [(t, int(left[0, 0])) for t, left, _ in s.frames(1, 2)] == [(200, 1), (300, 2)]
     assert [t for t, _, _ in s.frames(2)] == [300, 400]
+
+
+def test_the_sequences_own_errors_name_the_rule(tmp_path):
+    with pytest.raises(DatasetError) as e:
+        StereoSequence("seq", CAL, np.array([[1, 2]]), load_pair=lambda i: (_img(0), _img(0)))
+    assert str(e.value) == "seq: stamps_ns must be a 1-D integer array (ns), got int64 (1, 2)"
+    with pytest.raises(DatasetError) as e:
+        StereoSequence("seq", CAL, np.array([1.0, 2.0]), load_pair=lambda i: (_img(0), _img(0)))
+    assert str(e.value) == "seq: stamps_ns must be a 1-D integer array (ns), got float64 (2,)"
+    with pytest.raises(DatasetError) as e:
+        StereoSequence("seq", CAL, np.array([1, 2]))
+    assert str(e.value) == "seq: a StereoSequence needs load_pair or iter_pairs to load images"
+    bad = tmp_path / "x.png"
+    bad.write_bytes(b"not a png at all")
+    with pytest.raises(DatasetError) as e:
+        read_gray(bad)
+    assert str(e.value) == f"{bad}: cannot decode image (expected an 8-bit grey PNG)"
