@@ -175,7 +175,7 @@ def test_missing_images_are_counted_in_the_warning(tmp_path, caplog):
     (root / f"mav0/cam0/data/{STAMPS[1]}.png").unlink()
     with caplog.at_level("WARNING", logger="fpc_ros"):
         read_euroc(root)
-    assert "skipped rows: 1 cam0 rows with missing images (of 3), 0 cam1 (of 3), 0 unpaired stamps; 2 stereo " \
+    assert f"{root / 'mav0'}: skipped rows: 1 cam0 rows with missing images (of 3), 0 cam1 (of 3), 0 unpaired stamps; 2 stereo " \
            "frames remain" in caplog.text
 
 
@@ -205,3 +205,23 @@ def test_ground_truth_velocities_are_exact_differences(tmp_path):
     rows = (root / "mav0/state_groundtruth_estimate0/data.csv").read_text().splitlines()[1:]
     v = np.array([[float(x) for x in r.split(",")[8:11]] for r in rows])
     np.testing.assert_allclose(v, np.tile([2.0, -1.0, 0.5], (len(s), 1)), rtol=1e-9)
+
+
+def test_an_implausible_baseline_is_put_on_cam1s_T_BS(tmp_path):
+    c0, c1 = euroc_cameras()
+    T1 = c0.T_body_cam @ make_T(np.eye(3), [100.0, 0.0, 0.0])  # cam1 100 m to the right of cam0
+    root = _root(tmp_path, c1=dataclasses.replace(c1, T_body_cam=T1))
+    p = root / "mav0/cam1/sensor.yaml"
+    with pytest.raises(DatasetError, match=rf"cam1/sensor.yaml line {_line(p, 'T_BS')}: T_BS \(cam0 in .*cam0/sensor"
+                                           r".yaml\): right.P: baseline -P\[0,3\]/P\[0,0\] = 100 m is outside"):
+        read_euroc(root)
+
+
+def test_a_non_finite_sensor_value_is_put_on_its_line(tmp_path):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    n = _line(p, "intrinsics")
+    lines = p.read_text().splitlines()
+    lines[n - 1] = "intrinsics: [.nan, 50.0, 32.0, 24.0]"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=rf"sensor.yaml line {n}: 'intrinsics' holds NaN or inf \(\[fu, fv, cu, cv\]"):
+        read_euroc_camera(p)
