@@ -383,6 +383,10 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_163": "gt_s without dtype: Trajectory stores its stamps as "
         "int64 (np.asarray(dtype=np.int64)) whatever the list gives, an empty one included",
     "fpc_ros.datasets.euroc.x_write_euroc__mutmut_81": "astype(None) is float64",
+    "fpc_ros.datasets.euroc.x__check_camera__mutmut_5": "K's dtype=float dropped: K is only compared with 0 and 1 "
+        "and its shape read, the same for integer entries",
+    "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_6": "T_body_cam's dtype=float dropped: each entry is written as "
+        "repr(float(x))",
     "fpc_ros.datasets.euroc.x_poses_at__mutmut_5": "the query stamps' dtype=int64 dropped: read_euroc, the only "
         "caller, passes an int64 array",
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
