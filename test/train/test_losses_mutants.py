@@ -147,3 +147,56 @@ def test_a_zero_score_slot_of_the_top_k_is_no_consistent_point():
     t1, t2, n = consistent_targets(p1, p2, torch.eye(3)[None], torch.ones(1, 1, 16, 16), cfg)
     assert float(n) == 1.0
     assert float(t2[0, 0, 5, 5]) == pytest.approx(cfg.label_high) and float(t2[0, 0, 1, 1]) == pytest.approx(cfg.label_low)
+
+
+@pytest.mark.parametrize("kind", ["bce", "cell"])
+def test_the_bce_and_cell_teacher_losses_use_the_mask(kind):
+    from fpc_ros.train.losses import bce_loss, cell_loss, teacher_loss
+    torch.manual_seed(4)
+    logits, target = torch.randn(1, 1, 16, 16), (torch.rand(1, 1, 16, 16) > 0.9).float()
+    mask = torch.zeros(1, 1, 16, 16)
+    mask[..., :8, :] = 1.0
+    cfg = dataclasses.replace(LossConfig(), teacher_loss=kind)
+    want = (bce_loss(logits, target, mask=mask) if kind == "bce" else cell_loss(logits, target, cfg.cell_px, mask=mask))
+    unmasked = bce_loss(logits, target) if kind == "bce" else cell_loss(logits, target, cfg.cell_px)
+    got = float(teacher_loss(logits, target, cfg, mask=mask))
+    assert got == pytest.approx(float(want)) and got != pytest.approx(float(unmasked))
+
+
+def test_geometry_loss_reports_its_focal_sum():
+    l1, l2, t, m, map12 = _pair()
+    t2 = t.clone()
+    t2[0, 0, 3, 3] = 1.0
+    out = geometry_loss(l1, l2, t, m, t2, m, map12)
+    assert float(out["focal"]) == pytest.approx(float(focal_loss(l1, t, mask=m) + focal_loss(l2, t2, mask=m)))
+
+
+def test_a_flat_image_has_no_peaks():
+    from fpc_ros.train.losses import _peaks
+    _, score = _peaks(torch.full((1, 1, 8, 8), 0.5), 3, 3)           # 0.5: its mean is exactly 0.5
+    assert score.tolist() == [[0.0, 0.0, 0.0]]
+
+
+def test_consistent_points_at_exactly_eps_count_and_their_blobs_end_at_three_sigma():
+    from fpc_ros.train.losses import consistent_targets
+    p1, p2 = torch.full((1, 1, 20, 20), 0.1), torch.full((1, 1, 20, 20), 0.1)
+    p1[0, 0, 8, 5] = p2[0, 0, 8, 8] = 0.9                  # 3 px apart: eps_px 3.0
+    cfg = dataclasses.replace(LossConfig(), consistent_top_k=1, consistent_nms=3)
+    t1, _, n = consistent_targets(p1, p2, torch.eye(3)[None], torch.ones(1, 1, 20, 20), cfg)
+    assert float(n) == 1.0
+    lo, hi = cfg.label_low, cfg.label_high
+    assert float(t1[0, 0, 8, 8]) == pytest.approx(lo + (hi - lo) * math.exp(-9 / 2), rel=1e-5)   # 3 sigma
+    assert float(t1[0, 0, 8, 9]) == pytest.approx(lo, abs=1e-6)                                  # 4 sigma: none
+
+
+def test_self_target_blobs_reach_three_sigma_and_overlaps_stay_at_one():
+    h = w = 16
+    l1, l2 = torch.full((1, 1, h, w), -6.0), torch.full((1, 1, h, w), -6.0)
+    l1[0, 0, 5, 5] = l1[0, 0, 5, 7] = l2[0, 0, 6, 7] = l2[0, 0, 6, 9] = 6.0
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    map12 = torch.stack([xs + 2, ys + 1], -1)[None]
+    s1, _, n = self_repeatable_targets(torch.sigmoid(l1), torch.sigmoid(l2), map12, 2, 3, 2.0, 1.5)
+    assert float(n) == 2.0
+    assert float(s1.max()) == 1.0 and float(s1[0, 0, 5, 5]) == 1.0          # two blobs 2 px apart: clamped
+    one, _, _ = self_repeatable_targets(*(torch.sigmoid(x) for x in _pair()[:2]), _pair()[4], 1, 9, 2.0, 1.5)
+    assert float(one[0, 0, 5, 9]) == pytest.approx(math.exp(-16 / (2 * 1.5 ** 2)), rel=1e-5)   # r = round(4.5) = 4
