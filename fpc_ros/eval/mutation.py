@@ -568,6 +568,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.base.x_seconds_to_ns__mutmut_18": "quantize's rounding left out: the decimal context's default "
                                                        "is ROUND_HALF_EVEN, and the project never changes it",
     # tools/bench_node.py, tools/bench_startup.py
+    "fpc_ros.tools.bench_node.x__run_node__mutmut_140": "the right camera_info's first stamp 1 for 0: both stamps "
+                                                       "are set to the pair's before every publish",
     **{f"fpc_ros.tools.bench_node.x__parser__mutmut_{k}": "default=None left out (--frames, --domain-id): argparse's "
        "default is None" for k in (77, 91)},
     "fpc_ros.tools.bench_node.x__run_node__mutmut_219": "'break' for 'continue' on a None process in (proc, rec): "

@@ -206,6 +206,7 @@ def world(monkeypatch, tmp_path):
         monkeypatch.setattr(transport, "default_env", lambda: os.environ.update(FASTRTPS_DEFAULT_PROFILES_FILE="p.xml"))
         monkeypatch.setenv("FASTRTPS_DEFAULT_PROFILES_FILE", "")
         monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+        monkeypatch.delenv("PYTHONUNBUFFERED", raising=False)
         monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
         return w
     return make
