@@ -223,3 +223,18 @@ def test_the_sky_is_its_texture_by_world_direction():
             want = 0.8 * bank.sample(np.array([1]), np.array([(az / (2 * math.pi) + 0.5) * size]),
                                      np.array([(0.5 - el / math.pi) * size]), np.array([lod]))[0]
             assert img[r, c] == pytest.approx(want, abs=2e-3), (r, c)
+
+
+def test_supersampling_averages_the_sub_rays_at_an_edge():
+    """s = 2: a pixel whose right sub-rays miss the quad's edge (x = 29.1 px, between the sub-rays at 28.75 and
+    29.25) is half quad, half sky; its neighbour beyond the edge all sky; the quad is the scene's first
+    primitive (index 0)."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    x1 = (29.1 - C) / F * 2.0  # at z = 2
+    _front_quad(b, -1.0, x1, -1.0, 1.0, 2.0, 0, gain=0.9)
+    scene = b.build(_bank(0.75, 0.25), sky_tex=1, sky_gain=1.0)
+    img, _ = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    quad, sky = 0.9 * _texel(0.75), _texel(0.25)
+    assert img[20, 27] == pytest.approx(quad, abs=2e-6) and img[20, 28] == pytest.approx(quad, abs=2e-6)
+    assert img[20, 29] == pytest.approx((quad + sky) / 2, abs=2e-6)
+    assert img[20, 30] == pytest.approx(sky, abs=2e-6)
