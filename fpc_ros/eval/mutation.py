@@ -399,6 +399,7 @@ EQUIVALENT: dict[str, str] = {
         "Python floats, triangle's float64 arrays (a difference with the float64 uv0)",
     "fpc_ros.datasets.world.xǁSceneBuilderǁ__init____mutmut_9": "light_dir's dtype=float dropped: the next line "
         "divides it by its norm into a new float64 array",
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_165": _ERRSTATE,
     "fpc_ros.datasets.raycast.x_render_view__mutmut_2": "cull=False by default: the brute-force path renders the "
         "same images (it is the reference the culling is tested against), only slower",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_156": "the z-buffer's dtype=float32 dropped: it starts at "
