@@ -554,6 +554,8 @@ EQUIVALENT: dict[str, str] = {
        "default is None" for k in (33, 40)},
     # train/losses.py
     "fpc_ros.train.losses.x_warp_map__mutmut_18": "padding_mode='zeros' left out: it is grid_sample's default",
+    "fpc_ros.train.losses.x_warp_map__mutmut_14": "align_corners None for False: grid_sample then uses False (and "
+                                                  "warns)",
     "fpc_ros.train.losses.x_consistent_targets__mutmut_154": "the kernel's arange left int64: squared and divided by "
                                                              "a float it gives the same float32 Gaussian",
     "fpc_ros.train.losses.x_kl_consistency__mutmut_48": "log_softmax's dim left out on a 2-D (B, N) tensor: torch's "

@@ -200,3 +200,16 @@ def test_self_target_blobs_reach_three_sigma_and_overlaps_stay_at_one():
     assert float(s1.max()) == 1.0 and float(s1[0, 0, 5, 5]) == 1.0          # two blobs 2 px apart: clamped
     one, _, _ = self_repeatable_targets(*(torch.sigmoid(x) for x in _pair()[:2]), _pair()[4], 1, 9, 2.0, 1.5)
     assert float(one[0, 0, 5, 9]) == pytest.approx(math.exp(-16 / (2 * 1.5 ** 2)), rel=1e-5)   # r = round(4.5) = 4
+
+
+def test_huber_over_a_single_valid_pixel_is_that_pixels_huber():
+    import torch.nn.functional as F
+
+    from fpc_ros.train.losses import huber_consistency
+    l1, l2 = torch.zeros(1, 1, 4, 4), torch.zeros(1, 1, 4, 4)
+    l1[0, 0, 1, 2], l2[0, 0, 1, 2] = 3.0, -3.0
+    valid = torch.zeros(1, 1, 4, 4)
+    valid[0, 0, 1, 2] = 1.0
+    cfg = LossConfig()
+    want = F.huber_loss(torch.sigmoid(torch.tensor(3.0)), torch.sigmoid(torch.tensor(-3.0)), delta=cfg.huber_delta)
+    assert float(huber_consistency(l1, l2, valid, cfg)) == pytest.approx(float(want), rel=1e-6)
