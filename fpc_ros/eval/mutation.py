@@ -434,6 +434,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_75": "T[i][:3, :4] for [:3, :3]: quat_from_R reads only "
         "the 3x3 part's entries",
     "fpc_ros.core.geometry.x_make_T__mutmut_12": "t's dtype dropped: assigned into the float64 T",
+    "fpc_ros.core.geometry.x_quat_from_R__mutmut_3": "R's dtype dropped: the trace, sqrt and divisions give float64 "
+        "for any numeric R",
     # core/bundle.py
     **{f"fpc_ros.core.bundle.{f}__mutmut_{k}": _NEG
        for f, k in (("x__reduced_system", 66), ("xǁBundleProblemǁ__post_init__", 54))},
@@ -446,6 +448,15 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_73": "moved=None for False: _common only tests it "
         "for truth",
     "fpc_ros.core.covariance.x_offset_scale_sensitivity__mutmut_11": _NEG,
+    "fpc_ros.core.covariance.xǁDriftCovarianceǁ_common__mutmut_74": "px[1, 2] = -p[1] for -p[0]: as 70, the "
+        "skew's third column meets D's zero",
+    **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_{k}": why for k, why in (
+        (72, "scale_per_px None for NaN on a lost frame: _common reads it only when moved, False there"),
+        (79, "moved True for False on a lost frame: the scale_per_px it passes is NaN, and _common adds only a "
+             "finite one"),
+        (5, "T's dtype dropped: every use multiplies or inverts it with float64 arrays"))},
+    "fpc_ros.core.covariance.x_frame_inputs__mutmut_9": "landmarks' dtype dropped: offset_scale_sensitivity and "
+        "the product with R_rect_raw read them as float64",
     **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_{k}": "frame_cov's dtype dropped: it enters "
        "s * 0.5 * (C + C.T) with the float s, float64 whatever it was" for k in (10, 12)},
     # core/calibration.py

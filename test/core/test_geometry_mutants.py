@@ -109,8 +109,9 @@ def test_the_quaternion_of_a_half_turn_next_to_the_y_axis_is_accurate(phi):
 
 
 def test_the_angle_of_a_rotation_a_rounding_above_the_identity_is_zero():
-    assert rotation_angle(np.eye(3) * (1 + 2 ** -52)) == 0.0
-    assert rotation_angle(-np.eye(3) * (1 + 2 ** -52) + 2 * np.diag([1.0, 0, 0]) * (1 + 2 ** -52)) == pytest.approx(np.pi)
+    e = 1 + 2 ** -50
+    assert rotation_angle(np.eye(3) * e) == 0.0                      # cos 1 + 2^-51 before the clip
+    assert rotation_angle(np.diag([1.0, -1.0, -1.0]) * e) == np.pi   # cos -1 - 2^-51 before the clip
 
 
 def test_trajectory_stamps_are_int64_and_the_path_length_sums_the_steps():
@@ -118,3 +119,10 @@ def test_trajectory_stamps_are_int64_and_the_path_length_sums_the_steps():
     tr = Trajectory([1.0, 2.0, 3.0], T)
     assert tr.stamps_ns.dtype == np.int64 and tr.stamps_ns.tolist() == [1, 2, 3]
     assert tr.path_length_m() == pytest.approx(17.0)
+
+
+def test_the_inverse_of_an_integer_transform_is_float():
+    from fpc_ros.core.geometry import se3_inverse
+    T = np.array([[0, -1, 0, 2], [1, 0, 0, 3], [0, 0, 1, -4], [0, 0, 0, 1]])
+    inv = se3_inverse(T)
+    assert inv.dtype == np.float64 and np.array_equal(inv @ T, np.eye(4))
