@@ -579,6 +579,8 @@ EQUIVALENT: dict[str, str] = {
     **{f"fpc_ros.datasets.base.x_write_png__mutmut_{k}": "imencode's parameters left out: OpenCV's default PNG "
        "compression is 1 too (only its zlib strategy differs): another lossless PNG of the same pixels"
        for k in (11, 14)},
+    "fpc_ros.datasets.base.xǁStereoSequenceǁground_truth_range__mutmut_14": "the empty range's stamps float64: "
+                                                                             "Trajectory casts its stamps to int64",
     "fpc_ros.datasets.base.x_seconds_to_ns__mutmut_18": "quantize's rounding left out: the decimal context's default "
                                                        "is ROUND_HALF_EVEN, and the project never changes it",
     # tools/bench_node.py, tools/bench_startup.py

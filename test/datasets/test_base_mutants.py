@@ -196,3 +196,8 @@ def test_the_sequences_own_errors_name_the_rule(tmp_path):
     with pytest.raises(DatasetError) as e:
         read_gray(bad)
     assert str(e.value) == f"{bad}: cannot decode image (expected an 8-bit grey PNG)"
+
+
+def test_writer_stamps_given_as_a_row_are_flattened():
+    pairs = [(_img(k), _img(50 + k)) for k in range(2)]
+    assert [s for s, _, _ in as_frame_triples(pairs, np.array([[10, 20]]))] == [10, 20]
