@@ -439,6 +439,7 @@ EQUIVALENT: dict[str, str] = {
     # core/bundle.py
     **{f"fpc_ros.core.bundle.{f}__mutmut_{k}": _NEG
        for f, k in (("x__reduced_system", 66), ("xǁBundleProblemǁ__post_init__", 54))},
+    "fpc_ros.core.bundle.x__gram__mutmut_13": "k == 1 for k == 0: k = 3 P (points times their 3 columns) is never 1",
     # core/covariance.py
     "fpc_ros.core.covariance.xǁDriftCovarianceǁ_common__mutmut_70": "px[0, 2] = p[2] for p[1]: the skew's third "
         "column meets D's zero (no turn about the view axis) and drops out of px D px^T",
