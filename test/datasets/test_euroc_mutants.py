@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from stereo_helpers import T0_NS, euroc_cameras, random_frames
 
-from fpc_ros.core.geometry import Trajectory, make_T
-from fpc_ros.datasets.euroc import load_opencv_yaml, read_euroc, read_euroc_camera, write_euroc
+from fpc_ros.core.geometry import Trajectory, make_T, se3_inverse
+from fpc_ros.datasets.euroc import (euroc_calibration, euroc_cameras_from_calib, load_opencv_yaml, read_euroc,
+                                    read_euroc_camera, write_euroc)
 from fpc_ros.errors import DatasetError
 
 STAMPS = T0_NS + 50_000_000 * np.arange(3)
@@ -224,4 +225,18 @@ def test_a_non_finite_sensor_value_is_put_on_its_line(tmp_path):
     lines[n - 1] = "intrinsics: [.nan, 50.0, 32.0, 24.0]"
     p.write_text("\n".join(lines) + "\n")
     with pytest.raises(DatasetError, match=rf"sensor.yaml line {n}: 'intrinsics' holds NaN or inf \(\[fu, fv, cu, cv\]"):
+        read_euroc_camera(p)
+
+
+def test_sequence_name_rates_from_calibration_and_the_T_BS_size(tmp_path):
+    root = _root(tmp_path)
+    assert read_euroc(root).name == "euroc_V" and read_euroc(root / "mav0").name == "euroc_V"
+    c0, c1 = euroc_cameras()
+    a, b = euroc_cameras_from_calib(euroc_calibration(c0, c1), c0.T_body_cam,
+                                    se3_inverse(c1.T_body_cam) @ c0.T_body_cam, rate_hz=30.0)
+    assert (a.rate_hz, b.rate_hz) == (30.0, 30.0)
+    p = root / "mav0/cam0/sensor.yaml"
+    p.write_text(p.read_text().replace("0.0, 0.0, 0.0, 1.0]", "0.0, 0.0, 1.0]"))
+    with pytest.raises(DatasetError, match=r"'T_BS' holds 15 values, expected 16 \(the 4x4 row-major body-from-sensor "
+                                           r"transform\)"):
         read_euroc_camera(p)
