@@ -400,6 +400,10 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.world.xǁSceneBuilderǁ__init____mutmut_9": "light_dir's dtype=float dropped: the next line "
         "divides it by its norm into a new float64 array",
     "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_165": _ERRSTATE,
+    "fpc_ros.datasets.raycast.x__sky__mutmut_6": "the black sky's dtype=float32 dropped: both callers store it "
+        "into float32 arrays (val[~h], val[sky])",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_16": "the camera centre's dtype=float64 dropped: every caller "
+        "passes float64 poses (the renderer's path, the tests' make_T / np.eye)",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_2": "cull=False by default: the brute-force path renders the "
         "same images (it is the reference the culling is tested against), only slower",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_156": "the z-buffer's dtype=float32 dropped: it starts at "
