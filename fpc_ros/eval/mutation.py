@@ -387,6 +387,9 @@ EQUIVALENT: dict[str, str] = {
         "and its shape read, the same for integer entries",
     "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_6": "T_body_cam's dtype=float dropped: each entry is written as "
         "repr(float(x))",
+    "fpc_ros.datasets.euroc.x__construct_any__mutmut_2": "construct_mapping(deep=None) for deep=True: PyYAML fills the "
+        "tagged matrix's nested list before yaml.load returns, so the mapping read after it holds the same data "
+        "(test_opencv_matrix_tags_are_read passes with it)",
     "fpc_ros.datasets.euroc.x_poses_at__mutmut_5": "the query stamps' dtype=int64 dropped: read_euroc, the only "
         "caller, passes an int64 array",
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
