@@ -13,6 +13,7 @@ the keyframe where they were born, so per-frame errors do not accumulate between
 """
 from __future__ import annotations
 
+import dataclasses
 import enum
 import time
 from dataclasses import dataclass, field
@@ -625,7 +626,14 @@ class StereoOdometry:
         if not found and not implausible and T_motion is not None:
             # a turn the motion model does not know, found from the images: where the landmarks it predicts
             # lie among the frame's keypoints (shift_votes), the motion model turned to bring them there
-            cands = self._voted_candidates(f, T_motion, lost_s)
+            # a voted pose that a fixed candidate's widest radius already covered (within ambiguity_m of it,
+            # turned less than that radius spans) was tried already: another RANSAC draw of the same guess
+            # would only be another chance to fit chance neighbours
+            span = dataclasses.replace(self.reloc, ambiguity_deg=float(
+                np.degrees(np.arctan(self.reloc.max_radius_px / self.K[0, 0]))))
+            tried = [T for _n, T in cands]
+            cands = [(n, T) for n, T in self._voted_candidates(f, T_motion, lost_s)
+                     if not any(agree([T, T0], span) for T0 in tried)]
             why, n_voted = self._try_candidates(f, k, cands, lost_s, dt_ns, T_motion, found, implausible, why,
                                                 voted=True)
             n_tried = max(n_tried, n_voted)

@@ -4,8 +4,9 @@ When StereoOdometry loses track it keeps its landmark map (world positions, the 
 them, no descriptor needed) with the last good pose, motion and left image (``KeptMap``). A frame
 without contrast or blurred (``sharpness_ratio`` against the last good image) is not tried. On every
 other frame while lost it predicts the kept landmarks from a few candidate poses (``candidate_poses``:
-the constant-velocity motion extrapolated over the time lost, the same turned left and right, the last
-good pose held, the last keyframes' poses), associates them by proximity with the frame's keypoints
+the constant-velocity motion extrapolated over the time lost, the same turning left and right, the last
+good pose held, the last keyframes' poses; when none gives a pose, the motion model turned by where the
+images put its landmarks, ``voted_candidates``), associates them by proximity with the frame's keypoints
 under radii that widen with the time lost (``radii_px``; the first LK-refined from the last good
 image), and solves P3P-RANSAC, then the guided refinement (repeated until the pose stops moving) and
 the gates of normal tracking, with the inliers' patches compared to the last good image's at the
