@@ -76,7 +76,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "odometry": ("test/core/test_odometry.py", "test/core/test_odometry_gates.py",
                      "test/core/test_odometry_mutants.py"),
         "relocalise": ("test/core/test_odometry.py", "test/core/test_relocalise_mutants.py",
-                       "test/core/test_relocalise_gates.py"),
+                       "test/core/test_relocalise_gates.py", "test/core/test_relocalise_votes.py"),
         "stamps": ("test/ros/test_ros_convert.py",),
     }.items()},
     **{f"ros.{m}": (f"fpc_ros/ros/{m}.py", t) for m, t in {
