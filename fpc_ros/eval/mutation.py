@@ -577,6 +577,8 @@ EQUIVALENT: dict[str, str] = {
                                                   "warns)",
     "fpc_ros.train.losses.x_consistent_targets__mutmut_154": "the kernel's arange left int64: squared and divided by "
                                                              "a float it gives the same float32 Gaussian",
+    "fpc_ros.train.losses.x_self_repeatable_targets__mutmut_62": "the placeholder for a peak without correspondence "
+                                                                 "-1000001 for -1e6 px: as far from every view-2 peak",
     "fpc_ros.train.losses.x_kl_consistency__mutmut_48": "log_softmax's dim left out on a 2-D (B, N) tensor: torch's "
                                                         "implicit dim is then 1, the one given (a warning only)",
     "fpc_ros.train.losses.x_self_repeatable_targets__mutmut_49": "the y instead of the x of map12 tested for NaN: a pixel "

@@ -213,3 +213,20 @@ def test_huber_over_a_single_valid_pixel_is_that_pixels_huber():
     cfg = LossConfig()
     want = F.huber_loss(torch.sigmoid(torch.tensor(3.0)), torch.sigmoid(torch.tensor(-3.0)), delta=cfg.huber_delta)
     assert float(huber_consistency(l1, l2, valid, cfg)) == pytest.approx(float(want), rel=1e-6)
+
+
+def test_phase2_consistent_term_uses_the_config_and_a_partial_valid2_stays_finite():
+    from fpc_ros.train.losses import consistent_targets
+    torch.manual_seed(5)
+    l1, l2 = torch.randn(1, 1, 16, 16), torch.randn(1, 1, 16, 16)
+    t1, t2 = torch.rand(1, 1, 16, 16), torch.rand(1, 1, 16, 16)
+    valid2 = torch.ones(1, 1, 16, 16)
+    valid2[..., 12:, :] = 0.0
+    H = torch.tensor([[[1.0, 0.0, 0.5], [0.0, 1.0, 0.25], [0.0, 0.0, 1.0]]])
+    cfg = dataclasses.replace(LossConfig(), gamma=1.0, alpha=0.6)
+    out = phase2_loss(l1, l2, t1, t2, valid2, H, cfg)
+    assert all(bool(torch.isfinite(v).all()) for v in out.values())
+    c1, c2, _ = consistent_targets(torch.sigmoid(l1), torch.sigmoid(l2), H, valid2, cfg)
+    lo = cfg.label_low
+    want = focal_loss(l1, c1, cfg, floor=lo) + focal_loss(l2, c2, cfg, mask=valid2, floor=lo)
+    assert float(out["focal_consistent"]) == pytest.approx(float(want), rel=1e-6)
