@@ -430,6 +430,10 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.kitti.x_write_kitti__mutmut_88": "np.array of the Python int stamps without dtype is int64, "
         "and array_equal compares values",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_176": _ERRSTATE,
+    "fpc_ros.core.relocalise.x_agree__mutmut_4": "j from 0 for i + 1: the pairs added compare a pose with itself "
+                                                 "(distance 0, agrees) or repeat a pair in the other order",
+    "fpc_ros.core.relocalise.x_voted_candidates__mutmut_33": "np.asarray without float64: project() computes in "
+                                                             "float64 for any numeric landmark array",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_48": "scale >= 0 for > 0: a scale of 0 samples one pixel "
         "over the whole patch, which is flat, and a flat patch is NaN by the den test",
     "fpc_ros.train.teacher.x_make_labels__mutmut_48": "np.array of Python int offsets with dtype None is int64",

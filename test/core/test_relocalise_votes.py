@@ -149,3 +149,14 @@ def test_a_view_turned_while_lost_is_relocalised_from_the_votes():
     gt = np.linalg.inv(Ts[0]) @ T_back
     assert np.linalg.norm(r.T_world_cam[:3, 3] - gt[:3, 3]) < 0.05
     assert pose_distance(r.T_world_cam, gt)[1] < 0.5
+
+
+def test_keypoints_in_the_first_row_of_bins_vote():
+    """A pattern seen only in the image's top 8 px (the first row of bins), shifted sideways: found."""
+    rng = np.random.default_rng(5)
+    uv = np.c_[rng.uniform(20, 700, 150), rng.uniform(0.5, 7.5, 150)]
+    xy = uv + [30.0, 0.0]
+    xy = xy[_in_image(xy)]
+    peaks = shift_votes(uv, xy, K, SIZE, 60.0, 8.0, 0.0, n_peaks=1)
+    assert peaks and peaks[0][0] > VOTE_MIN_Z, peaks
+    np.testing.assert_allclose(peaks[0][2:4], [30.0, 0.0], atol=1.0)
