@@ -49,3 +49,27 @@ def euroc_cameras(w: int = W, h: int = H) -> tuple[EurocCamera, EurocCamera]:
 
 def trajectory(stamps_ns, seed: int = 0) -> Trajectory:
     return Trajectory(np.asarray(stamps_ns, dtype=np.int64), random_poses(len(stamps_ns), seed))
+
+
+def rewrite_bag(good, out, edit):
+    """A copy ``out`` of the rosbag2 bag ``good`` whose messages pass through ``edit(topic, k, msg)`` (k: the
+    message's index on its topic; the message's d / k / p arrays are writable copies): the message it returns
+    is written, None drops it. Returns ``out``."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Writer
+
+    from fpc_ros.datasets.bag import TYPESTORE
+    with AnyReader([good], default_typestore=TYPESTORE) as r, Writer(out, version=8) as w:
+        conns, seen = {}, {}
+        for conn, t, raw in r.messages():
+            if conn.topic not in conns:
+                conns[conn.topic] = w.add_connection(conn.topic, conn.msgtype, typestore=TYPESTORE)
+            m = r.deserialize(raw, conn.msgtype)
+            for f in ("d", "k", "p"):  # deserialised arrays are read-only views of the message bytes
+                if hasattr(m, f) and isinstance(getattr(m, f), np.ndarray):
+                    setattr(m, f, getattr(m, f).copy())
+            k = seen[conn.topic] = seen.get(conn.topic, -1) + 1
+            m = edit(conn.topic, k, m)
+            if m is not None:
+                w.write(conns[conn.topic], t, TYPESTORE.serialize_cdr(m, conn.msgtype))
+    return out

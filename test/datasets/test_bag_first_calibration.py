@@ -1,12 +1,11 @@
 """read_bag_sequence takes each side's calibration from its FIRST camera_info: when a later one differs, the
 sequence keeps the first calibration and ends where the change is (never the last one's values)."""
 import numpy as np
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import Writer
 
 from fpc_ros.core.calibration import StereoCalibration
-from fpc_ros.datasets.bag import TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO, TYPESTORE, read_bag_sequence, write_bag
+from fpc_ros.datasets.bag import TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO, read_bag_sequence, write_bag
 from fpc_ros.datasets.base import in_memory_sequence
+from stereo_helpers import rewrite_bag
 
 STAMPS = 2_000_000_000 + 100_000_000 * np.arange(6)
 FX = 60.0
@@ -18,24 +17,15 @@ def _bag(tmp_path, fx_from_frame: dict):
     rng = np.random.default_rng(5)
     imgs = [rng.integers(0, 255, (48, 64), dtype=np.uint8) for _ in STAMPS]
     good = write_bag(in_memory_sequence("s", cal, STAMPS, imgs, imgs), tmp_path / "good")
-    out = tmp_path / "edited"
-    with AnyReader([good], default_typestore=TYPESTORE) as r, Writer(out, version=8) as w:
-        conns, seen = {}, {}
-        for conn, t, raw in r.messages():
-            if conn.topic not in conns:
-                conns[conn.topic] = w.add_connection(conn.topic, conn.msgtype, typestore=TYPESTORE)
-            if conn.topic in (TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO):
-                k = seen[conn.topic] = seen.get(conn.topic, -1) + 1
-                fx = next((f for f0, f in sorted(fx_from_frame.items(), reverse=True) if k >= f0), None)
-                if fx is not None:
-                    m = r.deserialize(raw, conn.msgtype)
-                    m.k, m.p = m.k.copy(), m.p.copy()
-                    m.k[0], m.p[0] = fx, fx
-                    if conn.topic == TOPIC_RIGHT_INFO:
-                        m.p[3] = -fx * 0.1
-                    raw = TYPESTORE.serialize_cdr(m, conn.msgtype)
-            w.write(conns[conn.topic], t, raw)
-    return out
+
+    def edit(topic, k, m):
+        fx = next((f for f0, f in sorted(fx_from_frame.items(), reverse=True) if k >= f0), None)
+        if topic in (TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO) and fx is not None:
+            m.k[0], m.p[0] = fx, fx
+            if topic == TOPIC_RIGHT_INFO:
+                m.p[3] = -fx * 0.1
+        return m
+    return rewrite_bag(good, tmp_path / "edited", edit)
 
 
 def test_a_later_camera_info_never_replaces_the_first(tmp_path):

@@ -10,17 +10,15 @@ import tempfile
 import cv2
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import Writer
 
 import fpc_ros.datasets.bag as bagmod
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.geometry import Trajectory
-from fpc_ros.datasets.bag import (TOPIC_GT, TOPIC_LEFT, TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO, TYPESTORE,
-                                  camera_info_change, camera_info_msg, open_bag, read_bag_sequence, stamp_notes,
+from fpc_ros.datasets.bag import (TOPIC_GT, TOPIC_LEFT, TOPIC_LEFT_INFO, TOPIC_RIGHT_INFO, camera_info_change, camera_info_msg, open_bag, read_bag_sequence, stamp_notes,
                                   write_bag)
 from fpc_ros.datasets.base import StereoSequence, in_memory_sequence
 from fpc_ros.errors import DatasetError
+from stereo_helpers import rewrite_bag
 
 
 def test_a_repeated_stamp_is_a_repeat_not_a_step_back():
@@ -111,17 +109,7 @@ def _edited_bag(tmp_path, edit, gt=False):
     imgs = [rng.integers(0, 255, (48, 64), dtype=np.uint8) for _ in EDIT_STAMPS]
     T = Trajectory(EDIT_STAMPS, np.repeat(np.eye(4)[None], 6, axis=0)) if gt else None
     good = write_bag(in_memory_sequence("s", cal, EDIT_STAMPS, imgs, imgs, T), tmp_path / "good")
-    out = tmp_path / "edited"
-    with AnyReader([good], default_typestore=TYPESTORE) as r, Writer(out, version=8) as w:
-        conns, seen = {}, {}
-        for conn, t, raw in r.messages():
-            if conn.topic not in conns:
-                conns[conn.topic] = w.add_connection(conn.topic, conn.msgtype, typestore=TYPESTORE)
-            k = seen[conn.topic] = seen.get(conn.topic, -1) + 1
-            m = edit(conn.topic, k, r.deserialize(raw, conn.msgtype))
-            if m is not None:
-                w.write(conns[conn.topic], t, TYPESTORE.serialize_cdr(m, conn.msgtype))
-    return out
+    return rewrite_bag(good, tmp_path / "edited", edit)
 
 
 def _set(msg, field, i, v):

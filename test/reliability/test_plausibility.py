@@ -2,21 +2,25 @@
 infinite settings, a camera_info change inside a bag, ground-truth rotations that are no rotations,
 stamps beyond int64, file names leaving the dataset, and runs with no tracked frame."""
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
-from rosbags.rosbag2 import Writer
 
 from fpc_ros.core import config as cfgmod
 from fpc_ros.core.calibration import CameraCalibration, StereoCalibration
 from fpc_ros.core.geometry import R_from_quat, Trajectory, make_T
-from fpc_ros.datasets.bag import TOPIC_LEFT_INFO, TYPESTORE, read_bag_sequence, write_bag
+from fpc_ros.datasets.bag import TOPIC_LEFT_INFO, read_bag_sequence, write_bag
 from fpc_ros.datasets.base import in_memory_sequence
 from fpc_ros.datasets.euroc import EurocCamera, read_euroc, write_euroc
 from fpc_ros.datasets.kitti import read_kitti, write_kitti
 from fpc_ros.errors import CalibrationError, DatasetError, FpcError, InputError
 from fpc_ros.eval import metrics as M
 from fpc_ros.eval import vo_eval
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "datasets"))
+from stereo_helpers import rewrite_bag  # noqa: E402
 
 W, H = 64, 48
 STAMPS = 1_000_000_000 + 50_000_000 * np.arange(5)
@@ -127,22 +131,12 @@ def test_euroc_sensor_yaml_absurd_distortion_names_line(tmp_path, k1, match):
 
 def _bag_rewritten(tmp_path, seq, edit):
     """write_bag(seq), then a copy whose messages pass through ``edit(topic, k, msg)`` (k: index on the topic)."""
-    from rosbags.highlevel import AnyReader
     good = write_bag(seq, tmp_path / "good")
-    out = tmp_path / "edited"
-    with AnyReader([good], default_typestore=TYPESTORE) as r, Writer(out, version=8) as w:
-        conns, seen = {}, {}
-        for conn, t, raw in r.messages():
-            if conn.topic not in conns:
-                conns[conn.topic] = w.add_connection(conn.topic, conn.msgtype, typestore=TYPESTORE)
-            m = r.deserialize(raw, conn.msgtype)
-            for f in ("d", "k", "p"):  # deserialised arrays are read-only views of the message bytes
-                if hasattr(m, f) and isinstance(getattr(m, f), np.ndarray):
-                    setattr(m, f, getattr(m, f).copy())
-            k = seen[conn.topic] = seen.get(conn.topic, -1) + 1
-            edit(conn.topic, k, m)
-            w.write(conns[conn.topic], t, TYPESTORE.serialize_cdr(m, conn.msgtype))
-    return out
+
+    def passed(topic, k, m):
+        edit(topic, k, m)
+        return m
+    return rewrite_bag(good, tmp_path / "edited", passed)
 
 
 def _raw_seq(gt=None):
