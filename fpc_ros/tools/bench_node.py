@@ -26,11 +26,11 @@ from fpc_ros.core.stamps import stamp_to_ns
 from fpc_ros.errors import InputError, cli_main, number_arg
 
 PRESETS = {"euroc": ("drone", 752, 480, 20.0), "kitti": ("car", 1241, 376, 10.0)}
-#: real sequences from --data (../shared/data by default): name -> (reader, sub-folder, camera Hz)
+#: real sequences from --data ($FPC_SHARED_DATA, else ../shared/data): name -> (reader, sub-folder, camera Hz)
 REAL = {"kitti06": ("kitti", "kitti", 10.0), "euroc_v101": ("euroc", "euroc/V1_01_easy", 20.0)}
 #: the largest ROS domain id Fast DDS takes with its default ports
 MAX_DOMAIN_ID = 232
-DEFAULT_DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+DEFAULT_DATA = Path(os.environ.get("FPC_SHARED_DATA", Path(__file__).resolve().parents[3] / "shared" / "data"))
 
 
 def _load_real(name: str, data: Path):

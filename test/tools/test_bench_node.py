@@ -32,13 +32,11 @@ def test_tiny_run_prints_rates_latency_and_threads(tmp_path, capsys, monkeypatch
     assert r["node_threads"] > 1 and r["core_ms_mean"] > 0
 
 
-def test_real_sequence_with_the_recorder_reports_delivery(tmp_path, capsys, monkeypatch):
-    if not (bench_node.DEFAULT_DATA / "euroc" / "V1_01_easy").is_dir():
-        pytest.skip("real data (../shared/data) absent")
+def test_real_sequence_with_the_recorder_reports_delivery(shared_data, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out = tmp_path / "b.json"
     rc = bench_node.main(["--preset", "euroc_v101", "--frontend", "classical", "--frames", "4", "--seconds", "4",
-                          "--warmup", "0.5", "--record", "--domain-id", str(domain_id(53)), "--json", str(out)])
+                          "--warmup", "0.5", "--record", "--data", str(shared_data), "--domain-id", str(domain_id(53)), "--json", str(out)])
     text = capsys.readouterr().out
     assert rc == 0 and "fpc_record on /odom and /tf" in text and "| euroc_v101 | 20 |" in text
     r = json.loads(out.read_text())["results"][0]
