@@ -121,13 +121,20 @@ def test_the_focal_teacher_loss_uses_the_mask():
     assert got != pytest.approx(float(focal_loss(logits, target, cfg)))
 
 
-def test_phase2_teacher_term_ignores_view_2_outside_valid2():
-    torch.manual_seed(3)
+def _phase2_inputs(seed: int, valid_rows: int):
+    """Seeded 16 x 16 logits and targets of both views, view 2 valid on its first valid_rows rows, and a
+    sub-pixel shift between the views."""
+    torch.manual_seed(seed)
     l1, l2 = torch.randn(1, 1, 16, 16), torch.randn(1, 1, 16, 16)
     t1, t2 = torch.rand(1, 1, 16, 16), torch.rand(1, 1, 16, 16)
     valid2 = torch.ones(1, 1, 16, 16)
-    valid2[..., 10:, :] = 0.0
+    valid2[..., valid_rows:, :] = 0.0
     H = torch.tensor([[[1.0, 0.0, 0.5], [0.0, 1.0, 0.25], [0.0, 0.0, 1.0]]])
+    return l1, l2, t1, t2, valid2, H
+
+
+def test_phase2_teacher_term_ignores_view_2_outside_valid2():
+    l1, l2, t1, t2, valid2, H = _phase2_inputs(3, valid_rows=10)
     cfg = dataclasses.replace(LossConfig(), teacher_loss="focal")
     base = phase2_loss(l1, l2, t1, t2, valid2, H, cfg)["focal"]
     out_t2, in_t2 = t2.clone(), t2.clone()
@@ -217,12 +224,7 @@ def test_huber_over_a_single_valid_pixel_is_that_pixels_huber():
 
 def test_phase2_consistent_term_uses_the_config_and_a_partial_valid2_stays_finite():
     from fpc_ros.train.losses import consistent_targets
-    torch.manual_seed(5)
-    l1, l2 = torch.randn(1, 1, 16, 16), torch.randn(1, 1, 16, 16)
-    t1, t2 = torch.rand(1, 1, 16, 16), torch.rand(1, 1, 16, 16)
-    valid2 = torch.ones(1, 1, 16, 16)
-    valid2[..., 12:, :] = 0.0
-    H = torch.tensor([[[1.0, 0.0, 0.5], [0.0, 1.0, 0.25], [0.0, 0.0, 1.0]]])
+    l1, l2, t1, t2, valid2, H = _phase2_inputs(5, valid_rows=12)
     cfg = dataclasses.replace(LossConfig(), gamma=1.0, alpha=0.6)
     out = phase2_loss(l1, l2, t1, t2, valid2, H, cfg)
     assert all(bool(torch.isfinite(v).all()) for v in out.values())
