@@ -112,7 +112,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "convert": ("test/datasets/test_convert.py", "test/datasets/test_dataset_convert_mutants.py"),
         "euroc": ("test/datasets/test_euroc.py", "test/datasets/test_euroc_mutants.py"),
         "kitti": ("test/datasets/test_kitti.py", "test/datasets/test_kitti_mutants.py"),
-        "mcap_safe": ("test/tools/test_record_durability.py", "test/reliability/test_recorder_faults.py"),
+        "mcap_safe": ("test/tools/test_record_durability.py", "test/reliability/test_recorder_faults.py",
+                      "test/reliability/test_data_safety.py", "test/datasets/test_mcap_safe_mutants.py"),
         "photos": ("test/train/test_geometry_supervision.py", "test/datasets/test_photos_mutants.py"),
         "raycast": ("test/datasets/test_synthetic.py", "test/datasets/test_raycast_mutants.py"),
         "scenes": ("test/datasets/test_synthetic.py", "test/datasets/test_scenes_mutants.py"),
@@ -158,6 +159,13 @@ DESELECT: dict[str, tuple[str, ...]] = {
     # reads the real data beside the checkout (bench_node.DEFAULT_DATA, parents[3] / shared / data), which the
     # copy is not: it fails there, and mutmut then runs nothing
     "tools.bench_node": ("test/tools/test_bench_node.py::test_real_sequence_with_the_recorder_reports_delivery",),
+    # 5-9 s each a mutant: a recorder killed in a child process (the repair of a cut-off bag is checked in-process by
+    # test_data_safety.py and test_mcap_safe_mutants.py), a DDS flood into a small reader queue, and rendering
+    # sequences for --overwrite
+    "datasets.mcap_safe": ("test/reliability/test_recorder_faults.py::test_recorder_killed_mid_run_keeps_every_complete_chunk",
+                           "test/reliability/test_recorder_faults.py::test_a_flood_that_overflows_the_reader_is_counted_as_lost",
+                           "test/reliability/test_data_safety.py::test_render_overwrite_replaces_only_what_it_wrote",
+                           "test/reliability/test_data_safety.py::test_write_bag_overwrite_replaces_only_a_bag"),
 }
 
 #: modules whose tests run torch or onnxruntime sessions: a mutant worker forked from mutmut's main
