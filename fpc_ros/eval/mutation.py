@@ -459,6 +459,8 @@ EQUIVALENT: dict[str, str] = {
     **{f"fpc_ros.core.bundle.{f}__mutmut_{k}": _NEG
        for f, k in (("x__reduced_system", 66), ("xǁBundleProblemǁ__post_init__", 54))},
     "fpc_ros.core.bundle.x__gram__mutmut_13": "k == 1 for k == 0: k = 3 P (points times their 3 columns) is never 1",
+    "fpc_ros.core.bundle.x__reduced_system__mutmut_88": "ucc / (1 + lam) for ucc * (1 + lam): the offset's row "
+        "(extra) comes only from _measure_offset, at lam = 0",
     # core/covariance.py
     "fpc_ros.core.covariance.xǁDriftCovarianceǁ_common__mutmut_70": "px[0, 2] = p[2] for p[1]: the skew's third "
         "column meets D's zero (no turn about the view axis) and drops out of px D px^T",

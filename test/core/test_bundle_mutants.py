@@ -222,3 +222,93 @@ def test_the_birge_ratio_scales_three_measurements_that_scatter_too_much():
     info = 3 * w / (birge * 3) + 0.5 ** -2
     assert e.sigma_px == pytest.approx(np.sqrt(1 / info), rel=1e-12)
     assert e.mean_px == pytest.approx((3 * w / (birge * 3)) * m / info, rel=1e-12)
+
+
+# --- the offset's measurement against a numeric Jacobian of the window's residuals -------------------------
+def _exp_left(T_cw, d):
+    """Exp(d) T_cw, d = (translation, rotation vector): any parametrisation of a pose gives the offset the
+    same marginal information, this one is independent of the solver's."""
+    import cv2
+    out = T_cw.copy()
+    R = cv2.Rodrigues(np.asarray(d[3:], np.float64))[0]
+    out[:3, :3] = R @ T_cw[:3, :3]
+    out[:3, 3] = R @ T_cw[:3, 3] + d[:3]
+    return out
+
+
+def _offset_reference(res, T_cw0, ip, ix, xy, xr, n_fixed):
+    """(offset step, information) of the window at the solver's solution: numeric Jacobian J of every residual
+    (left x, y, right x where measured) on (free poses, points, offset), H = J^T J, the step's offset part
+    -(H^-1 J^T r)_c and its information 1 / (H^-1)_cc over the residual variance sum r^2 / (dims - unknowns)."""
+    from fpc_ros.core.geometry import se3_inverse
+    K, P = len(T_cw0), len(res.points_world)
+    nf = K - n_fixed
+    T_cw = se3_inverse(res.T_world_cam)
+
+    def resid(theta):
+        poses = [T_cw[k] if k < n_fixed else _exp_left(T_cw[k], theta[6 * (k - n_fixed):6 * (k - n_fixed) + 6])
+                 for k in range(K)]
+        X = res.points_world + theta[6 * nf:6 * nf + 3 * P].reshape(P, 3)
+        c = CAM.right_cx_offset_px + theta[-1]
+        out = []
+        for m in range(len(ip)):
+            Xc = poses[ip[m]][:3, :3] @ X[ix[m]] + poses[ip[m]][:3, 3]
+            u = CAM.fx_px * Xc[0] / Xc[2] + CAM.cx_px
+            v = CAM.fy_px * Xc[1] / Xc[2] + CAM.cy_px
+            out += [u - xy[m, 0], v - xy[m, 1]]
+            if not np.isnan(xr[m]):
+                out.append(u - CAM.fx_px * CAM.baseline_m / Xc[2] + c - xr[m])
+        return np.array(out)
+
+    n = 6 * nf + 3 * P + 1
+    r0 = resid(np.zeros(n))
+    J = np.empty((len(r0), n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1e-6
+        J[:, j] = (resid(e) - resid(-e)) / 2e-6
+    Hinv = np.linalg.inv(J.T @ J)
+    var = float(r0 @ r0) / (len(r0) - n)
+    return float(-(Hinv @ (J.T @ r0))[-1]), 1.0 / Hinv[-1, -1] / var
+
+
+@pytest.mark.parametrize("n_fixed", [3, 1])
+def test_the_measured_offset_is_the_gauss_newton_step_of_the_whole_window(n_fixed):
+    """Three keyframes along the view (the offset observable), noisy pixels, every point in stereo in each: the
+    measured offset and its information are the offset part of one Gauss-Newton step of the window with the
+    offset an unknown (points and free poses eliminated), the information scaled by the residual variance over
+    the degrees of freedom left. Also with every pose held (no pose in the reduced system but the offset)."""
+    rng = np.random.default_rng(21)
+    n_pts = 10
+    T = np.stack([make_T(np.eye(3), [0.05 * k, 0.0, 0.6 * k]) for k in range(3)])
+    pts = np.c_[rng.uniform(-2, 2, n_pts), rng.uniform(-1.5, 1.5, n_pts), rng.uniform(4, 9, n_pts)]
+    ip, ix, xy, xr = [], [], [], []
+    for k in range(3):
+        for j, X in enumerate(pts - T[k][:3, 3]):
+            u, v = CAM.fx_px * X[0] / X[2] + CAM.cx_px, CAM.fy_px * X[1] / X[2] + CAM.cy_px
+            ip.append(k), ix.append(j), xy.append((u, v)), xr.append(u - CAM.fx_px * CAM.baseline_m / X[2] + 0.2)
+    ip, ix = np.array(ip), np.array(ix)
+    xy = np.array(xy) + rng.normal(0, 0.2, (len(ip), 2))
+    xr = np.array(xr) + rng.normal(0, 0.2, len(ip))
+    pb = BundleProblem(T, pts, ip, ix, xy, xr, n_fixed=n_fixed)
+    # a loss scale far above every residual: all weights 1, the plain least-squares problem
+    res = bundle_adjust(pb, CAM, BundleOptions(iterations=30, robust_scale_px=100.0, measure_right_cx=True,
+                                               relative_tolerance=1e-14))
+    assert np.all(res.weights == 1.0) and res.n_free_poses == 3 - n_fixed and res.n_free_points == n_pts
+    from fpc_ros.core.geometry import se3_inverse
+    step, info = _offset_reference(res, se3_inverse(T), ip, ix, xy, xr, n_fixed)
+    assert abs(step) > 0.02                                   # the data want some of the 0.2 px put in
+    assert res.right_cx_measured_px == pytest.approx(CAM.right_cx_offset_px + step, rel=1e-4)
+    assert res.right_cx_measured_info == pytest.approx(info, rel=1e-4)
+
+
+def test_an_offset_without_finite_information_is_not_measured():
+    """One observation a wild 1e306 px off: its residual's norm overflows, and so does the residual variance; the
+    offset is then not measured (NaN, information 0), never an offset with an information that is no number."""
+    T, pts, ip, ix, xy, xr = _window(seed=8)
+    xy = xy.copy()
+    xy[0, 0] = 1e306
+    with np.errstate(over="ignore", invalid="ignore"):
+        res = bundle_adjust(BundleProblem(T, pts, ip, ix, xy, xr), CAM,
+                            BundleOptions(iterations=2, measure_right_cx=True))
+    assert np.isnan(res.right_cx_measured_px) and res.right_cx_measured_info == 0.0
