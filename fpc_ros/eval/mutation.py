@@ -444,6 +444,10 @@ EQUIVALENT: dict[str, str] = {
                                                              "float64 for any numeric landmark array",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_48": "scale >= 0 for > 0: a scale of 0 samples one pixel "
         "over the whole patch, which is flat, and a flat patch is NaN by the den test",
+    "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_29": "the scales' float64 dropped: an integer, bool or "
+        "float32 scale becomes float64 in np.where(ok, s, 1.0) and in its product with the float64 grid, the same "
+        "sampling positions (the caller passes float64 depth ratios)",
+    "fpc_ros.core.relocalise.x_shift_votes__mutmut_361": _NEG,
     "fpc_ros.train.teacher.x_make_labels__mutmut_48": "np.array of Python int offsets with dtype None is int64",
     "fpc_ros.core.geometry.xǁTrajectoryǁ__post_init____mutmut_8": _NEG,
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_40": "clip(idx, 0, None): searchsorted(side='right') - 1 "

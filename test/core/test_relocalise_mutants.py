@@ -2,6 +2,7 @@
 1/32 px steps: within 0.015): one patch, sub-pixel
 positions, low-contrast patches."""
 import numpy as np
+import pytest
 
 from fpc_ros.core.relocalise import scaled_patch_ncc
 
@@ -68,3 +69,82 @@ def test_an_arc_over_a_fraction_of_a_step_takes_that_fraction_of_the_turned_step
     np.testing.assert_allclose(T[:3, 3], pos, atol=1e-9)
     R = cv2.Rodrigues(np.array([0.0, np.radians(10.5), 0.0]))[0]
     np.testing.assert_allclose(T[:3, :3], R, atol=1e-9)
+
+
+def test_scales_given_as_a_column_or_a_number_are_read_as_the_patches_scales():
+    """scale (K,), (K, 1) or, for one patch, a plain number: the same correlations."""
+    rng = np.random.default_rng(2)
+    img0 = rng.uniform(0, 255, (40, 50)).astype(np.float32)
+    img1 = rng.uniform(0, 255, (40, 50)).astype(np.float32)
+    xy0, xy1 = [[20.0, 20.0], [25.0, 18.0]], [[21.5, 19.0], [24.0, 20.5]]
+    want = [_ncc(img0, p0, img1, p1, s, 3) for p0, p1, s in zip(xy0, xy1, (1.2, 0.8))]
+    np.testing.assert_allclose(scaled_patch_ncc(img0, xy0, img1, xy1, [[1.2], [0.8]], 3), want, atol=0.015)
+    got = scaled_patch_ncc(img0, xy0[:1], img1, xy1[:1], 1.2, 3)
+    assert got.shape == (1,) and abs(got[0] - want[0]) < 0.015
+
+
+K_V = np.array([[400.0, 0.0, 320.0], [0.0, 400.0, 240.0], [0.0, 0.0, 1.0]])
+SIZE_V = (640, 480)
+
+
+def test_keypoints_outside_the_image_do_not_vote():
+    """Keypoints just above the image (x inside, y < 0), each a prediction shifted by (12, -20) px: no
+    vote for any shift, whatever they line up with."""
+    from fpc_ros.core.relocalise import shift_votes
+    rng = np.random.default_rng(3)
+    xy = np.c_[rng.uniform(10, 630, 60), rng.uniform(-7.5, -0.5, 60)]
+    uv = xy - [12.0, -20.0]
+    peaks = shift_votes(uv, xy, K_V, SIZE_V, 60.0, 8.0, 0.0, n_peaks=1)
+    assert peaks and peaks[0][1] == 0 and peaks[0][0] == 0.0, peaks
+    # the same keypoints moved into the image (y + 20) are found at their shift
+    peaks = shift_votes(uv, xy + [0.0, 20.0], K_V, SIZE_V, 60.0, 8.0, 0.0, n_peaks=1)
+    assert peaks[0][1] >= 50
+    np.testing.assert_allclose(peaks[0][2:4], [12.0, 0.0], atol=1.0)
+
+
+def test_a_prediction_far_below_the_image_is_left_out():
+    """A prediction in the first row of bins past the widest shift below the image casts no vote and moves
+    nothing: the peaks are those without it."""
+    from fpc_ros.core.relocalise import shift_votes
+    rng = np.random.default_rng(4)
+    uv = np.c_[rng.uniform(20, 600, 80), rng.uniform(20, 440, 80)]
+    xy = uv + [25.0, -10.0]
+    nb = int(np.ceil(60.0 / 8.0))
+    below = [[300.0, (SIZE_V[1] / 8.0 + nb + 0.5) * 8.0]]   # bin row hc + 2 nb of the widened grid
+    want = shift_votes(uv, xy, K_V, SIZE_V, 60.0, 8.0, 0.0)
+    assert shift_votes(np.r_[uv, below], xy, K_V, SIZE_V, 60.0, 8.0, 0.0) == want
+    np.testing.assert_allclose(want[0][2:4], [25.0, -10.0], atol=1.0)
+
+
+def _at_exactly(target, fx, c):
+    """x (Z = 1) whose pinhole projection fx x + c is exactly target (nudged by ulps)."""
+    x = (target - c) / fx
+    for _ in range(64):
+        u = fx * x / 1.0 + c
+        if u == target:
+            return x
+        x = np.nextafter(x, np.inf if u < target else -np.inf)
+    raise AssertionError("no exact abscissa")
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_a_landmark_predicted_exactly_at_the_widest_shift_does_not_vote(axis):
+    """voted_candidates keeps the predictions strictly within the widest shift (fx tan(turn), the turn
+    turn_deg_per_s x lost_s = 20 deg) off the image: one landmark predicted exactly at -max_shift, with
+    keypoints at the image's edge beside it, gives no candidate; one a pixel inside gives one."""
+    from fpc_ros.core.relocalise import RelocaliseOptions, voted_candidates
+    opts = RelocaliseOptions()
+    lost_s = 2.0
+    max_shift = float(K_V[0, 0] * np.tan(np.radians(opts.turn_deg_per_s * lost_s)))
+    other = 1 - axis
+    p = np.zeros(3)
+    p[2] = 1.0
+    p[axis] = _at_exactly(-max_shift, K_V[axis, axis], K_V[axis, 2])
+    p[other] = 0.0                                          # on the principal point's row / column
+    kp = np.zeros((6, 2))
+    kp[:, axis] = np.linspace(0.5, 3.0, 6)                  # at the image's edge, within the widest shift + a bin
+    kp[:, other] = K_V[other, 2] + np.linspace(-1.0, 1.0, 6)
+    assert voted_candidates(p[None], np.eye(4), K_V, SIZE_V, kp, lost_s, opts, 0.5, 1) == []
+    q = p.copy()
+    q[axis] += 1.0 / K_V[axis, axis]                        # one pixel inside the bound
+    assert voted_candidates(q[None], np.eye(4), K_V, SIZE_V, kp, lost_s, opts, 0.5, 1) != []
