@@ -481,6 +481,8 @@ EQUIVALENT: dict[str, str] = {
         (79, "moved True for False on a lost frame: the scale_per_px it passes is NaN, and _common adds only a "
              "finite one"),
         (5, "T's dtype dropped: every use multiplies or inverts it with float64 arrays"))},
+    "fpc_ros.core.covariance.x_position_nees__mutmut_12": "p_true's dtype dropped: subtracted from T_est's "
+        "position, float64 in every caller (eval.nees, eval.gaps), any numeric p_true gives the same float64 error",
     "fpc_ros.core.covariance.x_frame_inputs__mutmut_9": "landmarks' dtype dropped: offset_scale_sensitivity and "
         "the product with R_rect_raw read them as float64",
     **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_{k}": "frame_cov's dtype dropped: it enters "

@@ -98,3 +98,29 @@ def test_small_focal_lengths_are_accepted_and_the_state_starts_at_zero():
     np.testing.assert_array_equal(dc.S, ZERO)
     # a singular covariance: an error has no finite NEES
     assert position_nees(np.eye(4), ZERO, [0.1, 0, 0]) == float("inf")
+
+
+def test_a_frame_without_an_estimate_is_lost_whatever_covariance_it_carries():
+    """has_estimate False with a finite covariance (the last one kept): a lost frame all the same, the lost frame's
+    noise added (0.05 m, 0.01 rad per axis) and no motion."""
+    dc = DriftCovariance(CovarianceConfig(offset_scale=False))
+    dc.update(np.eye(4), ZERO, True)
+    S, motion = dc.update(np.eye(4), np.diag([1e-4] * 6), False, has_estimate=False)
+    assert motion is None
+    np.testing.assert_allclose(S, np.diag([0.05 ** 2] * 3 + [0.01 ** 2] * 3), rtol=1e-12, atol=0)
+
+
+def test_the_offsets_scale_sensitivity_uses_every_finite_landmark_in_front():
+    """A landmark with a NaN coordinate is left out and the others kept; one 0.5 m ahead counts (in front), one
+    at z = 0 or behind does not: the weighted mean sum w Z / (f b) / sum w, w = f^2 (x^2 + y^2) / Z^4, by hand."""
+    from fpc_ros.core.covariance import offset_scale_sensitivity
+    fx, fb = 600.0, 300.0
+    good = [(1.0, 0.5, 10.0), (-0.2, 0.1, 0.5), (2.0, -1.0, 6.0)]
+    bad = [(np.nan, 1.0, 5.0), (0.3, np.inf, 4.0), (1.0, 1.0, 0.0), (1.0, -1.0, -3.0)]
+    num = den = 0.0
+    for x, y, z in good:
+        w = fx * fx * (x * x + y * y) / z ** 4
+        num, den = num + w * z / fb, den + w
+    got = offset_scale_sensitivity(np.array(bad[:2] + good + bad[2:]), fx, fb)
+    assert got == pytest.approx(num / den, rel=1e-12)
+    assert np.isnan(offset_scale_sensitivity(np.array(bad), fx, fb))
