@@ -601,6 +601,8 @@ EQUIVALENT: dict[str, str] = {
                                                                  "-1000001 for -1e6 px: as far from every view-2 peak",
     "fpc_ros.train.losses.x_kl_consistency__mutmut_48": "log_softmax's dim left out on a 2-D (B, N) tensor: torch's "
                                                         "implicit dim is then 1, the one given (a warning only)",
+    "fpc_ros.train.losses.x_kl_consistency__mutmut_51": "the second log_softmax's dim None for 1 on the 2-D (B, N) "
+                                                        "tensor: torch's implicit dim is then 1 (a warning only)",
     "fpc_ros.train.losses.x_self_repeatable_targets__mutmut_49": "the y instead of the x of map12 tested for NaN: a pixel "
                                                                  "without correspondence is NaN in both (train.geometry)",
     # datasets/base.py

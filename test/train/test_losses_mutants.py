@@ -232,3 +232,23 @@ def test_phase2_consistent_term_uses_the_config_and_a_partial_valid2_stays_finit
     lo = cfg.label_low
     want = focal_loss(l1, c1, cfg, floor=lo) + focal_loss(l2, c2, cfg, mask=valid2, floor=lo)
     assert float(out["focal_consistent"]) == pytest.approx(float(want), rel=1e-6)
+
+
+def test_warp_map_divides_by_the_projective_coordinate():
+    """A projective H (last row not 0 0 1): view 2 holds its own x coordinate (a ramp, which bilinear sampling
+    reproduces exactly), so the warped map at view-1 pixel p is (H p)_x / (H p)_z wherever that falls inside."""
+    from fpc_ros.train.losses import warp_map
+    h, w = 12, 16
+    ramp = torch.arange(w, dtype=torch.float32).repeat(h, 1)[None, None]
+    H = torch.tensor([[[0.9, 0.05, 1.5], [0.02, 1.1, 0.5], [0.004, -0.006, 1.0]]])
+    out, valid = warp_map(ramp, H)
+    n_inside = 0
+    for y in range(h):
+        for x in range(w):
+            qx, qy, qz = (sum(float(H[0, i, j]) * c for j, c in enumerate((x, y, 1.0))) for i in range(3))
+            u, v = qx / qz, qy / qz
+            if 0.0 <= u <= w - 1 and 0.0 <= v <= h - 1:
+                n_inside += 1
+                assert float(valid[0, 0, y, x]) == 1.0
+                assert float(out[0, 0, y, x]) == pytest.approx(u, abs=1e-3), (x, y)
+    assert n_inside > h * w // 2
