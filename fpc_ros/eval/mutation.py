@@ -402,6 +402,10 @@ EQUIVALENT: dict[str, str] = {
         "caller, passes an int64 array",
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
         "int64: parse_int refused every value outside the int64 range",
+    "fpc_ros.datasets.euroc.x_euroc_calibration__mutmut_20": "the distortion model 'plumb_bob' dropped: it is "
+        "StereoCalibration.from_raw's default",
+    "fpc_ros.datasets.euroc.x_write_euroc__mutmut_83": "np.gradient's sample times shifted by a constant (stamps minus "
+        "the second stamp, not the first): only their differences enter the velocities",
     "fpc_ros.datasets.bag.x_read_bag_sequence__mutmut_181": _NEG,
     "fpc_ros.datasets.kitti.x_read_kitti_poses__mutmut_41": _NEG,
     **{f"fpc_ros.datasets.world.xǁSceneBuilderǁbuild__mutmut_{k}": "is_tri's dtype=bool dropped: the column holds "
@@ -411,6 +415,17 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.world.xǁSceneBuilderǁ__init____mutmut_9": "light_dir's dtype=float dropped: the next line "
         "divides it by its norm into a new float64 array",
     "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_165": _ERRSTATE,
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_156": "np.full with an int fill and no dtype is int64, "
+        "which is np.intp on the 64-bit platforms the renderer runs on",
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_220": "t >= NEAR_M for t > NEAR_M on a sub-ray: differs only "
+        "for a sub-ray whose float32 depth is float32(0.05) to the last bit, on a surface that a pixel centre in its "
+        "3 x 3 neighbourhood hit in front of the near plane (a bound of measure zero, like the others listed)",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_254": "b < 1 + EPS_BARY for b <= 1 + EPS_BARY on a parallelogram: "
+        "differs only for a ray whose float32 barycentric b equals float32(1 + 2e-5) to the last bit (a tolerance "
+        "bound of measure zero)",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_347": "the sky's group -2 for -1: every Scene's groups are >= 0 "
+        "(SceneBuilder numbers them from 0, Scene's default is arange), so the sky differs from every surface either "
+        "way",
     "fpc_ros.datasets.raycast.x__sky__mutmut_6": "the black sky's dtype=float32 dropped: both callers store it "
         "into float32 arrays (val[~h], val[sky])",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_16": "the camera centre's dtype=float64 dropped: every caller "

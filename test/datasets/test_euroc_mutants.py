@@ -240,3 +240,63 @@ def test_sequence_name_rates_from_calibration_and_the_T_BS_size(tmp_path):
     with pytest.raises(DatasetError, match=r"'T_BS' holds 15 values, expected 16 \(the 4x4 row-major body-from-sensor "
                                            r"transform\)"):
         read_euroc_camera(p)
+
+
+def test_a_scalar_where_a_list_belongs_is_put_on_its_line(tmp_path):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    lines = p.read_text().splitlines()
+    n = _line(p, "intrinsics")
+    lines[n - 1] = "intrinsics: 5"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=rf"cam0/sensor.yaml line {n}: 'intrinsics' is '5', expected a list of 4 "
+                                           r"numbers \(\[fu, fv, cu, cv\] in pixels\)$"):
+        read_euroc_camera(p)
+
+
+def test_a_sensor_yaml_without_camera_model_is_a_pinhole(tmp_path):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    want = read_euroc_camera(p)
+    p.write_text("".join(t for t in p.read_text().splitlines(True) if not t.startswith("camera_model:")))
+    cam = read_euroc_camera(p)
+    np.testing.assert_array_equal(cam.K, want.K)
+    np.testing.assert_array_equal(cam.D, want.D)
+
+
+def test_cameras_from_a_calibration_default_to_20_hz(tmp_path):
+    c0, c1 = euroc_cameras()
+    a, b = euroc_cameras_from_calib(euroc_calibration(c0, c1), c0.T_body_cam, se3_inverse(c1.T_body_cam) @ c0.T_body_cam)
+    assert (a.rate_hz, b.rate_hz) == (20.0, 20.0)
+
+
+def test_a_camera_folder_without_its_image_folder_is_named(tmp_path):
+    root = _root(tmp_path)
+    import shutil
+    shutil.rmtree(root / "mav0/cam1/data")
+    with pytest.raises(DatasetError, match=r"mav0/cam1/data: image folder not found$"):
+        read_euroc(root)
+
+
+def test_a_missing_image_names_the_row_the_file_and_the_frame_stamp(tmp_path):
+    root = _root(tmp_path)
+    (root / f"mav0/cam1/data/{STAMPS[2]}.png").unlink()
+    seq = read_euroc(root)
+    assert list(seq.stamps_ns) == list(STAMPS[:2])
+    assert seq.skipped == [f"{root / 'mav0/cam1/data.csv'} line 4: image {STAMPS[2]}.png is missing; frame "
+                           f"{STAMPS[2]} skipped"]
+
+
+def test_cam0_rows_after_the_last_cam1_row_are_unpaired(tmp_path):
+    root = _root(tmp_path)
+    (root / "mav0/cam1/data.csv").write_text("#timestamp [ns],filename\n"
+                                              + "".join(f"{v},{v}.png\n" for v in STAMPS[:1]))
+    seq = read_euroc(root)
+    assert list(seq.stamps_ns) == [STAMPS[0]]
+    assert seq.skipped == [f"{root / 'mav0/cam0/data.csv'} line {k + 2}: stamp {STAMPS[k]} has no cam1 row within "
+                           "1000 ns; frame skipped" for k in (1, 2)]
+
+
+def test_the_writer_replaces_its_own_output_with_overwrite(tmp_path):
+    d0, d1 = euroc_cameras()
+    root = _root(tmp_path)
+    write_euroc(tmp_path / "V", d0, d1, random_frames(STAMPS[:2], seed=2), overwrite=True)
+    assert list(read_euroc(root).stamps_ns) == list(STAMPS[:2])

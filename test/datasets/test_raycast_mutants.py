@@ -238,3 +238,42 @@ def test_supersampling_averages_the_sub_rays_at_an_edge():
     assert img[20, 27] == pytest.approx(quad, abs=2e-6) and img[20, 28] == pytest.approx(quad, abs=2e-6)
     assert img[20, 29] == pytest.approx((quad + sky) / 2, abs=2e-6)
     assert img[20, 30] == pytest.approx(sky, abs=2e-6)
+
+
+def _px(u, z):
+    """The world coordinate (camera = world frame) at depth z of pixel coordinate u (K above)."""
+    return (u - C) / F * z
+
+
+def test_supersampling_reaches_a_surface_only_the_top_left_neighbour_sees():
+    """s = 2: pixel (20, 20) sees the sky, its right neighbour quad C (so it is an edge pixel) and only its top-left
+    neighbour quad A, whose corner (19.9, 19.9 px) covers just the pixel's top-left sub-ray (19.75, 19.75): one
+    quarter A, three quarters sky."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, _px(14.6, 2.0), _px(19.9, 2.0), _px(14.6, 2.0), _px(19.9, 2.0), 2.0, 0)  # A
+    _front_quad(b, _px(20.6, 2.0), _px(26.0, 2.0), _px(14.6, 2.0), _px(25.4, 2.0), 2.0, 1)  # C
+    scene = b.build(_bank(0.75, 0.5, 0.25), sky_tex=2, sky_gain=1.0)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    assert np.isinf(depth[20, 20]) and depth[19, 19] == pytest.approx(2.0) and depth[20, 21] == pytest.approx(2.0)
+    assert img[20, 20] == pytest.approx((_texel(0.75) + 3 * _texel(0.25)) / 4, abs=2e-6)
+
+
+def test_supersampling_keeps_the_nearer_surface_when_a_farther_one_is_behind_it():
+    """s = 2: quad A at z = 2 ends at x = 29.1 px in front of a wall B at z = 4 that fills the view; pixel 29's left
+    sub-rays hit A (B behind it), its right ones B: half and half; a pixel inside A stays A."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -1.0, _px(29.1, 2.0), -1.0, 1.0, 2.0, 0)  # A
+    _front_quad(b, -5.0, 5.0, -5.0, 5.0, 4.0, 1)  # B
+    scene = b.build(_bank(0.75, 0.25), sky_tex=-1)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    a, w = _texel(0.75), _texel(0.25)
+    assert depth[20, 29] == pytest.approx(2.0) and depth[20, 30] == pytest.approx(4.0)
+    assert img[20, 28] == pytest.approx(a, abs=2e-6) and img[20, 29] == pytest.approx((a + w) / 2, abs=2e-6)
+    assert img[20, 30] == pytest.approx(w, abs=2e-6)
+
+
+def test_the_rays_are_float32():
+    """The per-camera rays (and sub-rays) are stored as float32: half the memory of float64 for every camera of a
+    sequence, and the z-buffer's arithmetic is float32 (the depth map's type)."""
+    g = RayGrid(K, None, W, H, supersample=2)
+    assert g.rays.dtype == g.sub_x.dtype == g.sub_y.dtype == g.fp.dtype == np.float32
