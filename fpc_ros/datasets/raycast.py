@@ -343,8 +343,9 @@ def _antialias_edges(scene, R, grid, tab, tabT, tex_ids, tri, hit_img, group_img
     fp = np.broadcast_to(np.take(grid.fp_image, edge)[:, None], x.shape)
     hitm = best_k >= 0
     # a sub-ray that misses every candidate sees the sky if the sky is in the neighbourhood; else it
-    # fell on a primitive smaller than a pixel (far ground): it takes the pixel centre's value
-    sky_near = (cand < 0).any(axis=1)[:, None]
+    # fell on a primitive smaller than a pixel (far ground): it takes the pixel centre's value. The sky is near when a
+    # pixel of the 3 x 3 neighbourhood saw it (not cand < 0: cand's -1 also marks a primitive seen twice)
+    sky_near = np.stack([np.take(hp, (er + dy) * (w + 2) + ec + dx) < 0 for dy, dx in offsets], axis=1).any(axis=1)[:, None]
     sky = ~hitm & sky_near
     val = np.broadcast_to(img[edge][:, None], x.shape).copy()
     _, val[hitm] = _shade(scene, tabT, tex_ids, best_k[hitm], x[hitm], y[hitm], fp[hitm], aniso_weight)

@@ -277,3 +277,20 @@ def test_the_rays_are_float32():
     sequence, and the z-buffer's arithmetic is float32 (the depth map's type)."""
     g = RayGrid(K, None, W, H, supersample=2)
     assert g.rays.dtype == g.sub_x.dtype == g.sub_y.dtype == g.fp.dtype == np.float32
+
+
+def test_a_sub_ray_in_a_crack_takes_the_pixel_centres_value_when_no_pixel_near_sees_the_sky():
+    """s = 2: quads A (to x = 29.1 px) and B (from 29.4 px) side by side at z = 2 leave a crack no pixel centre sees;
+    pixel 29's right sub-rays fall into it. No pixel of its 3 x 3 neighbourhood sees the sky, so they take the pixel
+    centre's value (A), not the sky's; at the quads' top edge, where the sky is near, the crack is sky."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -1.0, _px(29.1, 2.0), _px(10.0, 2.0), 1.0, 2.0, 0)  # A: rows from 10 px
+    _front_quad(b, _px(29.4, 2.0), 2.0, _px(10.0, 2.0), 1.0, 2.0, 1)  # B
+    scene = b.build(_bank(0.75, 0.5, 0.25), sky_tex=2)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    a, bb, sky = _texel(0.75), _texel(0.5), _texel(0.25)
+    assert np.isfinite(depth[11:30, 28:31]).all()
+    assert img[20, 28] == pytest.approx(a, abs=2e-6) and img[20, 30] == pytest.approx(bb, abs=2e-6)
+    assert img[20, 29] == pytest.approx(a, abs=2e-6)
+    # row 10 (the quads' top edge, y = 10 px: its upper sub-rays see the sky): the crack sub-ray is sky there
+    assert np.isinf(depth[9, 29]) and img[10, 29] == pytest.approx((a + 3 * sky) / 4, abs=2e-6)
