@@ -463,6 +463,9 @@ EQUIVALENT: dict[str, str] = {
         "float32 scale becomes float64 in np.where(ok, s, 1.0) and in its product with the float64 grid, the same "
         "sampling positions (the caller passes float64 depth ratios)",
     "fpc_ros.core.relocalise.x_shift_votes__mutmut_361": _NEG,
+    "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_27": "the scales' dtype None: as mutant 29 (float64 dropped)",
+    "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_53": "the patch offsets' dtype None (int64): multiplied by the "
+        "float64 scales and added to float64 positions, the same float64 grid",
     "fpc_ros.train.teacher.x_make_labels__mutmut_48": "np.array of Python int offsets with dtype None is int64",
     "fpc_ros.core.geometry.xǁTrajectoryǁ__post_init____mutmut_8": _NEG,
     "fpc_ros.core.geometry.x_interpolate_poses__mutmut_40": "clip(idx, 0, None): searchsorted(side='right') - 1 "

@@ -148,3 +148,21 @@ def test_a_landmark_predicted_exactly_at_the_widest_shift_does_not_vote(axis):
     q = p.copy()
     q[axis] += 1.0 / K_V[axis, axis]                        # one pixel inside the bound
     assert voted_candidates(q[None], np.eye(4), K_V, SIZE_V, kp, lost_s, opts, 0.5, 1) != []
+
+
+def test_patches_reaching_the_images_last_row_and_column_are_measured():
+    """Integer positions at scale 1: patches touching the edges (first and last column and row) are the
+    pixels themselves, and their correlation is the plain one."""
+    rng = np.random.default_rng(6)
+    img0 = rng.uniform(0, 255, (30, 40)).astype(np.float32)
+    img1 = rng.uniform(0, 255, (30, 40)).astype(np.float32)
+    r = 2
+    xy0, xy1 = [[r, r], [20, 12]], [[40 - 1 - r, 30 - 1 - r], [40 - 1 - r, 10]]
+    got = scaled_patch_ncc(img0, xy0, img1, xy1, [1.0, 1.0], r)
+    for k, ((x0, y0), (x1, y1)) in enumerate(zip(xy0, xy1)):
+        a = img0[y0 - r:y0 + r + 1, x0 - r:x0 + r + 1].astype(np.float64).ravel()
+        b = img1[y1 - r:y1 + r + 1, x1 - r:x1 + r + 1].astype(np.float64).ravel()
+        a, b = a - a.mean(), b - b.mean()
+        assert abs(got[k] - (a * b).sum() / np.sqrt((a * a).sum() * (b * b).sum())) < 1e-4, k
+    # a pixel further is over the edge
+    assert np.isnan(scaled_patch_ncc(img0, xy0[:1], img1, [[40 - r, 10]], [1.0], r)[0])
