@@ -372,3 +372,44 @@ def test_repair_summary_lines_of_an_open_bag_without_a_problem_text(tmp_path):
     r = RepairSummary(tmp_path / "x", 2, 7, 11, "", False)
     assert r.lines() == [f"{tmp_path / 'x'}: recovered 7 messages in 2 complete chunks; cut 11 bytes after the last "
                          "complete chunk (no footer); metadata.yaml written"]
+
+
+def _flip_chunk_text(mcap, k):
+    """Flip a bit of chunk k's last message text (only its CRC sees it)."""
+    data = bytearray(mcap.read_bytes())
+    data[_chunk_records(bytes(data))[k][1] - 3] ^= 0x20
+    mcap.write_bytes(bytes(data))
+
+
+def test_a_closed_bag_with_one_readable_chunk_is_copied_and_with_none_is_an_error(tmp_path, frozen):
+    bag = tmp_path / "b"
+    _, sent = _write(bag, chunks=((3, 1), (2, 0)))
+    _flip_chunk_text(bag / "b.mcap", 1)
+    r = repair_bag(bag)
+    assert (r.chunks, r.messages) == (1, 4) and _read(r.copy) == sent[:4]
+    one = tmp_path / "one"
+    _write(one, chunks=((2, 1),))
+    _flip_chunk_text(one / "one.mcap", 0)
+    before = (one / "one.mcap").read_bytes()
+    with pytest.raises(DatasetError, match=r"one.mcap: no readable chunk \(chunk 1 at byte \d+ is corrupt: CRC32 .*\); "
+                                           r"left as it is$"):
+        repair_bag(one)
+    assert (one / "one.mcap").read_bytes() == before and not (tmp_path / "one.repaired").exists()
+
+
+def test_a_closed_bag_whose_summary_disagrees_is_copied_with_the_reason(tmp_path, frozen):
+    bag = tmp_path / "b"
+    _, sent = _write(bag)
+    mcap = bag / "b.mcap"
+    data = bytearray(mcap.read_bytes())
+    pos = _u64(data, len(data) - 28)
+    while data[pos] != 0x0B:
+        pos += 9 + _u64(data, pos + 1)
+    data[pos + 9] += 1  # the statistics' message count
+    mcap.write_bytes(bytes(data))
+    why = f"the summary's statistics at byte {pos} do not match the chunks"
+    r = repair_bag(bag)
+    assert r.problem == why and r.bad == [] and r.was_closed and (r.chunks, r.messages) == (3, 10)
+    assert r.line() == (f"{bag}: 0 corrupt chunk(s); {why}; the bag is left as it is; {r.copy}: a copy with the 3 "
+                        "readable chunks (10 messages)")
+    assert _read(r.copy) == sent and check_bag(r.copy) == ""
