@@ -312,3 +312,41 @@ def test_an_offset_without_finite_information_is_not_measured():
         res = bundle_adjust(BundleProblem(T, pts, ip, ix, xy, xr), CAM,
                             BundleOptions(iterations=2, measure_right_cx=True))
     assert np.isnan(res.right_cx_measured_px) and res.right_cx_measured_info == 0.0
+
+
+def test_the_measured_offset_of_a_window_with_one_degree_of_freedom_left():
+    """Two held keyframes 0.8 m apart along the view, one point in stereo in the first and without a right match
+    in the second: five residuals, four unknowns (the point and the offset), so the variance is the residual sum
+    over one degree of freedom, as the numeric-Jacobian reference has it."""
+    T = np.stack([np.eye(4), make_T(np.eye(3), [0.0, 0.0, 0.8])])
+    X = np.array([1.5, -0.8, 5.0])
+    xy, xr = [], []
+    for k in range(2):
+        Xc = X - T[k][:3, 3]
+        u, v = CAM.fx_px * Xc[0] / Xc[2] + CAM.cx_px, CAM.fy_px * Xc[1] / Xc[2] + CAM.cy_px
+        xy.append((u, v)), xr.append(u - CAM.fx_px * CAM.baseline_m / Xc[2] + 0.3 if k == 0 else np.nan)
+    xy = np.array(xy) + [[0.4, -0.3], [-0.5, 0.2]]
+    ip, ix, xr = np.array([0, 1]), np.array([0, 0]), np.array(xr)
+    res = bundle_adjust(BundleProblem(T, X[None] + 0.02, ip, ix, xy, xr, n_fixed=2), CAM,
+                        BundleOptions(iterations=30, robust_scale_px=100.0, measure_right_cx=True,
+                                      relative_tolerance=1e-14))
+    assert res.n_free_poses == 0 and res.n_free_points == 1 and res.cost_final > 1e-4
+    from fpc_ros.core.geometry import se3_inverse
+    step, info = _offset_reference(res, se3_inverse(T), ip, ix, xy, xr, 2)
+    assert res.right_cx_measured_px == pytest.approx(CAM.right_cx_offset_px + step, rel=1e-4)
+    assert res.right_cx_measured_info == pytest.approx(info, rel=1e-4)
+
+
+@pytest.mark.parametrize("phi", [(4e-13, -2e-13, 3e-13), (1e-3, -2e-3, 0.5e-3), (0.3, 0.1, -0.2)])
+def test_a_pose_update_turns_the_pose_by_its_rotation_vector(phi):
+    """Exp(d) T for a rotation vector under the 1e-12 rad the closed form is skipped at, and above it: against
+    OpenCV's Rodrigues (I + [phi]x to first order), the translation R t + rho."""
+    import cv2
+
+    from fpc_ros.core.bundle import _exp_update
+    T = make_T(cv2.Rodrigues(np.array([0.2, -0.1, 0.4]))[0], [1.0, -2.0, 3.0])
+    d = np.r_[[0.01, 0.02, -0.03], phi]
+    R = cv2.Rodrigues(np.array(phi, np.float64))[0]
+    got = _exp_update(T[None], d[None])[0]
+    np.testing.assert_allclose(got[:3, :3], R @ T[:3, :3], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got[:3, 3], R @ T[:3, 3] + d[:3], rtol=0, atol=1e-14)
