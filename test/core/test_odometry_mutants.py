@@ -1,8 +1,13 @@
 """StereoOdometry behaviour the main odometry tests leave open (box scene, exact poses): the depth-weighted
 final refinement and a descriptor front end track; the step's timings are real durations; a masked
-prediction is never associated; a landmark behind the camera is never associated."""
+prediction is never associated; a landmark behind the camera is never associated; a prediction a radius
+outside the image is not associated; the NCC sample of the inliers; LK only where asked for; the
+relocalisation's LK-refined first radius, its widening radii, its reason when refused, the frames that do
+not count as failed; the polished pose is a fixed point of the guided refinement."""
 import dataclasses
+import re
 import time
+import types
 
 import numpy as np
 import pytest
@@ -10,8 +15,10 @@ import pytest
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.config import OdometryConfig
 from fpc_ros.core.frontends import Features
-from fpc_ros.core.geometry import rotation_angle, se3_inverse
-from fpc_ros.core.odometry import StereoOdometry, TrackingStatus, _ProximityAssociation
+from fpc_ros.core import odometry
+from fpc_ros.core.geometry import make_T, rotation_angle, se3_inverse
+from fpc_ros.core.odometry import NCC_SAMPLE, StereoOdometry, TrackingStatus, _ncc_rows, _ProximityAssociation, _Track
+from fpc_ros.core.relocalise import RelocaliseOptions, pose_distance, radii_px
 
 import vo_scene as scene  # test/core is on sys.path (pytest prepend import mode)
 
@@ -20,11 +27,18 @@ DT = 50_000_000
 
 
 @pytest.fixture(scope="module")
-def box():
+def box12():
+    """12 frames of the box scene, 0.25 m apart (the relocalisation cases need a gap and frames after it)."""
     cal = StereoCalibration.rectified(W, H, FX, FX, W / 2, H / 2, B)
     tex = scene.textures(0)
-    Ts = scene.trajectory(6, speed_m=0.25)
+    Ts = scene.trajectory(12, speed_m=0.25)
     return cal, Ts, [scene.stereo_pair(T, cal.K_rect, (W, H), B, tex) for T in Ts]
+
+
+@pytest.fixture(scope="module")
+def box(box12):
+    cal, Ts, frames = box12
+    return cal, Ts[:6], frames[:6]   # scene.trajectory(6) is the first 6 poses of trajectory(12)
 
 
 def _run(cal, cfg, frames):
@@ -169,3 +183,133 @@ def test_new_landmarks_use_the_applied_right_cx_offset_and_the_result_reports_it
     T_kw = se3_inverse(w.T_world_rect[0])
     Xc = (T_kw[:3, :3] @ w.xyz_world[w.obs_lm].T).T + T_kw[:3, 3]
     np.testing.assert_allclose(Xc[:, 2], FX * B / (w.obs_xy[:, 0] - w.obs_x_right + 1.5), rtol=1e-6)
+
+
+def test_ncc_rows_are_up_to_ncc_sample_of_the_rows_spread_from_first_to_last():
+    for n in (1, 2, 5, NCC_SAMPLE - 1, NCC_SAMPLE, NCC_SAMPLE + 1, 100, 1000):
+        rows = 3 * np.arange(n) + 7                       # row indices, increasing
+        got = _ncc_rows(rows)
+        m = min(NCC_SAMPLE, n)
+        assert len(got) == m and len(set(got.tolist())) == m, (n, got)
+        assert got[0] == rows[0] and got[-1] == rows[-1] and set(got.tolist()) <= set(rows.tolist())
+        if m > 1:   # evenly spread: every gap within one row of (n - 1) / (m - 1) rows
+            gaps = np.diff(got) / 3
+            assert np.all(np.abs(gaps - (n - 1) / (m - 1)) <= 1.0), (n, gaps)
+
+
+@pytest.mark.parametrize("x, y, kept", [
+    (-244.0, 0.0, False), (-243.5, 0.0, True),       # left edge: x = -4 is radius 4 px out, x = -3.5 is not
+    (244.0, 0.0, False), (243.5, 0.0, True),         # right: x = w + 4, w + 3.5
+    (0.0, -154.0, False), (0.0, -153.5, True),       # top: y = -4, -3.5
+    (0.0, 154.0, False), (0.0, 153.5, True),         # bottom: y = h + 4, h + 3.5
+])
+def test_a_prediction_radius_or_more_outside_the_image_is_not_associated(x, y, kept):
+    """A landmark at (x, y, 340) m in front of the camera at the origin projects to (240 + x, 150 + y), exactly
+    (fx = 340); a keypoint 0.5 px towards the image from it is within the radius (4 px) either way."""
+    vo = StereoOdometry(StereoCalibration.rectified(W, H, FX, FX, W / 2, H / 2, B), OdometryConfig(frontend="classical"))
+    kf = vo.map.add_keyframe(np.eye(4))
+    vo.map.add(kf, np.array([[x, y, 340.0]]), np.zeros((1, 2)), np.ones(1))
+    u, v = 240.0 + x, 150.0 + y
+    kp = np.array([[u - 0.5 * np.sign(x), v - 0.5 * np.sign(y)]], np.float32)
+    f = types.SimpleNamespace(feats=Features(xy=kp, score=np.ones(1, np.float32)))
+    li, kj = vo._associate(f, np.eye(4), 4.0, None)
+    assert (len(li) == 1) == kept, (u, v, li)
+
+
+def test_without_lk_refinement_only_the_bootstrap_frame_is_lk_refined(box, monkeypatch):
+    """tracking.refine 'none' (the default): LK refines the predictions only on the first frame after the
+    initialisation (bootstrap_klt, no motion prior yet), never on a frame with a motion prior, whose
+    re-association rounds follow the estimated pose alone."""
+    cal, _, frames = box
+    calls, real = [], odometry.refine_klt
+
+    def spy(*a, **kw):
+        calls[-1] += 1
+        return real(*a, **kw)
+
+    monkeypatch.setattr(odometry, "refine_klt", spy)
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    for k in range(5):
+        calls.append(0)
+        assert vo.step(k * DT, *frames[k]).status != TrackingStatus.LOST
+    assert calls == [0, 1, 0, 0, 0], calls
+
+
+def _gap(box12, opts, n_black=3, skip=1):
+    """Frames 0-5, n_black black frames, then the frames 'skip' further on than the stamps say (the camera
+    went on faster during the gap). Returns (odometry, results)."""
+    cal, _, frames = box12
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"), relocalise=opts)
+    black = np.zeros((H, W), np.uint8)
+    seq = frames[:6] + [(black, black)] * n_black + frames[6 + n_black + skip:8 + n_black + skip]
+    return vo, [vo.step(k * DT, *lr) for k, lr in enumerate(seq)]
+
+
+def test_after_a_short_gap_each_candidate_finds_the_pose_at_its_first_lk_refined_radius(box12):
+    """Lost 0.2 s (< relocalise.klt_max_lost_s): the first radius's predictions are LK-refined from the last
+    good image, so even the last good pose, 1.25 m behind, leads to the pose at its first radius."""
+    opts = RelocaliseOptions()
+    vo, res = _gap(box12, opts)
+    assert res[9].relocalised and res[9].reason.startswith("relocalised after 0.20 s lost (motion model, 10 px)")
+    first = radii_px(0.2, opts)[0]
+    assert [(t[0], t[1], t[5]) for t in vo.relocalise_tries] == [
+        ("motion model", first, "found"), ("last pose", first, "found"), ("keyframe 1", first, "found")]
+
+
+def test_without_lk_a_candidate_is_tried_under_each_widening_radius(box12):
+    """klt_max_lost_s below the time lost: no LK; the last good pose (1.25 m behind) is refused at every
+    radius of radii_px, and each wider radius associates more candidates; the motion model's finds the pose."""
+    opts = RelocaliseOptions(klt_max_lost_s=0.01)
+    vo, res = _gap(box12, opts)
+    assert res[9].relocalised and res[9].reason.startswith("relocalised after 0.20 s lost (motion model, 10 px)")
+    tries = vo.relocalise_tries
+    assert tries[0][0] == "motion model" and tries[0][5] == "found"
+    last = [t for t in tries if t[0] == "last pose"]
+    assert [t[1] for t in last] == radii_px(0.2, opts)
+    assert all(t[5].startswith("the patches of ") for t in last), [t[5] for t in last]
+    n_cand = [t[3] for t in last]
+    assert all(a < b for a, b in zip(n_cand, n_cand[1:])), n_cand
+
+
+def test_a_view_of_another_scene_is_not_relocalised_and_the_reason_says_why(box12):
+    cal, Ts, frames = box12
+    other = scene.stereo_pair(Ts[6], cal.K_rect, (W, H), B, scene.textures(3))
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    black = np.zeros((H, W), np.uint8)
+    res = [vo.step(k * DT, *lr) for k, lr in enumerate(frames[:6] + [(black, black), other])]
+    assert res[7].status == TrackingStatus.LOST
+    assert re.fullmatch(r"relocalising \(0\.10 s lost\): the patches of \d+ inliers do not match the last good "
+                        r"image's at the scale the pose predicts \(median NCC -?[\d.]+ < 0\.5\)", res[7].reason), \
+        res[7].reason
+
+
+def test_a_frame_with_too_few_keypoints_to_try_is_not_a_failed_frame(box12):
+    """relocalise.max_failed_frames counts frames whose keypoints the kept map did not fit; a sharp frame with
+    only 3 keypoints (diagonal stripes, one patch of noise) gives too few candidates to judge and does not
+    count: with max_failed_frames = 1 the next frame of the scene still relocalises."""
+    cal, _, frames = box12
+    yy, xx = np.mgrid[:H, :W]
+    img = np.where(((xx + yy) // 3) % 2 == 0, 60, 200).astype(np.uint8)
+    img[:16, :16] = np.random.default_rng(0).integers(0, 255, (16, 16))
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"), relocalise=RelocaliseOptions(max_failed_frames=1))
+    black = np.zeros((H, W), np.uint8)
+    res = [vo.step(k * DT, *lr) for k, lr in enumerate(frames[:6] + [(black, black), (img, img), frames[8]])]
+    assert res[7].status == TrackingStatus.LOST and "too few temporal matches" in res[7].reason, res[7].reason
+    assert res[8].relocalised and res[8].n_relocalise_given_up == 0, res[8].reason
+
+
+def test_polish_ends_where_a_further_guided_refinement_changes_nothing(box):
+    """A pose 2 cm off: one guided refinement (2.5 px radius) brings in part of the landmarks; _polish goes on
+    until the pose stops moving, so refining its result once more adds no inlier and moves it < 3 mm."""
+    cal, _, frames = box
+    vo, _ = _run(cal, OdometryConfig(frontend="classical"), frames[:5])
+    f = vo._begin(5 * DT, *frames[5])
+    trk, why = vo._estimate(f, vo._predict(f.dt_ns))
+    assert trk is not None, why
+    off = _Track(make_T(np.eye(3), [0.02, 0, 0]) @ trk.T_cam_world, trk.li, trk.kj, trk.inliers, trk.xy)
+    once = vo._refine_guided(f, off)
+    out = vo._polish(f, off)
+    again = vo._refine_guided(f, out)
+    assert out.inliers.sum() > once.inliers.sum(), (out.inliers.sum(), once.inliers.sum())
+    assert again.inliers.sum() <= out.inliers.sum()
+    assert pose_distance(se3_inverse(again.T_cam_world), se3_inverse(out.T_cam_world))[0] < 3e-3
