@@ -124,3 +124,13 @@ def test_the_offsets_scale_sensitivity_uses_every_finite_landmark_in_front():
     got = offset_scale_sensitivity(np.array(bad[:2] + good + bad[2:]), fx, fb)
     assert got == pytest.approx(num / den, rel=1e-12)
     assert np.isnan(offset_scale_sensitivity(np.array(bad), fx, fb))
+
+
+def test_the_offsets_scale_sensitivity_is_computed_in_float64_for_float32_landmarks():
+    """float32 landmarks (or nested lists) give the value of the same landmarks in float64, to its rounding."""
+    from fpc_ros.core.covariance import offset_scale_sensitivity
+    rng = np.random.default_rng(5)
+    X = np.c_[rng.uniform(-5, 5, 50), rng.uniform(-2, 2, 50), rng.uniform(3, 60, 50)].astype(np.float32)
+    want = offset_scale_sensitivity(X.astype(np.float64), 718.9, 386.1)
+    assert offset_scale_sensitivity(X, 718.9, 386.1) == pytest.approx(want, rel=1e-14)
+    assert offset_scale_sensitivity(X.astype(np.float64).tolist(), 718.9, 386.1) == want
