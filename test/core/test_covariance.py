@@ -194,20 +194,19 @@ def test_the_odometry_reports_the_landmark_covariance_and_its_sigmas_scale_it(ca
 
 
 # --- the generated sequences (slow) ---------------------------------------------------------------
-def nees_run(kind: str, frontend: str = "fpc_net", seed: int = 3, model_path: str = "",
-             cov: CovarianceConfig | None = None):
-    """Per-frame position NEES (frames 1..N-1) of one 200-frame clean run with the defaults."""
+def nees_run(kind: str, frontend: str = "fpc_net", seed: int = 3, cov: CovarianceConfig | None = None):
+    """Per-frame position NEES (frames 1..N-1) of one 200-frame clean run with the defaults (the run shared
+    with test_odometry_sequences, which tracks the same sequence with the same configuration)."""
     from fpc_ros.core.config import OdometryConfig
     from fpc_ros.core.odometry import StereoOdometry, TrackingStatus
-    from test_odometry_sequences import sequence
+    from test_odometry_sequences import run, sequence
 
-    calib, stamps, gt, frames = sequence(kind, "clean", seed)
-    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, model_path=model_path, threads=2))
+    calib, _stamps, gt, _frames = sequence(kind, "clean", seed)
+    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=2))  # its K, baseline and rectification
     dc = DriftCovariance(cov, (vo.K[0, 0], vo.K[1, 1]))
     g = se3_inverse(gt[0]) @ gt
     out = []
-    for k, (s, (lf, rf)) in enumerate(zip(stamps, frames)):
-        r = vo.step(int(s), lf, rf)
+    for k, r in enumerate(run(kind, "clean", frontend, seed)):
         # with the right camera offset's uncertainty, as fpc_ros.eval.nees feeds it
         S, _m = dc.update(r.T_world_cam, r.covariance, r.is_keyframe, r.status != TrackingStatus.LOST,
                           **frame_inputs(r, vo.K, vo.baseline_m, vo.calib.left.R))

@@ -69,6 +69,20 @@ def sequence(kind: str, case: str, seed: int = 3):
     return _CACHE[key]
 
 
+_RUNS: dict = {}
+
+
+def run(kind: str, case: str, frontend: str, seed: int = 3) -> list:
+    """The odometry's results over a sequence, once per session (a run is deterministic; the seed-3 runs
+    are shared by the per-case test and the seed mean)."""
+    key = (kind, case, seed, frontend)
+    if key not in _RUNS:
+        calib, stamps, _gt, frames = sequence(kind, case, seed)
+        vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=2))  # threads: speed only
+        _RUNS[key] = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
+    return _RUNS[key]
+
+
 NO_MODEL = pytest.mark.skipif(not default_model_path().is_file(),
                               reason=f"FPC-Net model {default_model_path()} not shipped yet")
 FRONTENDS = [pytest.param("fpc_net", marks=NO_MODEL), "classical"]
@@ -90,10 +104,9 @@ SEED_MEAN_FRONTENDS = [_seed_mean_param("fpc_net"), _seed_mean_param("classical"
 @pytest.mark.parametrize("case", ["clean", "noisy"])
 @pytest.mark.parametrize("kind", ["car", "drone"])
 def test_generated_sequence_drift(kind, case, frontend):
-    calib, stamps, gt, frames = sequence(kind, case)
+    calib, _stamps, gt, _frames = sequence(kind, case)
     assert (kind == "drone") == (not calib.is_rectified)
-    vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=2))  # threads: speed only, results identical
-    res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
+    res = run(kind, case, frontend)
     assert res[0].status == TrackingStatus.INITIALIZING
     bad = [(i, r.status.name, r.reason) for i, r in enumerate(res[1:], 1) if r.status != TrackingStatus.TRACKING]
     assert not bad, bad[:5]
@@ -144,9 +157,8 @@ def test_drone_rotation_drift_over_seeds(frontend):
     rot = []
     for seed in SEEDS:
         for case in ("clean", "noisy"):
-            calib, stamps, gt, frames = sequence("drone", case, seed)
-            vo = StereoOdometry(calib, OdometryConfig(frontend=frontend, threads=2))
-            res = [vo.step(int(s), l, r) for s, (l, r) in zip(stamps, frames)]
+            gt = sequence("drone", case, seed)[2]
+            res = run("drone", case, frontend, seed)
             assert all(r.status == TrackingStatus.TRACKING for r in res[1:]), (seed, case)
             rot.append(drift(np.array([r.T_world_cam for r in res]), gt)[1])
     mean = float(np.mean(rot))
