@@ -627,6 +627,8 @@ EQUIVALENT: dict[str, str] = {
                                                         "implicit dim is then 1, the one given (a warning only)",
     "fpc_ros.train.losses.x_kl_consistency__mutmut_51": "the second log_softmax's dim None for 1 on the 2-D (B, N) "
                                                         "tensor: torch's implicit dim is then 1 (a warning only)",
+    "fpc_ros.train.losses.x__grid_for__mutmut_5": "meshgrid's indexing None for 'ij': torch's default is 'ij' (a "
+                                                  "warning only)",
     "fpc_ros.train.losses.x_self_repeatable_targets__mutmut_49": "the y instead of the x of map12 tested for NaN: a pixel "
                                                                  "without correspondence is NaN in both (train.geometry)",
     # datasets/base.py

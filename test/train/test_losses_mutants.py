@@ -252,3 +252,61 @@ def test_warp_map_divides_by_the_projective_coordinate():
                 assert float(valid[0, 0, y, x]) == 1.0
                 assert float(out[0, 0, y, x]) == pytest.approx(u, abs=1e-3), (x, y)
     assert n_inside > h * w // 2
+
+
+def test_a_peak_over_a_view_without_peaks_is_not_consistent():
+    """View 2 flat (no pixel above its mean: no peak), every pixel a candidate (top-k = all): the view-1 peak's
+    nearest view-2 candidate is its own pixel, mutual, at 0 px, but of score 0, so it is not a consistent point."""
+    from fpc_ros.train.losses import consistent_targets
+    h = w = 12
+    p1 = torch.full((1, 1, h, w), 0.1)
+    p1[0, 0, 5, 5] = 0.9
+    p2 = torch.full((1, 1, h, w), 0.5)                     # its mean exactly 0.5: no pixel above it
+    cfg = dataclasses.replace(LossConfig(), consistent_top_k=h * w)
+    t1, t2, n = consistent_targets(p1, p2, torch.eye(3)[None], torch.ones(1, 1, h, w), cfg)
+    assert float(n) == 0.0
+    assert torch.all(t1 == cfg.label_low) and torch.all(t2 == cfg.label_low)
+    p2[0, 0, 5, 5] = 0.8                                     # with a view-2 peak there: one consistent point
+    t1, t2, n = consistent_targets(p1, p2, torch.eye(3)[None], torch.ones(1, 1, h, w), cfg)
+    assert float(n) == 1.0 and float(t1[0, 0, 5, 5]) == pytest.approx(cfg.label_high)
+
+
+def test_geometry_loss_uses_the_configured_focal_shape_in_both_views():
+    """gamma 1 and alpha 0.6 (not the defaults): each view's term is the focal sum written out here,
+    sum a_t (1 - p_t)^gamma ce / target mass inside its mask."""
+    from fpc_ros.train.losses import geometry_loss
+    torch.manual_seed(3)
+    l1, l2 = torch.randn(1, 1, 8, 8), torch.randn(1, 1, 8, 8)
+    t1, t2 = torch.rand(1, 1, 8, 8), torch.rand(1, 1, 8, 8)
+    m1, m2 = (torch.rand(1, 1, 8, 8) > 0.3).float(), (torch.rand(1, 1, 8, 8) > 0.3).float()
+    gamma, alpha = 1.0, 0.6
+
+    def focal(lg, t, m):
+        total = mass = 0.0
+        for z, y, k in zip(lg.reshape(-1).tolist(), t.reshape(-1).tolist(), m.reshape(-1).tolist()):
+            p = 1 / (1 + math.exp(-z))
+            ce = -(y * math.log(p) + (1 - y) * math.log(1 - p))
+            p_t, a_t = p * y + (1 - p) * (1 - y), alpha * y + (1 - alpha) * (1 - y)
+            total += k * a_t * (1 - p_t) ** gamma * ce
+            mass += k * y
+        return total / max(mass, 1.0)
+    map12 = torch.zeros(1, 8, 8, 2)
+    out = geometry_loss(l1, l2, t1, m1, t2, m2, map12, dataclasses.replace(LossConfig(), gamma=gamma, alpha=alpha))
+    assert float(out["loss"]) == pytest.approx(focal(l1, t1, m1) + focal(l2, t2, m2), rel=1e-5)
+
+
+def test_the_losses_keep_every_tensor_on_the_inputs_device():
+    """On the meta device (shapes only, no data): every tensor the losses make is made where the inputs are, so
+    nothing mixes devices (a tensor left on the CPU meets the meta inputs and torch refuses, or comes back on
+    the CPU)."""
+    from fpc_ros.train.losses import consistent_targets, warp_map
+    dev = "meta"
+    p = torch.rand(2, 1, 16, 16, device=dev)
+    H = torch.eye(3, device=dev).expand(2, 3, 3)
+    v = torch.ones(2, 1, 16, 16, device=dev)
+    cfg = dataclasses.replace(LossConfig(), consistent_top_k=20)
+    outs = list(consistent_targets(p, p, H, v, cfg))
+    outs += list(self_repeatable_targets(p, p, torch.zeros(2, 16, 16, 2, device=dev), 10, 3, 2.0, 1.0))
+    outs += list(warp_map(p, H))
+    outs += list(phase2_loss(p, p, p, p, v, H, cfg).values())
+    assert [str(t.device) for t in outs] == [dev] * len(outs)
