@@ -493,7 +493,7 @@ EQUIVALENT: dict[str, str] = {
         "column meets D's zero (no turn about the view axis) and drops out of px D px^T",
     **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁreset__mutmut_{k}": "_T_origin / _S_anchor / _prev given another "
        "start value: the first update sets all three before any read (it returns at once while _T_anchor is None)"
-       for k in (1, 3, 7)},
+       for k in (1, 3, 6, 7)},
     "fpc_ros.core.covariance.xǁDriftCovarianceǁreset__mutmut_10": "_S_chain (7, 6) for (6, 6) at the start: only "
         "update reads it, and its first call sets it to zeros((6, 6)) before any read",
     "fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_73": "moved=None for False: _common only tests it "

@@ -134,3 +134,14 @@ def test_the_offsets_scale_sensitivity_is_computed_in_float64_for_float32_landma
     want = offset_scale_sensitivity(X.astype(np.float64), 718.9, 386.1)
     assert offset_scale_sensitivity(X, 718.9, 386.1) == pytest.approx(want, rel=1e-14)
     assert offset_scale_sensitivity(X.astype(np.float64).tolist(), 718.9, 386.1) == want
+
+
+def test_the_first_pose_is_exact_and_landmarks_on_the_view_axis_say_nothing_of_the_scale():
+    """The first update returns a (6, 6) zero covariance and no motion; offset_scale_sensitivity of landmarks
+    that all lie on the optical axis (image radius 0: no weight) is NaN, not an error."""
+    from fpc_ros.core.covariance import offset_scale_sensitivity
+    dc = DriftCovariance()
+    S, motion = dc.update(make_T(np.eye(3), [1.0, 2.0, 3.0]), np.diag([1e-4] * 6), True)
+    assert motion is None and S.shape == (6, 6) and not S.any()
+    assert dc.S.shape == (6, 6) and not dc.S.any()
+    assert np.isnan(offset_scale_sensitivity(np.array([[0.0, 0.0, 5.0], [0.0, 0.0, 12.0]]), 700.0, 350.0))
