@@ -524,15 +524,19 @@ class StereoOdometry:
         return _Track(e.T_cam_world, li, kj, e.inliers, f.feats.xy[kj].astype(np.float64)), ""
 
     def _contradicted(self, f: _Frame, trk: _Track) -> str:
-        """'' unless the images contradict the motion held: the inliers' patches do not look like the
-        previous frame's there (median NCC of up to NCC_SAMPLE of them under MIN_PATCH_NCC, or none
-        measurable): a pose fitted to chance neighbours of the predictions, as when the stream jumps
-        back to earlier images, or to keypoints on a frame without texture. Else why (the LOST reason)."""
+        """'' unless the images contradict the motion held: the patches of the inliers seen in the previous
+        frame do not look like that frame's there (median NCC of up to NCC_SAMPLE of them under MIN_PATCH_NCC,
+        or none measurable): a pose fitted to chance neighbours of the predictions, as when the stream jumps
+        back to earlier images, or to keypoints on a frame without texture. Else why (the LOST reason).
+        An inlier missed in the previous frame has its last position in an older image, not in that frame's:
+        it is left out (after a relocalisation, the kept landmarks it did not see are such), and without
+        an inlier seen there the patches cannot judge the pose ('')."""
         n_inl, n_cand = int(trk.inliers.sum()), max(f.n_candidates, len(trk.li), 1)
-        if self._prev_left is None or n_inl == 0:
+        seen = np.nonzero(trk.inliers & (self.map.missed[trk.li] == 0))[0]
+        if self._prev_left is None or len(seen) == 0:
             return ""
         t = time.perf_counter()
-        rows = _ncc_rows(np.nonzero(trk.inliers)[0])
+        rows = _ncc_rows(seen)
         ncc = patch_ncc(self._prev_left, self.map.last_xy[trk.li[rows]], f.left, trk.xy[rows], NCC_HALF_PX)
         f.t_pose_s += time.perf_counter() - t
         match, med = _median_ncc(ncc)

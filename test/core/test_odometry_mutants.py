@@ -28,17 +28,17 @@ DT = 50_000_000
 
 @pytest.fixture(scope="module")
 def box12():
-    """12 frames of the box scene, 0.25 m apart (the relocalisation cases need a gap and frames after it)."""
+    """13 frames of the box scene, 0.25 m apart (the relocalisation cases need a gap and frames after it)."""
     cal = StereoCalibration.rectified(W, H, FX, FX, W / 2, H / 2, B)
     tex = scene.textures(0)
-    Ts = scene.trajectory(12, speed_m=0.25)
+    Ts = scene.trajectory(13, speed_m=0.25)
     return cal, Ts, [scene.stereo_pair(T, cal.K_rect, (W, H), B, tex) for T in Ts]
 
 
 @pytest.fixture(scope="module")
 def box(box12):
     cal, Ts, frames = box12
-    return cal, Ts[:6], frames[:6]   # scene.trajectory(6) is the first 6 poses of trajectory(12)
+    return cal, Ts[:6], frames[:6]   # scene.trajectory(6) is the first 6 poses of trajectory(13)
 
 
 def _run(cal, cfg, frames):
@@ -271,6 +271,17 @@ def test_without_lk_a_candidate_is_tried_under_each_widening_radius(box12):
     assert all(a < b for a, b in zip(n_cand, n_cand[1:])), n_cand
 
 
+@pytest.mark.parametrize("klt_max_lost_s", [3.0, 0.01])
+def test_the_frame_after_a_relocalisation_tracks(box12, klt_max_lost_s):
+    """Relocalised after 0.2 s lost (the camera went 0.5 m further than the motion model says), with or
+    without LK: the next frame tracks. The patch check judges only the inliers seen in the previous frame:
+    the kept landmarks the relocalised frame did not see have their last position in the last good image,
+    1.5 m behind (compared with the previous frame's image there, they made this frame LOST)."""
+    _vo, res = _gap(box12, RelocaliseOptions(klt_max_lost_s=klt_max_lost_s), skip=2)
+    assert res[9].relocalised, res[9].reason
+    assert res[10].status == TrackingStatus.TRACKING, res[10].reason
+
+
 def test_a_view_of_another_scene_is_not_relocalised_and_the_reason_says_why(box12):
     cal, Ts, frames = box12
     other = scene.stereo_pair(Ts[6], cal.K_rect, (W, H), B, scene.textures(3))
@@ -313,3 +324,22 @@ def test_polish_ends_where_a_further_guided_refinement_changes_nothing(box):
     assert out.inliers.sum() > once.inliers.sum(), (out.inliers.sum(), once.inliers.sum())
     assert again.inliers.sum() <= out.inliers.sum()
     assert pose_distance(se3_inverse(again.T_cam_world), se3_inverse(out.T_cam_world))[0] < 3e-3
+
+
+class _NegativeRightCx(_FixedRightCx):
+    applied_px, mean_px = -1.5, -1.4
+
+
+def test_new_landmarks_from_the_offset_disparities_obey_the_configured_stereo_gates(box):
+    """With an offset of -1.5 px in use, each disparity shrinks by 1.5 px before the landmarks are made, and
+    the configured gates apply to the shifted one: with stereo.min_disparity_px 3 no landmark is born
+    further than f B / 3 (the default gate, 1 px, would let shifted disparities of 1-3 px through)."""
+    cal, _, frames = box
+    base = OdometryConfig(frontend="classical")
+    vo = StereoOdometry(cal, dataclasses.replace(base, stereo=dataclasses.replace(base.stereo, min_disparity_px=3.0)))
+    vo.right_cx = _NegativeRightCx()
+    vo.step(0, *frames[0])
+    T_kw = se3_inverse(vo.map.window(1).T_world_rect[0])
+    Xc = (T_kw[:3, :3] @ vo.map.xyz_world.T).T + T_kw[:3, 3]
+    d = FX * B / Xc[:, 2]
+    assert len(d) > 50 and d.min() >= 3.0 - 1e-9, (len(d), d.min())
