@@ -556,6 +556,15 @@ EQUIVALENT: dict[str, str] = {
         "OpenCV's detectAndCompute returns None descriptors exactly when it finds no keypoint",
     f"fpc_ros.core.odometry.xǁStereoOdometryǁ_refine_guided__mutmut_23": "np.zeros((1, 2)) for no association: "
         "meas is read only when len(li) >= pose.min_inliers (>= 6)",
+    f"fpc_ros.core.odometry.xǁStereoOdometryǁ_estimate__mutmut_16": "'>=' for '>' between fallback_radius_px and "
+        "radius_px: they differ only when both radii are equal without a motion prior, where the prediction is the "
+        "last pose: the added try repeats the first (same guess, radius and seeded P3P-RANSAC), same outcome",
+    f"fpc_ros.core.odometry.xǁStereoOdometryǁ_associate_and_solve__mutmut_21": "astype(None) for astype(np.float64): "
+        "numpy's dtype None is float64",
+    **{f"fpc_ros.core.odometry.xǁStereoOdometryǁ_try_candidates__mutmut_{k}": "the branch for a polished pose "
+       "with fewer than pose.min_inliers inliers is never taken: estimate_pose gives a pose only with >= "
+       "pose.min_inliers inliers, and _refine_guided (so _polish) replaces it only with one that has as many"
+       for k in range(71, 80)},
     f"{_PR}_discard_older__mutmut_2": "'<=' for '<': the paired stamp itself was popped (other side) or never "
                                       "pending (this side; duplicates return earlier), so no item has that stamp",
     # ros/fifo.py, ros/diagnostics.py
