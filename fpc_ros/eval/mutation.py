@@ -420,6 +420,13 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_220": "t >= NEAR_M for t > NEAR_M on a sub-ray: differs only "
         "for a sub-ray whose float32 depth is float32(0.05) to the last bit, on a surface that a pixel centre in its "
         "3 x 3 neighbourhood hit in front of the near plane (a bound of measure zero, like the others listed)",
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_146": "the sub-rays' nearest depth as float64: it starts at "
+        "max_range_m and takes only float32 depths t, so every t < best test decides the same (the pixel's depth "
+        "stays the centre ray's)",
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_224": "b > -EPS_BARY for b >= -EPS_BARY on a sub-ray: differs "
+        "only for a sub-ray whose float32 barycentric b equals float32(-2e-5) to the last bit (a tolerance bound of "
+        "measure zero)",
+    "fpc_ros.datasets.raycast.xǁRayGridǁ__init____mutmut_183": _NEG,
     "fpc_ros.datasets.raycast.x_render_view__mutmut_254": "b < 1 + EPS_BARY for b <= 1 + EPS_BARY on a parallelogram: "
         "differs only for a ray whose float32 barycentric b equals float32(1 + 2e-5) to the last bit (a tolerance "
         "bound of measure zero)",

@@ -294,3 +294,19 @@ def test_a_sub_ray_in_a_crack_takes_the_pixel_centres_value_when_no_pixel_near_s
     assert img[20, 29] == pytest.approx(a, abs=2e-6)
     # row 10 (the quads' top edge, y = 10 px: its upper sub-rays see the sky): the crack sub-ray is sky there
     assert np.isinf(depth[9, 29]) and img[10, 29] == pytest.approx((a + 3 * sky) / 4, abs=2e-6)
+
+
+def test_a_sub_ray_on_an_edge_shared_by_two_neighbours_takes_the_upper_one():
+    """s = 2, one plane z = 2: pixel (20, 20) sees quad L (to x = 20.1 px); to its right quad T (y to 20.25 px) above
+    quad U (y from 20.25 px). Its sub-ray (20.25, 20.25) lies on the T / U edge and hits both at the same depth: the
+    tie goes to the first in the neighbourhood's reading order (top row first), T. Its other right sub-ray is T,
+    its left ones L."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    z = 2.0
+    _front_quad(b, _px(14.0, z), _px(20.1, z), _px(15.0, z), _px(25.0, z), z, 0)  # L
+    _front_quad(b, _px(20.2, z), _px(26.0, z), _px(15.0, z), _px(20.25, z), z, 1)  # T
+    _front_quad(b, _px(20.2, z), _px(26.0, z), _px(20.25, z), _px(25.0, z), z, 2)  # U
+    scene = b.build(_bank(0.75, 0.5, 0.25), sky_tex=-1)
+    img, _ = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    assert img[19, 21] == pytest.approx(_texel(0.5), abs=2e-6) and img[21, 21] == pytest.approx(_texel(0.25), abs=2e-6)
+    assert img[20, 20] == pytest.approx((_texel(0.75) + _texel(0.5)) / 2, abs=2e-6)
