@@ -1,12 +1,13 @@
 """fpc_eval's shell (fpc_ros/tools/evaluate.py) without a VO run: the parser, main's call and last lines
 with evaluate() stood in, the live node's command line, the mount read from the params file, the domain
-default, and evaluate()'s argument checks before any work."""
+default, and evaluate()'s argument checks before any work; run_live wired to stand-ins (nodes, executor, Recorder,
+Player, the fpc_vo process) on a simulated clock, and evaluate() with stand-in runs and report."""
 import sys
 from pathlib import Path
 
 import pytest
 
-from fpc_ros.errors import InputError
+from fpc_ros.errors import DatasetError, InputError
 from fpc_ros.tools import evaluate as ev
 from fpc_ros.tools.record import DEFAULT_BASE_T_CAMERA
 
@@ -85,3 +86,246 @@ def test_evaluate_checks_mode_and_out_before_any_work(tmp_path):
         ev.evaluate("offline", tmp_path / "bag", f)
     assert ev.IMAGE_TOPICS == ("/stereo/left/image_raw", "/stereo/right/image_raw")
     assert ev.INFO_TOPICS == ("/stereo/left/camera_info", "/stereo/right/camera_info")
+
+
+# --- run_live on stand-ins: no DDS, no fpc_vo process; a simulated clock for its waits --------------------
+class _Clock:
+    """evaluate's time: the test's thread advances it by what it sleeps; the spin and watchdog threads sleep
+    briefly for real and leave it."""
+
+    def __init__(self):
+        import threading
+        self.t, self.main = 0.0, threading.main_thread()
+
+    def monotonic(self):
+        return self.t
+
+    perf_counter = monotonic
+
+    def sleep(self, s):
+        import threading
+        import time
+        if threading.current_thread() is self.main:
+            self.t += s
+        time.sleep(0.0002)
+
+
+def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, exit_code=None, **kw):
+    """run_live with stand-ins for rclpy's nodes and executor, the Recorder, the Player and the fpc_vo process;
+    returns (run, what the stand-ins saw)."""
+    import subprocess
+    import threading
+    from types import SimpleNamespace
+
+    import rclpy.executors
+    import rclpy.node
+
+    from fpc_ros.tools import record, replay
+    seen = {"subs": {}}
+    clock = _Clock()
+    monkeypatch.setattr(ev, "time", clock)
+    monkeypatch.setenv("ROS_DOMAIN_ID", "0")
+
+    class Node:
+        def __init__(self, name, context):
+            seen.setdefault("nodes", []).append(name)
+
+        def create_subscription(self, _type, topic, cb, _qos):
+            seen["subs"][topic] = cb
+
+        def destroy_node(self):
+            pass
+
+    class Exec:
+        def __init__(self, context):
+            pass
+
+        def add_node(self, _n):
+            pass
+
+        def spin_once(self, timeout_sec):
+            import time
+            time.sleep(0.0002)
+
+    class Proc:
+        def __init__(self, cmd, env, stdout, stderr):
+            seen.update(cmd=cmd, env=env, stdout=stdout, stderr=stderr)
+            self.returncode = exit_code
+            if exit_code is not None:
+                stdout.write("starting\nparameter top_k: must be >= 1\nbye\n")
+
+        def poll(self):
+            return self.returncode
+
+        def send_signal(self, sig):
+            seen["signal"] = sig
+            self.returncode = 0
+
+        def wait(self, timeout=None):
+            return self.returncode
+
+    class Recorder:
+        def __init__(self, node, bag, opts):
+            seen.update(rec_bag=bag, rec_opts=opts)
+            self.subs = {"/odom": 1}
+            self.summary = SimpleNamespace(counts={"/odom": odom} if odom is not None else {})
+
+        def discover(self):
+            seen["discovered"] = True
+
+        def close(self, tum):
+            seen["tum"] = tum
+
+        def trajectory(self):
+            return "the recorded trajectory"
+
+    class Player:
+        def __init__(self, node, bag, opts):
+            seen.update(player_bag=bag, opts=opts)
+            self.publishers = {t: SimpleNamespace(get_subscription_count=lambda: 1)
+                               for t in ev.IMAGE_TOPICS + ev.INFO_TOPICS}
+            self.stop = threading.Event()
+
+        def run(self):
+            seen["threads"] = {t.name for t in threading.enumerate()}
+            seen["run_at"] = clock.t
+            if diag is not None:
+                st = SimpleNamespace(name="fpc_vo: odometry",
+                                     values=[SimpleNamespace(key=k, value=v) for k, v in diag.items()])
+                seen["subs"]["/diagnostics"](SimpleNamespace(status=[st]))
+            return replay.ReplaySummary(bag=str(bag), sent={ev.IMAGE_TOPICS[0]: sent}, ack_timeouts=ack_timeouts)
+
+        def close(self):
+            seen["player_closed"] = True
+
+    monkeypatch.setattr(rclpy.node, "Node", Node)
+    monkeypatch.setattr(rclpy.executors, "SingleThreadedExecutor", Exec)
+    monkeypatch.setattr(ev, "subprocess", SimpleNamespace(Popen=Proc, STDOUT=subprocess.STDOUT,
+                                                          TimeoutExpired=subprocess.TimeoutExpired))
+    monkeypatch.setattr(record, "Recorder", Recorder)
+    monkeypatch.setattr(replay, "Player", Player)
+    bag = tmp_path / "bag"
+    run = ev.run_live(bag, "sift", tmp_path / "out", progress=False, domain_id="42", **kw)
+    seen["bag"] = bag
+    return run, seen
+
+
+def test_live_run_wires_the_node_the_recorder_and_the_replay(monkeypatch, tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("/**:\n  ros__parameters:\n    node:\n      base_T_camera: [1, 2, 3, 0, 0, 0, 1]\n")
+    monkeypatch.delenv("PYTHONPATH", raising=False)
+    (tmp_path / "out").mkdir()                                # an existing folder is written into
+    run, seen = _live(monkeypatch, tmp_path, config_path=cfg, n_input=5)
+    out = tmp_path / "out"
+    assert seen["cmd"] == ev.node_command("sift", cfg)
+    assert seen["env"]["PYTHONPATH"] == str(Path(ev.__file__).resolve().parents[2])
+    assert seen["env"]["ROS_DOMAIN_ID"] == "42"
+    assert seen["stdout"].name == str(out / "live_sift_node.log") and seen["stderr"] is not None
+    o = seen["rec_opts"]
+    assert (seen["rec_bag"], o.topics, o.trajectory_topic, o.overwrite, o.base_T_camera) == \
+        (out / "live_sift_record", ("/odom", "/diagnostics"), "/odom", True, (1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0))
+    p = seen["opts"]
+    assert (seen["player_bag"], p.rate, p.topics, p.qos, p.depth, p.progress, p.ack_topic, p.ack_after,
+            p.ack_timeout_s, p.prime, p.loop, p.max_loops) == \
+        (seen["bag"], 1.0, ev.IMAGE_TOPICS + ev.INFO_TOPICS, "reliable", 100, False, "/odom", ev.IMAGE_TOPICS[0],
+         30.0, ev.INFO_TOPICS, False, 0)
+    assert seen["nodes"] == ["fpc_eval_record", "fpc_eval_replay"] and seen["discovered"]
+    assert {"fpc_eval_spin", "fpc_eval_watchdog"} <= seen["threads"]
+    assert seen["run_at"] == 0.5                              # half a second for matching to settle
+    assert seen["tum"] == out / "live_sift_recorded.tum" and seen["player_closed"]
+    assert seen["signal"] == ev.signal.SIGINT                 # the node is stopped with SIGINT
+    assert (run.mode, run.frontend, run.n_input, run.est) == ("live", "sift", 5, "the recorded trajectory")
+    assert run.notes[0].startswith("node: -m fpc_ros.ros.node --ros-args --params-file ") and \
+        run.notes[0].endswith("(ROS_DOMAIN_ID=42); log live_sift_node.log")
+    assert run.notes[1] == "replay: 3 left images sent, x1 rate, lockstep on /odom (0 timeouts)"
+    assert run.notes[2] == "no /diagnostics received from the node: drop counters unknown"
+
+
+def test_live_run_keeps_the_users_pythonpath_after_the_checkout(monkeypatch, tmp_path):
+    monkeypatch.setenv("PYTHONPATH", "/else")
+    import os
+    _, seen = _live(monkeypatch, tmp_path)
+    assert seen["env"]["PYTHONPATH"] == str(Path(ev.__file__).resolve().parents[2]) + os.pathsep + "/else"
+
+
+def test_live_run_reads_the_nodes_counters_and_offset_from_its_diagnostics(monkeypatch, tmp_path):
+    diag = {"processed": "3", "dropped": "0", "lost": "1", "step_errors": "x", "right_cx_offset_px": "0.25",
+            "right_cx_estimate_px": "0.3", "other": "7"}
+    run, _ = _live(monkeypatch, tmp_path, diag=diag)
+    assert run.counters == {"processed": 3, "dropped": 0, "lost": 1}
+    assert run.right_cx_offset_px == 0.25
+    assert run.notes[2] == "node counters: processed 3, dropped 0, lost 1"
+    assert run.notes[3] == ("right camera offset self-calibrated: +0.250 px at the last frame (estimate 0.3 px): the "
+                            "calibration leaves a disparity bias of that size (bundle.estimate_right_cx)")
+    run, _ = _live(monkeypatch, tmp_path, diag={"processed": "3"})
+    assert run.right_cx_offset_px != run.right_cx_offset_px    # NaN: no offset said
+    run, _ = _live(monkeypatch, tmp_path, diag={"right_cx_offset_px": "n/a"})
+    assert run.right_cx_offset_px is None and run.counters == {}
+
+
+@pytest.mark.parametrize("lockstep,odom,sent,timeouts,waited", [
+    (True, 3, 3, 0, 0.0),        # every frame answered: no wait
+    (True, 2, 3, 0, 5.0),        # one answer short: up to 5 s for it
+    (True, 2, 3, 1, 0.0),        # ... unless that frame timed out in the lockstep
+    (True, None, 1, 0, 5.0),     # nothing recorded on /odom yet
+    (False, 0, 3, 0, 30.0),      # on the bag's clock: up to 30 s
+])
+def test_live_run_waits_for_the_last_answers_only_as_long_as_its_mode_allows(monkeypatch, tmp_path, lockstep, odom,
+                                                                               sent, timeouts, waited):
+    run, _ = _live(monkeypatch, tmp_path, odom=odom, sent=sent, ack_timeouts=timeouts, lockstep=lockstep)
+    assert abs(run.wall_s - waited) <= 0.051, run.wall_s
+    assert run.notes[1].endswith("lockstep on /odom (%d timeouts)" % timeouts if lockstep else "bag timing")
+
+
+def test_a_node_that_exits_before_the_replay_is_an_error_with_its_last_lines(monkeypatch, tmp_path):
+    with pytest.raises(InputError, match=r"^fpc_vo exited with code 1 before the replay: starting \| parameter "
+                                         r"top_k: must be >= 1 \| bye$"):
+        _live(monkeypatch, tmp_path, exit_code=1)
+
+
+# --- evaluate() on stand-ins for the sequence, the runs and the report ------------------------------------------
+def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None):
+    from types import SimpleNamespace
+
+    from fpc_ros.eval import vo_eval
+    seen = {}
+    class Seq(SimpleNamespace):
+        def __len__(self):
+            return 4
+    seq = Seq(name="seq", skipped=["2 repeated stamps left out"], ground_truth=None)
+    monkeypatch.setattr(ev, "_sequence", lambda bag: seen.setdefault("bag", bag) and seq)
+    monkeypatch.setattr(vo_eval, "load_odometry_config", lambda path, fe=None: (SimpleNamespace(frontend=fe), "c"))
+    monkeypatch.setattr(vo_eval, "run_offline", lambda s, cfg, progress: vo_eval.Run("offline", cfg.frontend, None, 4))
+    monkeypatch.setattr(ev, "run_live", lambda bag, fe, out, cfg, **kw: vo_eval.Run("live", fe, None, kw["n_input"]))
+    monkeypatch.setattr(vo_eval, "compare_runs", lambda a, b: (a.mode, b.mode))
+
+    def report(out_dir, name, s, runs, comparisons, **kw):
+        if report_error is not None:
+            raise report_error
+        seen.update(out=out_dir, name=name, seq=s, runs=[r.label for r in runs], comparisons=comparisons,
+                    n_input=runs[-1].n_input, **kw)
+        return {"markdown": "", "files": []}
+    monkeypatch.setattr(vo_eval, "write_report", report)
+    doc = ev.evaluate(mode, tmp_path / "bag", tmp_path / "out", ["sift"], "c.yaml", progress=False, plots=False,
+                      command="fpc_eval both")
+    return doc, seen, seq
+
+
+def test_evaluate_compares_offline_with_live_and_says_the_inputs_notes(monkeypatch, tmp_path, capsys):
+    (tmp_path / "out").mkdir()                                   # an existing folder is fine
+    _, seen, seq = _evaluate(monkeypatch, tmp_path)
+    assert seen["bag"] == tmp_path / "bag"
+    assert (seen["out"], seen["name"], seen["seq"]) == (tmp_path / "out", "seq", seq)
+    assert seen["runs"] == ["sift offline", "sift live"] and seen["comparisons"] == [("offline", "live")]
+    assert seen["n_input"] == 4
+    assert (seen["plots"], seen["command"], seen["pairs"]) == (False, "fpc_eval both", None)
+    assert seen["extra_md"] == "\n- input: 2 repeated stamps left out\n"
+    cap = capsys.readouterr()
+    assert cap.err == "warning: 2 repeated stamps left out\n" and cap.out == ""
+
+
+def test_evaluate_says_a_report_it_cannot_write_in_one_line(monkeypatch, tmp_path):
+    err = OSError(28, "No space left on device", str(tmp_path / "out" / "results.md"))
+    with pytest.raises(DatasetError, match=rf"^--out {tmp_path / 'out'}: cannot write the report: No space left on "
+                                           rf"device \({tmp_path / 'out' / 'results.md'}\)$"):
+        _evaluate(monkeypatch, tmp_path, report_error=err)
