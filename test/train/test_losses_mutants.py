@@ -310,3 +310,45 @@ def test_the_losses_keep_every_tensor_on_the_inputs_device():
     outs += list(warp_map(p, H))
     outs += list(phase2_loss(p, p, p, p, v, H, cfg).values())
     assert [str(t.device) for t in outs] == [dev] * len(outs)
+
+
+@pytest.mark.parametrize("dx, dy", [(0.5, 0.0), (0.0, 0.5), (-0.5, 0.0), (0.0, -0.5)])
+def test_a_pixel_read_at_view_2s_outer_edge_is_valid(dx, dy):
+    """H shifts by half a pixel: the last (or first) row or column of view 1 reads view 2 exactly on its outer
+    pixel edge (grid coordinate +-1), still inside; a shift a little past that leaves it out."""
+    from fpc_ros.train.losses import warp_map
+    h, w = 6, 8
+    x = torch.ones(1, 1, h, w)
+    shift = lambda s: torch.tensor([[[1.0, 0.0, dx * s], [0.0, 1.0, dy * s], [0.0, 0.0, 1.0]]])
+    _, valid = warp_map(x, shift(1.0))
+    assert torch.all(valid == 1.0)
+    _, valid = warp_map(x, shift(1.1))
+    edge = (valid[0, 0, -1] if dy > 0 else valid[0, 0, 0]) if dy else \
+        (valid[0, 0, :, -1] if dx > 0 else valid[0, 0, :, 0])
+    assert torch.all(edge == 0.0) and float(valid.sum()) == h * w - len(edge)
+
+
+def test_bce_loss_divides_by_the_target_mass_inside_the_mask():
+    """Masked BCE: sum over the mask of (BCE - the target's entropy) over the target mass inside the mask, by hand;
+    target mass outside the mask does not count."""
+    from fpc_ros.train.losses import bce_loss
+    logits = torch.tensor([[[[0.5, -1.0], [2.0, 0.0]]]])
+    target = torch.tensor([[[[0.9, 0.2], [0.7, 0.8]]]])
+    mask = torch.tensor([[[[1.0, 1.0], [0.0, 0.0]]]])
+    total = mass = 0.0
+    for z, y, k in zip(logits.reshape(-1).tolist(), target.reshape(-1).tolist(), mask.reshape(-1).tolist()):
+        p = 1 / (1 + math.exp(-z))
+        bce = -(y * math.log(p) + (1 - y) * math.log(1 - p))
+        total += k * (bce + y * math.log(y) + (1 - y) * math.log(1 - y))
+        mass += k * y
+    assert mass == pytest.approx(1.1) and float(bce_loss(logits, target, mask=mask)) == pytest.approx(total / mass,
+                                                                                                       rel=1e-5)
+
+
+def test_the_consistent_count_is_the_mean_per_image_of_a_batch():
+    """Two images, one consistent point in the first, two in the second: 1.5 per image."""
+    from fpc_ros.train.losses import consistent_targets
+    p = torch.full((2, 1, 16, 16), 0.1)
+    p[0, 0, 4, 4] = p[1, 0, 4, 4] = p[1, 0, 11, 10] = 0.9
+    _, _, n = consistent_targets(p, p.clone(), torch.eye(3).expand(2, 3, 3), torch.ones(2, 1, 16, 16), LossConfig())
+    assert float(n) == 1.5
