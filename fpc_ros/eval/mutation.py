@@ -470,6 +470,8 @@ EQUIVALENT: dict[str, str] = {
         "float32 scale becomes float64 in np.where(ok, s, 1.0) and in its product with the float64 grid, the same "
         "sampling positions (the caller passes float64 depth ratios)",
     "fpc_ros.core.relocalise.x_shift_votes__mutmut_361": _NEG,
+    "fpc_ros.tools.bench_delivery.x_run_receiver__mutmut_39": "print('READY') without flush=True: measure() starts "
+        "the receiver with PYTHONUNBUFFERED=1 (_plain_env), so the line is written at once either way",
     "fpc_ros.tools.evaluate.x_run_live__mutmut_101": "trajectory_topic='/odom' left out: it is RecordOptions' "
         "default",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_27": "the scales' dtype None: as mutant 29 (float64 dropped)",
