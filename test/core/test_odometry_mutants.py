@@ -9,6 +9,7 @@ import re
 import time
 import types
 
+import cv2
 import numpy as np
 import pytest
 
@@ -19,6 +20,7 @@ from fpc_ros.core import odometry
 from fpc_ros.core.geometry import make_T, rotation_angle, se3_inverse
 from fpc_ros.core.odometry import NCC_SAMPLE, StereoOdometry, TrackingStatus, _ncc_rows, _ProximityAssociation, _Track
 from fpc_ros.core.relocalise import RelocaliseOptions, pose_distance, radii_px
+from fpc_ros.core.tracking import project
 
 import vo_scene as scene  # test/core is on sys.path (pytest prepend import mode)
 
@@ -343,3 +345,132 @@ def test_new_landmarks_from_the_offset_disparities_obey_the_configured_stereo_ga
     Xc = (T_kw[:3, :3] @ vo.map.xyz_world.T).T + T_kw[:3, 3]
     d = FX * B / Xc[:, 2]
     assert len(d) > 50 and d.min() >= 3.0 - 1e-9, (len(d), d.min())
+
+
+class _Clock:
+    """A perf_counter that reads 0.25 s later at every reading (exact in binary)."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def perf_counter(self):
+        self.t += 0.25
+        return self.t
+
+
+@pytest.mark.parametrize("frontend", ["classical", "orb"])
+def test_every_timing_is_a_clock_difference_in_milliseconds(box, monkeypatch, frontend):
+    """With a clock that ticks 0.25 s per reading, every timing of every kind of step (initialising with the
+    right image's front end, tracked, lost on a black frame) is a whole number of 250 ms."""
+    cal, _, frames = box
+    monkeypatch.setattr(odometry, "time", _Clock())
+    vo = StereoOdometry(cal, OdometryConfig(frontend=frontend, stereo=dataclasses.replace(
+        OdometryConfig().stereo, mode="keypoints")), relocalise=RelocaliseOptions(enabled=False))
+    black = np.zeros((H, W), np.uint8)
+    res = [vo.step(k * DT, *lr) for k, lr in enumerate(frames[:3] + [(black, black)])]
+    assert [r.status for r in res] == [TrackingStatus.INITIALIZING, TrackingStatus.TRACKING,
+                                       TrackingStatus.TRACKING, TrackingStatus.LOST], [r.reason for r in res]
+    assert "frontend_right" in res[0].timings_ms and "pose" in res[3].timings_ms
+    for r in res:
+        for name, v in r.timings_ms.items():
+            assert v > 0 and v % 250.0 == 0.0, (r.status, name, v)
+
+
+def test_each_relocalisation_is_counted(box12):
+    """Two gaps, each relocalised on the first frame back: n_relocalised 1, then 2."""
+    cal, _, frames = box12
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    black = np.zeros((H, W), np.uint8)
+    seq = frames[:4] + [(black, black)] + frames[5:8] + [(black, black)] + frames[9:11]
+    res = [vo.step(k * DT, *lr) for k, lr in enumerate(seq)]
+    assert [k for k, r in enumerate(res) if r.relocalised] == [5, 9], [r.reason for r in res]
+    assert [r.n_relocalised for r in res] == [0] * 5 + [1] * 4 + [2] * 2
+
+
+def test_the_map_keeps_the_descriptor_of_each_landmarks_last_observation(box):
+    """ORB, measured at the keypoints (refine_measurements 'keypoint'): a landmark seen in the last frame holds
+    the descriptor of the keypoint it was seen at there (the front end is deterministic: the frame's
+    keypoints and descriptors computed again)."""
+    cal, _, frames = box
+    base = OdometryConfig(frontend="orb")
+    vo, res = _run(cal, dataclasses.replace(base, tracking=dataclasses.replace(base.tracking,
+                                                                               refine_measurements="keypoint")),
+                   frames[:4])
+    assert res[-1].status == TrackingStatus.TRACKING and not res[-1].is_keyframe, res[-1].reason
+    feats = vo.frontend(frames[3][0])
+    at: dict[tuple, set] = {}  # ORB may give two keypoints (scales, orientations) at one pixel
+    for p, d in zip(feats.xy.astype(np.float64).tolist(), feats.desc):
+        at.setdefault(tuple(p), set()).add(d.tobytes())
+    rows = np.nonzero(vo.map.missed == 0)[0]       # seen in the last frame, which is no keyframe: tracked
+    assert len(rows) > 30
+    held = [vo.map.desc[i].tobytes() in at[tuple(vo.map.last_xy[i].tolist())] for i in rows]
+    assert all(held), f"{held.count(False)} of {len(rows)}"
+
+
+@pytest.mark.parametrize("iterations", [1, 2])
+def test_tracking_iterations_bounds_the_association_and_p3p_rounds_of_a_frame(box, monkeypatch, iterations):
+    """tracking.iterations 1: one association + P3P solve per tracked frame; 2: at most two."""
+    cal, _, frames = box
+    calls, real = [], odometry.estimate_pose
+
+    def spy(*a, **kw):
+        calls[-1] += 1
+        return real(*a, **kw)
+
+    monkeypatch.setattr(odometry, "estimate_pose", spy)
+    base = OdometryConfig(frontend="classical")
+    vo = StereoOdometry(cal, dataclasses.replace(base, tracking=dataclasses.replace(base.tracking,
+                                                                                     iterations=iterations)))
+    for k in range(4):
+        calls.append(0)
+        r = vo.step(k * DT, *frames[k])
+        assert r.status != TrackingStatus.LOST, r.reason
+    assert calls[0] == 0 and all(1 <= c <= iterations for c in calls[1:]), calls
+    assert iterations == 1 or max(calls) == 2, calls
+
+
+def test_the_residuals_covariance_is_the_gauss_newton_one_from_the_residuals(box):
+    """pose.covariance 'residuals': sigma^2 (J^T J)^-1 over the inliers (landmarks taken as exact), not the
+    'landmarks' one; finite, symmetric, positive definite."""
+    cal, _, frames = box
+    base = OdometryConfig(frontend="classical")
+    covs = {}
+    for mode in ("residuals", "landmarks"):
+        _vo, res = _run(cal, dataclasses.replace(base, pose=dataclasses.replace(base.pose, covariance=mode)),
+                        frames[:3])
+        assert all(r.status == TrackingStatus.TRACKING for r in res[1:])
+        covs[mode] = res[2].covariance
+    C = covs["residuals"]
+    assert np.all(np.isfinite(C)) and np.allclose(C, C.T) and np.all(np.linalg.eigvalsh(C) > 0)
+    assert not np.allclose(C, covs["landmarks"])
+
+
+def test_a_pose_fitted_to_a_blurred_frame_is_not_tracked(box12):
+    """A horizontal 41-px box blur while tracking: few of the candidates fit (smeared keypoints) and the image
+    is far less sharp than the previous one: LOST, saying so."""
+    cal, _, frames = box12
+    vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
+    blur = [cv2.filter2D(im, -1, np.full((1, 41), 1 / 41, np.float32), borderType=cv2.BORDER_REFLECT)
+            for im in frames[6]]
+    res = [vo.step(k * DT, *lr) for k, lr in enumerate(frames[:6] + [tuple(blur)])]
+    assert res[6].status == TrackingStatus.LOST and "the left image is blurred (sharpness" in res[6].reason, \
+        res[6].reason
+
+
+def test_a_view_shifted_past_the_widest_radius_gets_a_voted_candidate_that_shifts_the_prediction(box):
+    """The next frame's left image rolled 40 px to the right (past relocalise.max_radius_px, 32), judged as
+    after 1 s lost (shifts searched up to a 10 deg turn, 60 px): the votes of the landmarks the motion model
+    predicts give a candidate (VOTE_MIN_Z, pose.min_inliers votes) that moves their predicted pixels about
+    40 px to the right (a turn: a little more off the centre)."""
+    cal, _, frames = box
+    vo, res = _run(cal, OdometryConfig(frontend="classical"), frames[:5])
+    left = np.roll(frames[5][0], 40, axis=1)
+    f = vo._begin(5 * DT, left, frames[5][1])
+    T_motion = vo._predict(f.dt_ns)
+    cands = vo._voted_candidates(f, T_motion, 1.0)
+    assert cands, "no voted candidate"
+    P = vo.map.xyz_world
+    u0 = project(P, se3_inverse(T_motion), vo.K)[0]
+    u1 = project(P, se3_inverse(cands[0][1]), vo.K)[0]
+    shift = np.median(u1 - u0, axis=0)
+    assert abs(shift[0] - 40.0) < 5.0 and abs(shift[1]) < 3.0, (cands[0][0], shift)
