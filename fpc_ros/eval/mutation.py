@@ -402,6 +402,12 @@ EQUIVALENT: dict[str, str] = {
         "caller, passes an int64 array",
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
         "int64: parse_int refused every value outside the int64 range",
+    "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_8": _NEG,
+    "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_23": "K's dtype=float dropped: each entry is written as "
+        "repr(float(x))",
+    "fpc_ros.datasets.euroc.x_poses_at__mutmut_25": "the clip's upper bound max(len - 1, 2) for max(len - 1, 1): it "
+        "differs only for two ground-truth rows, where j = 2 comes only for a query after the last row; lo and hi "
+        "are then both the last row, the nearest row the original finds",
     "fpc_ros.datasets.euroc.x_euroc_calibration__mutmut_20": "the distortion model 'plumb_bob' dropped: it is "
         "StereoCalibration.from_raw's default",
     "fpc_ros.datasets.euroc.x_write_euroc__mutmut_83": "np.gradient's sample times shifted by a constant (stamps minus "

@@ -300,3 +300,30 @@ def test_the_writer_replaces_its_own_output_with_overwrite(tmp_path):
     root = _root(tmp_path)
     write_euroc(tmp_path / "V", d0, d1, random_frames(STAMPS[:2], seed=2), overwrite=True)
     assert list(read_euroc(root).stamps_ns) == list(STAMPS[:2])
+
+
+def test_a_sensor_yaml_without_distortion_model_is_radial_tangential(tmp_path):
+    p = _root(tmp_path) / "mav0/cam1/sensor.yaml"
+    want = read_euroc_camera(p)
+    p.write_text("".join(t for t in p.read_text().splitlines(True) if not t.startswith("distortion_model:")))
+    np.testing.assert_array_equal(read_euroc_camera(p).D, want.D)
+
+
+def test_a_matrix_without_data_is_put_on_its_line(tmp_path):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    text = p.read_text()
+    start = text.index("  data: [", text.index("T_BS:"))
+    p.write_text(text[:start] + text[text.index("]", start) + 2:])
+    with pytest.raises(DatasetError, match=rf"cam0/sensor.yaml line {_line(p, 'T_BS')}: 'T_BS' has no 'data:' list "
+                                           r"\(expected the 4x4 row-major body-from-sensor transform\)$"):
+        read_euroc_camera(p)
+
+
+def test_cam1_at_cam0s_position_is_put_on_cam1s_T_BS(tmp_path):
+    c0, c1 = euroc_cameras()
+    root = _root(tmp_path, c1=dataclasses.replace(c1, T_body_cam=c0.T_body_cam.copy()))
+    p = root / "mav0/cam1/sensor.yaml"
+    with pytest.raises(DatasetError, match=rf"cam1/sensor.yaml line {_line(p, 'T_BS')}: T_BS puts cam1 at cam0's "
+                                           r"position \(baseline [0-9.e-]+ m, cam0 in .*cam0/sensor.yaml\); a stereo pair needs "
+                                           "two positions$"):
+        read_euroc(root)
