@@ -510,9 +510,9 @@ EQUIVALENT: dict[str, str] = {
         "column meets D's zero (no turn about the view axis) and drops out of px D px^T",
     **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁreset__mutmut_{k}": "_T_origin / _S_anchor / _prev given another "
        "start value: the first update sets all three before any read (it returns at once while _T_anchor is None)"
-       for k in (1, 3, 6, 7)},
-    "fpc_ros.core.covariance.xǁDriftCovarianceǁreset__mutmut_10": "_S_chain (7, 6) for (6, 6) at the start: only "
-        "update reads it, and its first call sets it to zeros((6, 6)) before any read",
+       for k in (1, 3, 5, 6, 7)},
+    **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁreset__mutmut_{k}": "_S_chain another start value (None, (7, 6), "
+       "(6, 7)): only update reads it, and its first call sets it to zeros((6, 6)) before any read" for k in (8, 10, 11)},
     "fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_73": "moved=None for False: _common only tests it "
         "for truth",
     "fpc_ros.core.covariance.x_offset_scale_sensitivity__mutmut_11": _NEG,
@@ -521,14 +521,28 @@ EQUIVALENT: dict[str, str] = {
     **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_{k}": why for k, why in (
         (72, "scale_per_px None for NaN on a lost frame: _common reads it only when moved, False there"),
         (79, "moved True for False on a lost frame: the scale_per_px it passes is NaN, and _common adds only a "
-             "finite one"),
-        (5, "T's dtype dropped: every use multiplies or inverts it with float64 arrays"))},
-    "fpc_ros.core.covariance.x_position_nees__mutmut_12": "p_true's dtype dropped: subtracted from T_est's "
-        "position, float64 in every caller (eval.nees, eval.gaps), any numeric p_true gives the same float64 error",
+             "finite one"))},
+    **{f"fpc_ros.core.covariance.x_position_nees__mutmut_{k}": "p_true's dtype dropped: subtracted from T_est's "
+       "position, float64 in every caller (eval.nees, eval.gaps), any numeric p_true gives the same float64 error"
+       for k in (12, 14)},
+    **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁ_common__mutmut_{k}": why for k, why in (
+        (49, "= for += on the offset's term: out is all zeros before it"),
+        (73, "px[1, 2] = +p[0] for -p[0]: as 70, the skew's third column meets D's zero"),
+        (78, "px[2, 2] = 1 for 0: as 70, the skew's third column meets D's zero"))},
+    "fpc_ros.core.covariance.x_adjoint__mutmut_4": "t = T[:4, 3] for T[:3, 3]: the skew matrix reads only t[0], t[1], "
+        "t[2]",
+    **{f"fpc_ros.core.covariance.x_offset_scale_sensitivity__mutmut_{k}": "fx * 2 or fx ** 3 for fx ** 2 in w: a "
+       "factor common to every landmark's weight (> 0 for the calibration's fx > 0), it cancels in the weighted mean"
+       for k in (34, 35)},
+    **{f"fpc_ros.core.covariance.x_frame_inputs__mutmut_{k}": why for k, why in (
+        (7, "landmarks' dtype dropped (None): as 9"),
+        (11, _NEG),
+        (16, "R_rect_raw's dtype dropped: multiplied with the float64 X, numpy promotes it to float64 first"),
+        (18, "R_rect_raw's dtype dropped: as 16"),
+        (21, "K_rect's dtype dropped: only float(K[0, 0]) is read"),
+        (23, "K_rect's dtype dropped: as 21"))},
     "fpc_ros.core.covariance.x_frame_inputs__mutmut_9": "landmarks' dtype dropped: offset_scale_sensitivity and "
         "the product with R_rect_raw read them as float64",
-    **{f"fpc_ros.core.covariance.xǁDriftCovarianceǁupdate__mutmut_{k}": "frame_cov's dtype dropped: it enters "
-       "s * 0.5 * (C + C.T) with the float s, float64 whatever it was" for k in (10, 12)},
     # core/calibration.py
     **{f"fpc_ros.core.calibration.{f}__mutmut_{k}": _NEG
        for f, k in (("xǁStereoCalibrationǁfrom_raw", 34), ("xǁStereoCalibrationǁfrom_raw", 42),

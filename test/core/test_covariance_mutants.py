@@ -138,10 +138,62 @@ def test_the_offsets_scale_sensitivity_is_computed_in_float64_for_float32_landma
 
 def test_the_first_pose_is_exact_and_landmarks_on_the_view_axis_say_nothing_of_the_scale():
     """The first update returns a (6, 6) zero covariance and no motion; offset_scale_sensitivity of landmarks
-    that all lie on the optical axis (image radius 0: no weight) is NaN, not an error."""
+    that all lie on the optical axis (image radius 0: no weight) is NaN, neither an error nor a warning."""
     from fpc_ros.core.covariance import offset_scale_sensitivity
     dc = DriftCovariance()
     S, motion = dc.update(make_T(np.eye(3), [1.0, 2.0, 3.0]), np.diag([1e-4] * 6), True)
     assert motion is None and S.shape == (6, 6) and not S.any()
     assert dc.S.shape == (6, 6) and not dc.S.any()
-    assert np.isnan(offset_scale_sensitivity(np.array([[0.0, 0.0, 5.0], [0.0, 0.0, 12.0]]), 700.0, 350.0))
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                      # no 0 / 0 on the way
+        assert np.isnan(offset_scale_sensitivity(np.array([[0.0, 0.0, 5.0], [0.0, 0.0, 12.0]]), 700.0, 350.0))
+
+
+def test_the_offsets_scale_sensitivity_refuses_a_focal_baseline_product_that_is_not_positive_and_finite():
+    """fb_px_m 0, negative, inf or NaN: NaN; 0.5 (positive, under 1) and far landmarks whose weights sum under 1
+    give the weighted mean as for any other."""
+    from fpc_ros.core.covariance import offset_scale_sensitivity
+    X = np.array([[0.5, 0.2, 80.0], [-0.4, 0.3, 120.0]])
+    fx = 50.0
+    w = fx * fx * (X[:, 0] ** 2 + X[:, 1] ** 2) / X[:, 2] ** 4
+    assert w.sum() < 1e-3
+    for fb in (0.0, -2.0, float("inf"), float("nan")):
+        assert np.isnan(offset_scale_sensitivity(X, fx, fb)), fb
+    for fb in (0.5, 25.0):
+        assert offset_scale_sensitivity(X, fx, fb) == pytest.approx(np.sum(w * X[:, 2]) / (fb * w.sum()), rel=1e-12)
+
+
+def test_the_offsets_term_and_the_principal_points_term_add_up():
+    """With both shared errors on, the covariance is the chain plus each term as it is alone."""
+    def run(offset, pp):
+        dc = DriftCovariance(CovarianceConfig(offset_scale=offset, principal_point_sigma_px=pp), focal_px=(600.0, 500.0))
+        rc = (0.1, 0.2, 0.03)
+        dc.update(np.eye(4), ZERO, True, right_cx=rc, scale_per_px=0.02)
+        S = None
+        for k in range(1, 4):
+            T = make_T(cv2.Rodrigues(np.array([0.0, 0.1 * k, 0.0]))[0], [0.4 * k, 0.1, 1.5 * k])
+            S = dc.update(T, np.diag([1e-5] * 6), k == 2, right_cx=rc, scale_per_px=0.02)[0]
+        return S
+    chain = run(False, 0.0)
+    both, off, pp = run(True, 2.0), run(True, 0.0), run(False, 2.0)
+    assert np.abs(off - chain).max() > 1e-6 and np.abs(pp - chain).max() > 1e-6
+    np.testing.assert_allclose(both, chain + (off - chain) + (pp - chain), rtol=1e-12, atol=1e-18)
+
+
+def test_float32_inputs_give_the_covariances_of_the_same_values_in_float64():
+    """Poses and frame covariances are read as float64 whatever their dtype: float32 ones, and the same values as
+    float64, give the same accumulated and motion covariances bit for bit."""
+    A = np.random.default_rng(9).normal(0, 0.01, (6, 6))
+    C = (A @ A.T).astype(np.float32)
+    def run(dtype):
+        dc = DriftCovariance(CovarianceConfig(principal_point_sigma_px=1.0), focal_px=(700.0, 700.0))
+        out = []
+        for k in range(5):
+            T = make_T(cv2.Rodrigues(np.array([0.1 * k, -0.05 * k, 0.2]))[0], [0.7 * k, 0.1 * k, 1.3 * k])
+            S, M = dc.update(T.astype(np.float32).astype(dtype), C.astype(dtype), k % 2 == 0,
+                             right_cx=(0.1, 0.15, 0.02), scale_per_px=0.01)
+            out += [S] + ([] if M is None else [M])
+        return out
+    for a, b in zip(run(np.float32), run(np.float64)):
+        np.testing.assert_array_equal(a, b)
