@@ -136,7 +136,7 @@ def test_every_message_goes_out_at_its_bag_time_over_the_rate_never_before(monke
     got = np.array([t for t, _, _ in node.log])
     assert len(got) == 5 and np.all(got >= want) and np.all(got - want < 1e-9), got - want
     assert s.send_times_s == list(got) and s.bag_times_ns == list(stamps)
-    assert s.bag_s == 24.0 and s.loops == 1
+    assert s.bag_s == 24.0 and s.loops == 1 and s.bag == str(tmp_path / "b")
 
 
 def test_a_second_pass_starts_one_mean_gap_after_the_first_ends(monkeypatch, tmp_path):
@@ -170,6 +170,7 @@ def test_the_progress_bar_shows_the_bag_time_on_each_topics_first_message_and_ev
     class Bar:
         def __init__(self, **kw):
             self.n = 0
+            shown.append(("options", kw["total"], kw["unit"], kw["desc"]))
 
         def update(self, k):
             self.n += k
@@ -184,6 +185,7 @@ def test_the_progress_bar_shows_the_bag_time_on_each_topics_first_message_and_ev
     p, node, clock = _player(monkeypatch, tmp_path, stamps)
     p.run()
     p.close()
+    assert shown.pop(0) == ("options", 121, "msg", "replay")
     assert [n for n, _ in shown] == [1, 2, 50, 100]
     assert shown[0][1] == "bag t=0.00s" and shown[3][1] == "bag t=0.10s"  # /a's 99th message, 98 ms in
 
@@ -271,6 +273,8 @@ def test_parser_bounds_at_their_edges_and_every_help():
         p.parse_args(["bag", "--qos", "fast"])
     help_text = " ".join(p.format_help().split())
     for text in ("reliability of the publishers", "message type of ANSWER", "seconds to wait for one answer",
+                 "play again from --start when the end is reached",
+                 "what follows are ROS arguments (e.g. -r __ns:=/robot1, -r /stereo/left/image_raw:=/cam0)",
                  "wait up to S seconds until the topics somebody subscribes to (and every other played topic that "
                  "subscriber takes) are matched before playing", "playback speed factor in [0.001, 1e+06]"):
         assert text in help_text, text
@@ -287,3 +291,79 @@ def test_an_unknown_message_type_names_its_package_and_message():
     with pytest.raises(DatasetError, match=r"^b: topic /odd has message type 'foo/Bar', expected 'package/msg/Name'$"):
         replay.message_class("foo/Bar", "/odd", "b")
     assert replay.message_class("std_msgs/msg/String", "/a", "b").__name__ == "String"
+
+
+def test_a_clock_under_one_hertz_is_still_published(monkeypatch, tmp_path):
+    p, node, clock = _player(monkeypatch, tmp_path, 10 ** 9 + np.arange(2) * 10_000_000, clock_hz=0.5)
+    assert p.clock_pub is not None and p.clock_pub.topic_name == "/clock"
+    p.close()
+    (tmp_path / "2").mkdir()
+    p, node, clock = _player(monkeypatch, tmp_path / "2", 10 ** 9 + np.arange(2) * 10_000_000)
+    assert p.clock_pub is None
+    p.close()
+
+
+def test_topics_to_prime_or_answer_must_be_played(monkeypatch, tmp_path):
+    stamps = 10 ** 9 + np.arange(2) * 10_000_000
+    with pytest.raises(DatasetError, match=r"/b: --prime topic /cam is not among the played topics$"):
+        _player(monkeypatch, tmp_path, stamps, prime=("/cam",))
+    with pytest.raises(DatasetError, match=r"/b: --lockstep topic /cal is not among the played topics$"):
+        (tmp_path / "2").mkdir()
+        _player(monkeypatch, tmp_path / "2", stamps, topics=("/a",), ack_topic="/odom", ack_after="/cal")
+
+
+def test_a_stop_during_a_long_wait_ends_it_at_once(monkeypatch):
+    """Waits longer than 50 ms are on the stop event: stopping wakes the play (10 ms later here), it does not
+    sleep the rest of the second."""
+    clock = _Clock(0.0)
+    monkeypatch.setattr(replay, "time", clock)
+
+    class Stop:
+        stopped = False
+
+        def is_set(self):
+            return self.stopped
+
+        def wait(self, s):
+            self.stopped = True
+            clock.t += 0.01
+            return True
+    fake = SimpleNamespace(stop=Stop(), clock_pub=None, opts=SimpleNamespace(clock_hz=0.0, rate=1.0))
+    replay.Player._sleep_until(fake, 1.0, 0.0, replay.ReplaySummary(bag="b"))
+    assert clock.t == 0.01
+
+
+def test_the_subscriber_wait_needs_every_wanted_topic_matched(monkeypatch):
+    """/a is wanted from t = 0 but matched only from t = 0.3: the set holds from there, and the wait ends at
+    t = 0.6, its third look."""
+    times, now = iter([0.0, 0.0, 0.3, 0.6, 0.9, 1.2]), [0.0]
+
+    def monotonic():
+        now[0] = next(times)
+        return now[0]
+    looks = []
+    monkeypatch.setattr(replay, "time", SimpleNamespace(monotonic=monotonic, sleep=lambda s: None))
+    pub = SimpleNamespace(get_subscription_count=lambda: int(now[0] >= 0.3))
+    fake = SimpleNamespace(opts=SimpleNamespace(wait_subscribers_s=10.0), stop=_Clock(), publishers={"/a": pub},
+                           wanted_topics=lambda: looks.append(now[0]) or {"/a"})
+    assert replay.Player.wait_for_subscribers(fake) == []
+    assert looks == [0.0, 0.3, 0.6]
+
+
+def test_a_subscriber_that_left_the_graph_does_not_hide_the_others_topics():
+    """Three nodes subscribe to /t0; the first one the graph query reaches has left: the other two's topics
+    (/t1, /t2) are still wanted."""
+    nodes = list({(k, 0) for k in range(3)})    # int names: the set's order is fixed, the first one has left
+    gone = nodes[0]
+
+    def by_node(name, ns):
+        if (name, ns) == gone:
+            raise RuntimeError("node left")
+        return [(f"/t{name}", ["std_msgs/msg/String"]), ("/elsewhere", ["std_msgs/msg/String"])]
+    graph = SimpleNamespace(
+        get_subscriptions_info_by_topic=lambda name: [SimpleNamespace(node_name=k, node_namespace=0) for k in range(3)]
+        if name == "/t0" else [],
+        get_subscriber_names_and_types_by_node=by_node)
+    pubs = {f"/t{k}": SimpleNamespace(topic_name=f"/t{k}") for k in range(3)}
+    want = replay.Player.wanted_topics(SimpleNamespace(node=graph, publishers=pubs))
+    assert want == {"/t0"} | {f"/t{k}" for k, _ in nodes[1:]}
