@@ -1,6 +1,7 @@
 """core/relocalise.py scaled_patch_ncc against a bilinear reference written here (OpenCV interpolates in
-1/32 px steps: within 0.015): one patch, sub-pixel
-positions, low-contrast patches."""
+1/32 px steps: within 0.015): one patch, sub-pixel positions, low-contrast patches, the scales' layouts,
+patches at the image's edges; the arcs of candidate_poses by hand; shift_votes and voted_candidates at
+the image's and the widest shift's bounds."""
 import numpy as np
 import pytest
 
