@@ -498,6 +498,10 @@ EQUIVALENT: dict[str, str] = {
     **{f"fpc_ros.core.bundle.{f}__mutmut_{k}": _NEG
        for f, k in (("x__reduced_system", 66), ("xǁBundleProblemǁ__post_init__", 54),
                     ("xǁBundleProblemǁ__post_init__", 68))},
+    "fpc_ros.core.bundle.x__gram__mutmut_1": "chunk 193 for 192: the same sum over other column blocks (only the "
+        "rounding of the order differs)",
+    "fpc_ros.core.bundle.xǁ_Layoutǁ__init____mutmut_13": "held poses marked -2 for -1: every read of f tests f >= 0 or "
+        "takes only the observations that pass it (pose_ok, _segments, both)",
     "fpc_ros.core.bundle.x__gram__mutmut_13": "k == 1 for k == 0: k = 3 P (points times their 3 columns) is never 1",
     "fpc_ros.core.bundle.x__measure_offset__mutmut_10": "n_offset=2 for 1: _Layout's nc is read only for its "
         "truth (_normal_equations' 'if lay.nc'), one offset column either way",

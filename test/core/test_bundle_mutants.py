@@ -100,6 +100,7 @@ def test_camera_and_options_refusals_name_the_field_the_value_and_the_rule():
     cam = StereoCamera.from_K([[510.0, 0, 300.0], [0, 490.0, 200.0], [0, 0, 1]], 0.2, 0.4)
     assert (cam.fx_px, cam.fy_px, cam.cx_px, cam.cy_px, cam.baseline_m, cam.right_cx_offset_px) == \
         (510.0, 490.0, 300.0, 200.0, 0.2, 0.4)
+    assert StereoCamera.from_K(np.eye(3), 0.2).right_cx_offset_px == 0.0       # an exact rectification by default
     for v in (True, 1.5, -1):
         assert _text(lambda: BundleOptions(iterations=v)) == f"BundleOptions.iterations: expected an integer >= 0, got {v!r}"
     BundleOptions(iterations=0), BundleOptions(iterations=np.int64(3))
@@ -314,10 +315,12 @@ def test_an_offset_without_finite_information_is_not_measured():
     assert np.isnan(res.right_cx_measured_px) and res.right_cx_measured_info == 0.0
 
 
-def test_the_measured_offset_of_a_window_with_one_degree_of_freedom_left():
+@pytest.mark.parametrize("noise", [1.0, 10.0])
+def test_the_measured_offset_of_a_window_with_one_degree_of_freedom_left(noise):
     """Two held keyframes 0.8 m apart along the view, one point in stereo in the first and without a right match
     in the second: five residuals, four unknowns (the point and the offset), so the variance is the residual sum
-    over one degree of freedom, as the numeric-Jacobian reference has it."""
+    over one degree of freedom, as the numeric-Jacobian reference has it. Pixels 10x noisier: an information
+    under 1 / px^2 (a sigma over 1 px), still a measurement."""
     T = np.stack([np.eye(4), make_T(np.eye(3), [0.0, 0.0, 0.8])])
     X = np.array([1.5, -0.8, 5.0])
     xy, xr = [], []
@@ -325,7 +328,7 @@ def test_the_measured_offset_of_a_window_with_one_degree_of_freedom_left():
         Xc = X - T[k][:3, 3]
         u, v = CAM.fx_px * Xc[0] / Xc[2] + CAM.cx_px, CAM.fy_px * Xc[1] / Xc[2] + CAM.cy_px
         xy.append((u, v)), xr.append(u - CAM.fx_px * CAM.baseline_m / Xc[2] + 0.3 if k == 0 else np.nan)
-    xy = np.array(xy) + [[0.4, -0.3], [-0.5, 0.2]]
+    xy = np.array(xy) + noise * np.array([[0.4, -0.3], [-0.5, 0.2]])
     ip, ix, xr = np.array([0, 1]), np.array([0, 0]), np.array(xr)
     res = bundle_adjust(BundleProblem(T, X[None] + 0.02, ip, ix, xy, xr, n_fixed=2), CAM,
                         BundleOptions(iterations=30, robust_scale_px=100.0, measure_right_cx=True,
@@ -335,6 +338,7 @@ def test_the_measured_offset_of_a_window_with_one_degree_of_freedom_left():
     step, info = _offset_reference(res, se3_inverse(T), ip, ix, xy, xr, 2)
     assert res.right_cx_measured_px == pytest.approx(CAM.right_cx_offset_px + step, rel=1e-4)
     assert res.right_cx_measured_info == pytest.approx(info, rel=1e-4)
+    assert (res.right_cx_measured_info < 1.0) == (noise > 1.0)
 
 
 @pytest.mark.parametrize("phi", [(4e-13, -2e-13, 3e-13), (1e-3, -2e-3, 0.5e-3), (0.3, 0.1, -0.2)])
