@@ -403,6 +403,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
         "int64: parse_int refused every value outside the int64 range",
     "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_8": _NEG,
+    "fpc_ros.datasets.mcap_safe.x__summary_writer__mutmut_25": "the summary writer's empty pending chunk's end time: "
+        "McapWriter.close writes a pending chunk only when its buffer holds bytes, and this one never does",
     "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_23": "K's dtype=float dropped: each entry is written as "
         "repr(float(x))",
     "fpc_ros.datasets.euroc.x_poses_at__mutmut_25": "the clip's upper bound max(len - 1, 2) for max(len - 1, 1): it "

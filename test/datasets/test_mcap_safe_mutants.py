@@ -299,7 +299,7 @@ def test_a_closed_bag_with_a_bad_crc_is_listed_and_copied(tmp_path):
     before = mcap.read_bytes()
     r = repair_bag(bag)
     assert mcap.read_bytes() == before and r.copy == tmp_path / "b.repaired" and r.was_closed
-    assert (r.chunks, r.messages) == (2, 8)
+    assert (r.chunks, r.messages, r.cut_bytes) == (2, 8, 0)  # nothing cut: the bag is left as it is
     assert r.lines() == [f"b: chunk 2 at byte {at} is corrupt: {s.bad[0].why}",
                          f"{bag}: 1 corrupt chunk(s); the bag is left as it is; {r.copy}: a copy with the 2 readable "
                          "chunks (8 messages)"]
@@ -409,7 +409,7 @@ def test_a_closed_bag_whose_summary_disagrees_is_copied_with_the_reason(tmp_path
     mcap.write_bytes(bytes(data))
     why = f"the summary's statistics at byte {pos} do not match the chunks"
     r = repair_bag(bag)
-    assert r.problem == why and r.bad == [] and r.was_closed and (r.chunks, r.messages) == (3, 10)
+    assert r.problem == why and r.bad == [] and r.was_closed and (r.chunks, r.messages, r.cut_bytes) == (3, 10, 0)
     assert r.line() == (f"{bag}: 0 corrupt chunk(s); {why}; the bag is left as it is; {r.copy}: a copy with the 3 "
                         "readable chunks (10 messages)")
     assert _read(r.copy) == sent and check_bag(r.copy) == ""
