@@ -482,6 +482,10 @@ EQUIVALENT: dict[str, str] = {
         "the receiver with PYTHONUNBUFFERED=1 (_plain_env), so the line is written at once either way",
     "fpc_ros.tools.evaluate.x_run_live__mutmut_101": "trajectory_topic='/odom' left out: it is RecordOptions' "
         "default",
+    "fpc_ros.tools.evaluate.x_run_live__mutmut_85": "nodes = [...] for nodes += [...]: nodes is the empty list "
+        "just before",
+    "fpc_ros.tools.evaluate.x_run_live__mutmut_121": "the spin thread's first discovery at monotonic 1.0 for 0.0: "
+        "time.monotonic() counts from the machine's boot, past 1.0 but in its first second",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_27": "the scales' dtype None: as mutant 29 (float64 dropped)",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_53": "the patch offsets' dtype None (int64): multiplied by the "
         "float64 scales and added to float64 positions, the same float64 grid",

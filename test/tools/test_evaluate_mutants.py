@@ -93,9 +93,9 @@ class _Clock:
     """evaluate's time: the test's thread advances it by what it sleeps; the spin and watchdog threads sleep
     briefly for real and leave it."""
 
-    def __init__(self):
+    def __init__(self, poll_s=None):
         import threading
-        self.t, self.main = 0.0, threading.main_thread()
+        self.t, self.main, self.poll_s = 0.0, threading.main_thread(), poll_s
 
     def monotonic(self):
         return self.t
@@ -106,11 +106,13 @@ class _Clock:
         import threading
         import time
         if threading.current_thread() is self.main:
-            self.t += s
+            # poll_s: the 50 ms polls take a binary-exact step instead, so that a deadline is met exactly
+            self.t += self.poll_s if self.poll_s is not None and s == 0.05 else s
         time.sleep(0.0002)
 
 
-def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, exit_code=None, **kw):
+def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, exit_code=None, exit_during=None,
+          poll_s=None, **kw):
     """run_live with stand-ins for rclpy's nodes and executor, the Recorder, the Player and the fpc_vo process;
     returns (run, what the stand-ins saw)."""
     import subprocess
@@ -122,7 +124,7 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
 
     from fpc_ros.tools import record, replay
     seen = {"subs": {}}
-    clock = _Clock()
+    clock = _Clock(poll_s)
     monkeypatch.setattr(ev, "time", clock)
     monkeypatch.setenv("ROS_DOMAIN_ID", "0")
 
@@ -149,7 +151,7 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
 
     class Proc:
         def __init__(self, cmd, env, stdout, stderr):
-            seen.update(cmd=cmd, env=env, stdout=stdout, stderr=stderr)
+            seen.update(cmd=cmd, env=env, stdout=stdout, stderr=stderr, proc=self)
             self.returncode = exit_code
             if exit_code is not None:
                 stdout.write("starting\nparameter top_k: must be >= 1\nbye\n")
@@ -187,8 +189,11 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
             self.stop = threading.Event()
 
         def run(self):
-            seen["threads"] = {t.name for t in threading.enumerate()}
+            seen["threads"] = {t.name: t.daemon for t in threading.enumerate()}
             seen["run_at"] = clock.t
+            if exit_during is not None:                   # the node dies mid-replay
+                seen["stdout"].write("frame 3\nout of memory\nbye\n")
+                seen["proc"].returncode = exit_during
             if diag is not None:
                 st = SimpleNamespace(name="fpc_vo: odometry",
                                      values=[SimpleNamespace(key=k, value=v) for k, v in diag.items()])
@@ -230,7 +235,7 @@ def test_live_run_wires_the_node_the_recorder_and_the_replay(monkeypatch, tmp_pa
         (seen["bag"], 1.0, ev.IMAGE_TOPICS + ev.INFO_TOPICS, "reliable", 100, False, "/odom", ev.IMAGE_TOPICS[0],
          30.0, ev.INFO_TOPICS, False, 0)
     assert seen["nodes"] == ["fpc_eval_record", "fpc_eval_replay"] and seen["discovered"]
-    assert {"fpc_eval_spin", "fpc_eval_watchdog"} <= seen["threads"]
+    assert seen["threads"]["fpc_eval_spin"] and seen["threads"]["fpc_eval_watchdog"]   # both daemons
     assert seen["run_at"] == 0.5                              # half a second for matching to settle
     assert seen["tum"] == out / "live_sift_recorded.tum" and seen["player_closed"]
     assert seen["signal"] == ev.signal.SIGINT                 # the node is stopped with SIGINT
@@ -272,8 +277,9 @@ def test_live_run_reads_the_nodes_counters_and_offset_from_its_diagnostics(monke
 ])
 def test_live_run_waits_for_the_last_answers_only_as_long_as_its_mode_allows(monkeypatch, tmp_path, lockstep, odom,
                                                                                sent, timeouts, waited):
-    run, _ = _live(monkeypatch, tmp_path, odom=odom, sent=sent, ack_timeouts=timeouts, lockstep=lockstep)
-    assert abs(run.wall_s - waited) <= 0.051, run.wall_s
+    run, _ = _live(monkeypatch, tmp_path, odom=odom, sent=sent, ack_timeouts=timeouts, lockstep=lockstep,
+                   poll_s=0.0625)
+    assert run.wall_s == waited                              # up to the deadline, not a poll past it
     assert run.notes[1].endswith("lockstep on /odom (%d timeouts)" % timeouts if lockstep else "bag timing")
 
 
@@ -281,6 +287,15 @@ def test_a_node_that_exits_before_the_replay_is_an_error_with_its_last_lines(mon
     with pytest.raises(InputError, match=r"^fpc_vo exited with code 1 before the replay: starting \| parameter "
                                          r"top_k: must be >= 1 \| bye$"):
         _live(monkeypatch, tmp_path, exit_code=1)
+    with pytest.raises(InputError, match=r"^fpc_vo exited with code -9 during the replay: frame 3 \| out of "
+                                         r"memory \| bye$"):
+        _live(monkeypatch, tmp_path, exit_during=-9)
+
+
+def test_a_live_run_of_several_passes_loops_the_replay(monkeypatch, tmp_path):
+    _, seen = _live(monkeypatch, tmp_path, loops=3, rate=4.0, lockstep=False, frame_timeout_s=7.0)
+    p = seen["opts"]
+    assert (p.loop, p.max_loops, p.rate, p.ack_topic, p.ack_after, p.ack_timeout_s) == (True, 3, 4.0, "", "", 7.0)
 
 
 # --- evaluate() on stand-ins for the sequence, the runs and the report ------------------------------------------
@@ -296,7 +311,10 @@ def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None):
     monkeypatch.setattr(ev, "_sequence", lambda bag: seen.setdefault("bag", bag) and seq)
     monkeypatch.setattr(vo_eval, "load_odometry_config", lambda path, fe=None: (SimpleNamespace(frontend=fe), "c"))
     monkeypatch.setattr(vo_eval, "run_offline", lambda s, cfg, progress: vo_eval.Run("offline", cfg.frontend, None, 4))
-    monkeypatch.setattr(ev, "run_live", lambda bag, fe, out, cfg, **kw: vo_eval.Run("live", fe, None, kw["n_input"]))
+    def live(bag, fe, out, cfg, **kw):
+        seen["live"] = dict(bag=bag, fe=fe, out=out, cfg=cfg, **kw)
+        return vo_eval.Run("live", fe, None, kw["n_input"])
+    monkeypatch.setattr(ev, "run_live", live)
     monkeypatch.setattr(vo_eval, "compare_runs", lambda a, b: (a.mode, b.mode))
 
     def report(out_dir, name, s, runs, comparisons, **kw):
@@ -306,8 +324,8 @@ def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None):
                     n_input=runs[-1].n_input, **kw)
         return {"markdown": "", "files": []}
     monkeypatch.setattr(vo_eval, "write_report", report)
-    doc = ev.evaluate(mode, tmp_path / "bag", tmp_path / "out", ["sift"], "c.yaml", progress=False, plots=False,
-                      command="fpc_eval both")
+    doc = ev.evaluate(mode, tmp_path / "bag", tmp_path / "out", ["sift"], "c.yaml", rate=2.0, progress=False,
+                      plots=False, command="fpc_eval both")
     return doc, seen, seq
 
 
@@ -318,6 +336,8 @@ def test_evaluate_compares_offline_with_live_and_says_the_inputs_notes(monkeypat
     assert (seen["out"], seen["name"], seen["seq"]) == (tmp_path / "out", "seq", seq)
     assert seen["runs"] == ["sift offline", "sift live"] and seen["comparisons"] == [("offline", "live")]
     assert seen["n_input"] == 4
+    assert seen["live"] == dict(bag=tmp_path / "bag", fe="sift", out=tmp_path / "out", cfg="c.yaml", rate=2.0,
+                                lockstep=True, progress=False, n_input=4)
     assert (seen["plots"], seen["command"], seen["pairs"]) == (False, "fpc_eval both", None)
     assert seen["extra_md"] == "\n- input: 2 repeated stamps left out\n"
     cap = capsys.readouterr()
