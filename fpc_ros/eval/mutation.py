@@ -403,6 +403,10 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
         "int64: parse_int refused every value outside the int64 range",
     "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_8": _NEG,
+    "fpc_ros.datasets.euroc.x_euroc_cameras_from_calib__mutmut_11": "T_right_left's dtype=float dropped: its "
+        "inverse is multiplied into T_b0, float64 from the line before, so T_b1 is float64 with the same values",
+    "fpc_ros.datasets.euroc.x_read_image_csv__mutmut_38": "the stamps' dtype=int64 dropped: check_increasing "
+        "converts them to int64 itself (parse_int refused every value outside the int64 range)",
     "fpc_ros.datasets.mcap_safe.x__summary_writer__mutmut_25": "the summary writer's empty pending chunk's end time: "
         "McapWriter.close writes a pending chunk only when its buffer holds bytes, and this one never does",
     "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_23": "K's dtype=float dropped: each entry is written as "

@@ -327,3 +327,35 @@ def test_cam1_at_cam0s_position_is_put_on_cam1s_T_BS(tmp_path):
                                            r"position \(baseline [0-9.e-]+ m, cam0 in .*cam0/sensor.yaml\); a stereo pair needs "
                                            "two positions$"):
         read_euroc(root)
+
+
+def test_a_sensor_yaml_without_rate_hz_is_20_hz(tmp_path):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    p.write_text("".join(t for t in p.read_text().splitlines(True) if not t.startswith("rate_hz:")))
+    assert read_euroc_camera(p).rate_hz == 20.0
+
+
+def test_a_ground_truth_file_without_rows_is_named(tmp_path):
+    p = tmp_path / "data.csv"
+    p.write_text("#timestamp, p_RS_R_x [m]\n\n")
+    from fpc_ros.datasets.euroc import read_groundtruth_csv
+    with pytest.raises(DatasetError, match=r"data.csv: no ground-truth rows$"):
+        read_groundtruth_csv(p)
+
+
+@pytest.mark.parametrize("name", ["/abs/x.png", "../x.png", "a\\b.png"])
+def test_an_image_name_outside_the_data_folder_is_put_on_its_line(tmp_path, name):
+    p = tmp_path / "data.csv"
+    p.write_text(f"#timestamp [ns],filename\n10,10.png\n20,{name}\n")
+    from fpc_ros.datasets.euroc import read_image_csv
+    with pytest.raises(DatasetError) as ei:
+        read_image_csv(p)
+    assert str(ei.value) == (f"{p} line 3: file name '{name}' must be a relative path inside the camera's data/ folder "
+                             "(no leading '/', no '..', no '\\')")
+
+
+def test_cameras_from_integer_poses_hold_float_poses():
+    c0, c1 = euroc_cameras()
+    a, b = euroc_cameras_from_calib(euroc_calibration(c0, c1), np.eye(4, dtype=int), np.eye(4, dtype=int))
+    assert a.T_body_cam.dtype == b.T_body_cam.dtype == np.float64
+    np.testing.assert_array_equal(a.T_body_cam, np.eye(4))
