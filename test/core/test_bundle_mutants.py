@@ -354,3 +354,57 @@ def test_a_pose_update_turns_the_pose_by_its_rotation_vector(phi):
     got = _exp_update(T[None], d[None])[0]
     np.testing.assert_allclose(got[:3, :3], R @ T[:3, :3], rtol=0, atol=1e-15)
     np.testing.assert_allclose(got[:3, 3], R @ T[:3, 3] + d[:3], rtol=0, atol=1e-14)
+
+
+def test_one_step_is_the_marquardt_damped_gauss_newton_step_of_the_whole_window():
+    """iterations=1 from a perturbed start, damping 0.5: the poses and points move by
+    -(H + 0.5 diag(H))^-1 J^T r, H = J^T J over every free pose and point (numeric Jacobian, the poses perturbed
+    as Exp(d) T_cam_world), which the Schur elimination solves exactly."""
+    from fpc_ros.core.geometry import se3_inverse
+    T, pts, ip, ix, xy, xr = _window(n_poses=3, n_pts=8, seed=11)
+    rng = np.random.default_rng(12)
+    T0 = T.copy()
+    T0[1] = make_T(np.eye(3), [0.32, 0.01, -0.02])
+    T0[2] = make_T(np.eye(3), [0.58, -0.02, 0.03])
+    X0 = pts + rng.normal(0, 0.05, pts.shape)
+    res = bundle_adjust(BundleProblem(T0, X0, ip, ix, xy, xr), CAM,
+                        BundleOptions(iterations=1, robust_scale_px=1e4, initial_damping=0.5))
+    assert res.iterations == 1 and res.cost_final < res.cost_initial
+    T_cw = se3_inverse(T0)
+    K, P = len(T0), len(pts)
+
+    def resid(theta):
+        poses = [T_cw[0]] + [_exp_left(T_cw[k], theta[6 * (k - 1):6 * k]) for k in range(1, K)]
+        X = X0 + theta[6 * (K - 1):].reshape(P, 3)
+        out = []
+        for m in range(len(ip)):
+            Xc = poses[ip[m]][:3, :3] @ X[ix[m]] + poses[ip[m]][:3, 3]
+            u = CAM.fx_px * Xc[0] / Xc[2] + CAM.cx_px
+            out += [u - xy[m, 0], CAM.fy_px * Xc[1] / Xc[2] + CAM.cy_px - xy[m, 1],
+                    u - CAM.fx_px * CAM.baseline_m / Xc[2] - xr[m]]
+        return np.array(out)
+    n = 6 * (K - 1) + 3 * P
+    r0 = resid(np.zeros(n))
+    J = np.empty((len(r0), n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1e-6
+        J[:, j] = (resid(e) - resid(-e)) / 2e-6
+    H = J.T @ J
+    step = -np.linalg.solve(H + 0.5 * np.diag(np.diag(H)), J.T @ r0)
+    np.testing.assert_allclose(res.points_world, X0 + step[6 * (K - 1):].reshape(P, 3), rtol=0, atol=1e-6)
+    for k in range(1, K):
+        want = se3_inverse(_exp_left(T_cw[k], step[6 * (k - 1):6 * k]))
+        np.testing.assert_allclose(res.T_world_cam[k], want, rtol=0, atol=1e-7)
+
+
+def test_a_single_stereo_observation_at_exactly_the_minimum_depth_is_left_out():
+    """Depth exactly min_depth_m (0.05 m): left out (weight 0) like every observation at that depth, so the point
+    stays where it was instead of being re-triangulated from its observation (which says 0.06 m)."""
+    X = np.array([[0.01, 0.0, 0.05]])
+    z_obs = 0.06
+    u, v = CAM.fx_px * 0.01 / z_obs + CAM.cx_px, CAM.cy_px
+    pb = BundleProblem(np.eye(4)[None], X, np.array([0]), np.array([0]), np.array([[u, v]]),
+                       np.array([u - CAM.fx_px * CAM.baseline_m / z_obs]))
+    res = bundle_adjust(pb, CAM, BundleOptions(iterations=5))
+    assert res.weights[0] == 0.0 and np.array_equal(res.points_world, X)
