@@ -80,28 +80,29 @@ class _Clock:
 
 
 class _Pub:
-    def __init__(self, clock, name, log):
-        self.clock, self.topic_name, self.log = clock, name, log
+    def __init__(self, clock, name, log, delay_s=0.0):
+        self.clock, self.topic_name, self.log, self.delay_s = clock, name, log, delay_s
 
     def publish(self, msg):
         self.log.append((self.clock.t, self.topic_name, msg))
+        self.clock.t += self.delay_s                # a send that takes this long
 
     def get_subscription_count(self):
         return 1
 
 
 class _Node:
-    def __init__(self, clock):
-        self.clock, self.log = clock, []
+    def __init__(self, clock, delay_s=0.0):
+        self.clock, self.log, self.delay_s = clock, [], delay_s
 
     def get_namespace(self):
         return "/"
 
     def create_publisher(self, _cls, name, _qos):
-        return _Pub(self.clock, name, self.log)
+        return _Pub(self.clock, name, self.log, self.delay_s)
 
 
-def _bag(tmp_path, stamps_ns):
+def _bag(tmp_path, stamps_ns, cal_ns=None):
     from rosbags.rosbag2 import Writer
 
     from fpc_ros.datasets.bag import TYPESTORE
@@ -109,17 +110,18 @@ def _bag(tmp_path, stamps_ns):
     with Writer(tmp_path / "b", version=8) as w:
         a = w.add_connection("/a", "std_msgs/msg/String", typestore=TYPESTORE)
         c = w.add_connection("/cal", "std_msgs/msg/String", typestore=TYPESTORE)
-        w.write(c, int(stamps_ns[0]), TYPESTORE.serialize_cdr(String(data="cal"), "std_msgs/msg/String"))
+        w.write(c, int(stamps_ns[0] if cal_ns is None else cal_ns),
+                TYPESTORE.serialize_cdr(String(data="cal"), "std_msgs/msg/String"))
         for k, s in enumerate(stamps_ns):
             w.write(a, int(s), TYPESTORE.serialize_cdr(String(data=f"m{k}"), "std_msgs/msg/String"))
     return tmp_path / "b"
 
 
-def _player(monkeypatch, tmp_path, stamps_ns, **kw):
+def _player(monkeypatch, tmp_path, stamps_ns, delay_s=0.0, cal_ns=None, **kw):
     clock = _Clock(1000.0)
     monkeypatch.setattr(replay, "time", clock)
-    node = _Node(clock)
-    p = replay.Player(node, _bag(tmp_path, stamps_ns), replay.ReplayOptions(progress=False, **kw))
+    node = _Node(clock, delay_s)
+    p = replay.Player(node, _bag(tmp_path, stamps_ns, cal_ns), replay.ReplayOptions(**{"progress": False, **kw}))
     p.stop = clock
     return p, node, clock
 
@@ -170,7 +172,7 @@ def test_the_progress_bar_shows_the_bag_time_on_each_topics_first_message_and_ev
     class Bar:
         def __init__(self, **kw):
             self.n = 0
-            shown.append(("options", kw["total"], kw["unit"], kw["desc"]))
+            shown.append(("options", kw["total"], kw["unit"], kw["desc"], kw["disable"], kw["dynamic_ncols"]))
 
         def update(self, k):
             self.n += k
@@ -185,7 +187,7 @@ def test_the_progress_bar_shows_the_bag_time_on_each_topics_first_message_and_ev
     p, node, clock = _player(monkeypatch, tmp_path, stamps)
     p.run()
     p.close()
-    assert shown.pop(0) == ("options", 121, "msg", "replay")
+    assert shown.pop(0) == ("options", 121, "msg", "replay", True, True)
     assert [n for n, _ in shown] == [1, 2, 50, 100]
     assert shown[0][1] == "bag t=0.00s" and shown[3][1] == "bag t=0.10s"  # /a's 99th message, 98 ms in
 
@@ -257,7 +259,8 @@ def test_publishers_are_transient_local_when_the_recorded_publisher_was():
     opts = replay.ReplayOptions(depth=7)
     for conn, durable in ((_conn("TRANSIENT_LOCAL"), True), (_conn("VOLATILE", "TRANSIENT_LOCAL"), True),
                           (_conn("VOLATILE"), False), (_conn(), False),
-                          (SimpleNamespace(ext=SimpleNamespace()), False)):
+                          (SimpleNamespace(ext=SimpleNamespace()), False),
+                          (SimpleNamespace(ext=SimpleNamespace(offered_qos_profiles=[SimpleNamespace()])), False)):
         q = replay._qos(opts, conn)
         assert q.durability == (DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE)
         assert (q.history, q.depth, q.reliability) == (HistoryPolicy.KEEP_LAST, 7, ReliabilityPolicy.RELIABLE)
@@ -268,12 +271,14 @@ def test_publishers_are_transient_local_when_the_recorded_publisher_was():
 def test_parser_bounds_at_their_edges_and_every_help():
     p = replay.build_parser()
     assert p.parse_args(["bag", "--lockstep-timeout", "0.5"]).lockstep_timeout == 0.5
+    assert p.parse_args(["bag", "--loops", "1"]).loops == 1 and p.parse_args(["bag", "--ros-args"])._ros_args
     assert p.parse_args(["bag", "--qos", "best_effort"]).qos == "best_effort"
     with pytest.raises(SystemExit):
         p.parse_args(["bag", "--qos", "fast"])
     help_text = " ".join(p.format_help().split())
     for text in ("reliability of the publishers", "message type of ANSWER", "seconds to wait for one answer",
-                 "play again from --start when the end is reached",
+                 "play again from --start when the end is reached", "topics to play (default: all)",
+                 "usage: fpc_replay ", " --ros-args ",
                  "what follows are ROS arguments (e.g. -r __ns:=/robot1, -r /stereo/left/image_raw:=/cam0)",
                  "wait up to S seconds until the topics somebody subscribes to (and every other played topic that "
                  "subscriber takes) are matched before playing", "playback speed factor in [0.001, 1e+06]"):
@@ -367,3 +372,69 @@ def test_a_subscriber_that_left_the_graph_does_not_hide_the_others_topics():
     pubs = {f"/t{k}": SimpleNamespace(topic_name=f"/t{k}") for k in range(3)}
     want = replay.Player.wanted_topics(SimpleNamespace(node=graph, publishers=pubs))
     assert want == {"/t0"} | {f"/t{k}" for k, _ in nodes[1:]}
+
+
+def test_sends_that_take_time_are_late_by_it(monkeypatch, tmp_path):
+    """Each send takes 2 ms: the lateness, taken once a message is sent, is 2 ms for every message."""
+    stamps = 10 ** 9 + np.arange(4) * 100_000_000
+    p, node, clock = _player(monkeypatch, tmp_path, stamps, delay_s=0.002, topics=("/a",))
+    s = p.run()
+    p.close()
+    assert abs(s.late_ms_max - 2.0) < 1e-6 and abs(s.late_ms_median - 2.0) < 1e-6
+
+
+@pytest.mark.parametrize("send_s", [0.0, 0.6])
+def test_a_stop_while_waiting_for_the_next_message_ends_the_play_with_its_summary(monkeypatch, tmp_path, send_s):
+    """Stopped half a second in: during the wait for the second message, or (a first send of 0.6 s) before it
+    is read."""
+    stamps = 10 ** 9 + np.array([0, 1000]) * 1_000_000
+    p, node, clock = _player(monkeypatch, tmp_path, stamps, delay_s=send_s, topics=("/a",))
+
+    class Stop(_Clock):                               # set half a second into the play
+        def is_set(self):
+            return clock.t >= t_stop
+
+        def wait(self, s):
+            clock.t += s
+    t_stop = clock.t + 0.5
+    p.stop = Stop()
+    s = p.run()
+    p.close()
+    assert s is not None and s.interrupted and s.sent == {"/a": 1} and len(node.log) == 1
+
+
+def test_every_primed_topic_is_counted_and_the_bar_shows_the_bag_time_from_the_bags_start(monkeypatch, tmp_path):
+    """Two primed topics count two; /a's first message, 375 ms after /cal opened the bag, shows t=0.38s."""
+    import tqdm
+    shown = []
+
+    class Bar:
+        n = 0
+
+        def __init__(self, **kw):
+            pass
+
+        def update(self, k):
+            self.n += k
+
+        def set_postfix_str(self, text):
+            shown.append(text)
+
+        def close(self):
+            pass
+    monkeypatch.setattr(tqdm, "tqdm", Bar)
+    stamps = 10 ** 9 + 375_000_000 + np.arange(2) * 10_000_000
+    p, node, clock = _player(monkeypatch, tmp_path, stamps, cal_ns=10 ** 9, topics=("/a",))
+    p.run()
+    p.close()
+    assert shown[0] == "bag t=0.38s"
+    (tmp_path / "2").mkdir()
+    p, node, clock = _player(monkeypatch, tmp_path / "2", stamps, cal_ns=10 ** 9, prime=("/cal", "/a"))
+    assert p.run().primed == 2
+    p.close()
+
+
+def test_a_lockstep_timeout_that_is_not_positive_is_refused_by_name():
+    for bad in (0.0, -1.0):
+        with pytest.raises(InputError, match=rf"^--lockstep-timeout must be > 0 s, got {bad}$"):
+            replay.ReplayOptions(ack_timeout_s=bad)
