@@ -474,3 +474,53 @@ def test_a_view_shifted_past_the_widest_radius_gets_a_voted_candidate_that_shift
     u1 = project(P, se3_inverse(cands[0][1]), vo.K)[0]
     shift = np.median(u1 - u0, axis=0)
     assert abs(shift[0] - 40.0) < 5.0 and abs(shift[1]) < 3.0, (cands[0][0], shift)
+
+
+def _keyframe_every_frame(frames, cal):
+    """Odometry with tracking.keyframe_fraction 1 (a keyframe at the first frame whose inliers fall under the
+    first tracked frame's), run on frames; returns (odometry, results)."""
+    base = OdometryConfig(frontend="classical")
+    cfg = dataclasses.replace(base, tracking=dataclasses.replace(base.tracking, keyframe_fraction=1.0))
+    return _run(cal, cfg, frames)
+
+
+def test_at_a_later_keyframe_tracked_landmarks_are_observed_at_the_right_x_of_their_disparity(box):
+    """A keyframe after tracking: the landmarks tracked into it get a right-image observation there, the
+    measured left x minus the disparity f B / z of their depth in that keyframe (stereo noise: < 1 px), and
+    the window's bundle adjustment runs at it (its timing is reported)."""
+    cal, _, frames = box
+    vo, res = _keyframe_every_frame(frames[:3], cal)
+    assert [r.is_keyframe for r in res] == [True, False, True], [r.reason for r in res]
+    assert "bundle" in res[2].timings_ms and "bundle" not in res[1].timings_ms
+    kf = max(vo.map.keyframe_ids)
+    w = vo.map.window(2)
+    born_here = vo.map.birth_kf[vo.map.rows(w.lm_ids)][w.obs_lm] == kf
+    i = np.nonzero((w.kf_ids[w.obs_kf] == kf) & ~born_here & np.isfinite(w.obs_x_right))[0]
+    assert len(i) > 100
+    T_kw = se3_inverse(w.T_world_rect[list(w.kf_ids).index(kf)])
+    Xc = (T_kw[:3, :3] @ w.xyz_world[w.obs_lm[i]].T).T + T_kw[:3, 3]
+    np.testing.assert_allclose(w.obs_xy[i, 0] - w.obs_x_right[i], FX * B / Xc[:, 2], atol=1.0)
+
+
+@pytest.mark.parametrize("offset, consistent", [
+    ([0.0, 0.0, 0.6], True),     # along the optical axis: far landmarks hardly move
+    ([0.0, 0.0, 1.0], False),
+    ([0.6, 0.0, 0.0], False),    # sideways: every landmark moves
+])
+def test_poses_further_apart_than_the_ambiguity_are_one_when_each_explains_half_of_the_other(box, offset,
+                                                                                           consistent):
+    """Two poses from the same measurements, the second moved by offset (beyond relocalise.ambiguity_m):
+    one pose when the second projects at least half of the inliers within tracking.radius_px of their
+    measurements (counted here with the pinhole formula), else ambiguous."""
+    cal, _, frames = box
+    vo, _ = _run(cal, OdometryConfig(frontend="classical"), frames[:3])
+    f = vo._begin(3 * DT, *frames[3])
+    trk, why = vo._estimate(f, vo._predict(f.dt_ns))
+    assert trk is not None, why
+    moved = _Track(make_T(np.eye(3), offset) @ trk.T_cam_world, trk.li, trk.kj, trk.inliers, trk.xy)
+    X = vo.map.xyz_world[trk.li[trk.inliers]]
+    Xc = X @ moved.T_cam_world[:3, :3].T + moved.T_cam_world[:3, 3]
+    uv = np.c_[FX * Xc[:, 0] / Xc[:, 2] + W / 2, FX * Xc[:, 1] / Xc[:, 2] + H / 2]
+    frac = np.mean(np.linalg.norm(uv - trk.xy[trk.inliers], axis=1) <= vo.cfg.tracking.radius_px)
+    assert (frac >= 0.5) == consistent and abs(frac - 0.5) > 0.05, frac
+    assert vo._consistent([trk, moved]) == consistent
