@@ -484,6 +484,9 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.relocalise.x_shift_votes__mutmut_361": _NEG,
     "fpc_ros.tools.bench_delivery.x_run_receiver__mutmut_39": "print('READY') without flush=True: measure() starts "
         "the receiver with PYTHONUNBUFFERED=1 (_plain_env), so the line is written at once either way",
+    **{f"fpc_ros.tools.bench_delivery.x_{fn}__mutmut_{k}": "a print's flush=True left out or False: measure() "
+       "starts both processes with PYTHONUNBUFFERED=1 (_plain_env), and waits for the driver's exit"
+       for fn, k in (("run_receiver", 40), ("run_driver", 71))},
     "fpc_ros.tools.evaluate.x_run_live__mutmut_101": "trajectory_topic='/odom' left out: it is RecordOptions' "
         "default",
     "fpc_ros.tools.evaluate.x_run_live__mutmut_85": "nodes = [...] for nodes += [...]: nodes is the empty list "

@@ -98,7 +98,9 @@ def test_parser_bounds_at_their_edges_and_the_hidden_options():
     assert (ok.pairs, ok.rate, ok.height, ok.settle, ok.timeout, ok.json, ok.domain_id) == \
         (100000, 0.1, 8192, 60.0, 1.0, Path("o.json"), 232)
     assert p.parse_args(["--settle", "0", "--timeout", "3600"]).timeout == 3600.0
+    assert (p.parse_args(["--height", "8", "--width", "8"]).height, p.parse_args(["--width", "8192"]).width) == (8, 8192)
     for bad in (["--pairs", "100001"], ["--rate", "0.09"], ["--height", "8193"], ["--settle", "60.5"],
+                ["--height", "7"], ["--width", "7"], ["--width", "8193"], ["--domain-id", "-1"],
                 ["--settle", "-0.1"], ["--timeout", "3601"], ["--timeout", "0.5"], ["--role", "both"]):
         with pytest.raises(SystemExit):
             p.parse_args(bad)
@@ -106,6 +108,7 @@ def test_parser_bounds_at_their_edges_and_the_hidden_options():
     assert text.startswith("usage: fpc_bench_delivery ")
     assert ("how many stereo pairs from a camera driver in a plain environment reach fpc_vo's input callbacks, per "
             "QoS and transport setting of the node's subscription.") in text
+    assert "ROS domain (default: ROS_DOMAIN_ID, or 0)" in text and "pairs per second (default 10)" in text
     for hidden in ("--role", "--param", "--done", "--linger", "--timeout"):
         assert hidden not in text, hidden
 
@@ -197,6 +200,14 @@ def test_receiver_takes_the_nodes_parameters_with_the_overrides(monkeypatch, tmp
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "READY"
     assert json.loads(out[-1]) == {"left": 5, "right": 4, "paired": 4, "dds_lost_left": 2, "dds_lost_right": 1}
+    # no done file: it spins until the timeout (a simulated clock, 0.25 s a spin), not a spin past it
+    spins = []
+    clock = SimpleNamespace(t=0.0)
+    monkeypatch.setattr(bd, "time", SimpleNamespace(monotonic=lambda: clock.t))
+    Exec.spin_once = lambda self, timeout_sec: spins.append(clock.t) or setattr(clock, "t", clock.t + 0.25)
+    a.done, a.timeout = str(tmp_path / "never"), 1.0
+    assert bd.run_receiver(a) == 0
+    assert spins == [0.0, 0.25, 0.5, 0.75]
 
 
 def test_measure_starts_both_sides_in_their_environments_with_the_settings(monkeypatch):
@@ -240,6 +251,10 @@ def test_measure_starts_both_sides_in_their_environments_with_the_settings(monke
     assert seen["rx_env"].get("FASTRTPS_DEFAULT_PROFILES_FILE") != "/user.xml"
     assert (got["left_pct"], got["right_pct"], got["paired_pct"], got["sent"], got["size"], got["way"]) == \
         (100.0, 80.0, 80.0, 5, "64x48", "sensor_data_driver_profile")
-    # no profile for the driver when the way gives it none, and the user's is not passed on
-    bd.measure(bd.WAYS["default"], pairs=5, domain=17, timeout_s=30.0)
+    # no profile for the driver when the way gives it none, and the user's is not passed on; the defaults
+    got = bd.measure(bd.WAYS["default"], domain=17)
     assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in seen["tx_env"]
+    assert seen["tx_cmd"][5:-4] == ["--pairs", "100", "--rate", "10.0", "--width", "1242", "--height", "375",
+                                    "--encoding", "mono8", "--driver-qos", "default", "--settle", "2.0"]
+    assert seen["tx_cmd"][-4:] == ["--domain-id", "17", "--timeout", "120.0"] and seen["tx_timeout"] == 180.0
+    assert (got["sent"], got["paired_pct"], got["rate_hz"], got["size"]) == (100, 4.0, 10.0, "1242x375")
