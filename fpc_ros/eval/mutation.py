@@ -439,6 +439,15 @@ EQUIVALENT: dict[str, str] = {
         "only for a sub-ray whose float32 barycentric b equals float32(-2e-5) to the last bit (a tolerance bound of "
         "measure zero)",
     "fpc_ros.datasets.raycast.xǁRayGridǁ__init____mutmut_183": _NEG,
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_153": "np.full with an int fill and dtype None is int64, "
+        "which is np.intp on the 64-bit platforms the renderer runs on",
+    "fpc_ros.datasets.raycast.x__normalised__mutmut_29": _CVSHAPE,
+    "fpc_ros.datasets.raycast.x__pairs__mutmut_58": "the winding test area2 >= 1 for >= 0: _pairs gets only polygons "
+        "that face the camera (render_view culls the others), and a front-facing polygon in front of the camera "
+        "winds with area2 < 0 in normalised coordinates (clipping keeps the winding), where both give -1",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_192": "cull=False also skips a primitive whose nearest depth is "
+        "behind every ray of the tile: such a primitive wins no ray (its t >= zmin >= the depth drawn), so the "
+        "brute-force images stay the same (the skip is the culled path's own)",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_254": "b < 1 + EPS_BARY for b <= 1 + EPS_BARY on a parallelogram: "
         "differs only for a ray whose float32 barycentric b equals float32(1 + 2e-5) to the last bit (a tolerance "
         "bound of measure zero)",

@@ -310,3 +310,26 @@ def test_a_sub_ray_on_an_edge_shared_by_two_neighbours_takes_the_upper_one():
     img, _ = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
     assert img[19, 21] == pytest.approx(_texel(0.5), abs=2e-6) and img[21, 21] == pytest.approx(_texel(0.25), abs=2e-6)
     assert img[20, 20] == pytest.approx((_texel(0.75) + _texel(0.5)) / 2, abs=2e-6)
+
+
+def test_supersampling_reaches_a_surface_only_the_top_right_neighbour_sees():
+    """The mirror image of the top-left case: pixel (20, 20) sees the sky, its left neighbour quad C and only its
+    top-right neighbour quad A, whose corner (20.1, 19.9 px) covers just the sub-ray (20.25, 19.75)."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, _px(20.1, 2.0), _px(25.4, 2.0), _px(14.6, 2.0), _px(19.9, 2.0), 2.0, 0)  # A
+    _front_quad(b, _px(13.0, 2.0), _px(19.4, 2.0), _px(14.6, 2.0), _px(25.4, 2.0), 2.0, 1)  # C
+    scene = b.build(_bank(0.75, 0.5, 0.25), sky_tex=2, sky_gain=1.0)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    assert np.isinf(depth[20, 20]) and depth[19, 21] == pytest.approx(2.0) and depth[20, 19] == pytest.approx(2.0)
+    assert img[20, 20] == pytest.approx((_texel(0.75) + 3 * _texel(0.25)) / 4, abs=2e-6)
+
+
+@pytest.mark.parametrize("cull", [True, False])
+def test_a_ray_on_an_edge_shared_at_the_same_depth_sees_the_surface_built_first(cull):
+    """One plane z = 2: quad T over rows up to y = 20 px and quad U from y = 20 px; row 20's rays hit both at the
+    same depth and see T, the first built (no supersampling)."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -1.0, 1.0, _px(10.0, 2.0), _px(20.0, 2.0), 2.0, 0)  # T
+    _front_quad(b, -1.0, 1.0, _px(20.0, 2.0), _px(30.0, 2.0), 2.0, 1)  # U
+    img, _ = render_view(b.build(_bank(0.75, 0.25), sky_tex=-1), np.eye(4), RayGrid(K, None, W, H), cull=cull)
+    np.testing.assert_allclose(img[[19, 20, 21], 20], [_texel(0.75), _texel(0.75), _texel(0.25)], atol=2e-6)
