@@ -502,6 +502,8 @@ EQUIVALENT: dict[str, str] = {
         "just before",
     "fpc_ros.tools.evaluate.x_run_live__mutmut_121": "the spin thread's first discovery at monotonic 1.0 for 0.0: "
         "time.monotonic() counts from the machine's boot, past 1.0 but in its first second",
+    "fpc_ros.tools.evaluate.x_run_live__mutmut_55": "rclpy.init's signal_handler_options None for NO: rclpy takes NO "
+        "for a context other than the default one, and run_live inits its own",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_27": "the scales' dtype None: as mutant 29 (float64 dropped)",
     "fpc_ros.core.relocalise.x_scaled_patch_ncc__mutmut_53": "the patch offsets' dtype None (int64): multiplied by the "
         "float64 scales and added to float64 positions, the same float64 grid",

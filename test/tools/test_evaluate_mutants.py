@@ -112,7 +112,7 @@ class _Clock:
 
 
 def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, exit_code=None, exit_during=None,
-          poll_s=None, **kw):
+          poll_s=None, out_dir="out", **kw):
     """run_live with stand-ins for rclpy's nodes and executor, the Recorder, the Player and the fpc_vo process;
     returns (run, what the stand-ins saw)."""
     import subprocess
@@ -121,6 +121,7 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
 
     import rclpy.executors
     import rclpy.node
+    import rclpy.signals
 
     from fpc_ros.tools import record, replay
     seen = {"subs": {}}
@@ -154,7 +155,7 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
             seen.update(cmd=cmd, env=env, stdout=stdout, stderr=stderr, proc=self)
             self.returncode = exit_code
             if exit_code is not None:
-                stdout.write("starting\nparameter top_k: must be >= 1\nbye\n")
+                stdout.write("rclpy up\nstarting\nparameter top_k: must be >= 1\nbye\n")
 
         def poll(self):
             return self.returncode
@@ -190,9 +191,10 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
 
         def run(self):
             seen["threads"] = {t.name: t.daemon for t in threading.enumerate()}
+            seen["signals_in_run"] = rclpy.signals.get_current_signal_handlers_options()
             seen["run_at"] = clock.t
             if exit_during is not None:                   # the node dies mid-replay
-                seen["stdout"].write("frame 3\nout of memory\nbye\n")
+                seen["stdout"].write("frame 2\nframe 3\nout of memory\nbye\n")
                 seen["proc"].returncode = exit_during
             if diag is not None:
                 st = SimpleNamespace(name="fpc_vo: odometry",
@@ -210,7 +212,8 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
     monkeypatch.setattr(record, "Recorder", Recorder)
     monkeypatch.setattr(replay, "Player", Player)
     bag = tmp_path / "bag"
-    run = ev.run_live(bag, "sift", tmp_path / "out", progress=False, domain_id="42", **kw)
+    seen["signals_before"] = rclpy.signals.get_current_signal_handlers_options()
+    run = ev.run_live(bag, "sift", tmp_path / out_dir, progress=False, domain_id="42", **kw)
     seen["bag"] = bag
     return run, seen
 
@@ -239,6 +242,7 @@ def test_live_run_wires_the_node_the_recorder_and_the_replay(monkeypatch, tmp_pa
     assert seen["run_at"] == 0.5                              # half a second for matching to settle
     assert seen["tum"] == out / "live_sift_recorded.tum" and seen["player_closed"]
     assert seen["signal"] == ev.signal.SIGINT                 # the node is stopped with SIGINT
+    assert seen["signals_in_run"] == seen["signals_before"]   # rclpy installs no signal handler of its own
     assert (run.mode, run.frontend, run.n_input, run.est) == ("live", "sift", 5, "the recorded trajectory")
     assert run.notes[0].startswith("node: -m fpc_ros.ros.node --ros-args --params-file ") and \
         run.notes[0].endswith("(ROS_DOMAIN_ID=42); log live_sift_node.log")
@@ -249,7 +253,8 @@ def test_live_run_wires_the_node_the_recorder_and_the_replay(monkeypatch, tmp_pa
 def test_live_run_keeps_the_users_pythonpath_after_the_checkout(monkeypatch, tmp_path):
     monkeypatch.setenv("PYTHONPATH", "/else")
     import os
-    _, seen = _live(monkeypatch, tmp_path)
+    _, seen = _live(monkeypatch, tmp_path, out_dir="new/deeper/out")     # its parents are made too
+    assert seen["stdout"].name == str(tmp_path / "new/deeper/out/live_sift_node.log")
     assert seen["env"]["PYTHONPATH"] == str(Path(ev.__file__).resolve().parents[2]) + os.pathsep + "/else"
 
 
@@ -299,7 +304,7 @@ def test_a_live_run_of_several_passes_loops_the_replay(monkeypatch, tmp_path):
 
 
 # --- evaluate() on stand-ins for the sequence, the runs and the report ------------------------------------------
-def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None):
+def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None, pairs=False, ground_truth=None):
     from types import SimpleNamespace
 
     from fpc_ros.eval import vo_eval
@@ -307,10 +312,18 @@ def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None):
     class Seq(SimpleNamespace):
         def __len__(self):
             return 4
-    seq = Seq(name="seq", skipped=["2 repeated stamps left out"], ground_truth=None)
+    seq = Seq(name="seq", skipped=["2 repeated stamps left out"], ground_truth=ground_truth)
+    from fpc_ros.core import frontends
+    from fpc_ros.eval import pairs as pairs_mod
+    monkeypatch.setattr(frontends, "make_frontend", lambda cfg: f"{cfg.frontend} front end")
+    monkeypatch.setattr(pairs_mod, "evaluate_pairs", lambda s, fes, base, progress: seen.setdefault(
+        "pair_call", (s, fes, base.frontend, progress)) and "pair results")
     monkeypatch.setattr(ev, "_sequence", lambda bag: seen.setdefault("bag", bag) and seq)
     monkeypatch.setattr(vo_eval, "load_odometry_config", lambda path, fe=None: (SimpleNamespace(frontend=fe), "c"))
-    monkeypatch.setattr(vo_eval, "run_offline", lambda s, cfg, progress: vo_eval.Run("offline", cfg.frontend, None, 4))
+    def offline(s, cfg, progress):
+        seen["offline_progress"] = progress
+        return vo_eval.Run("offline", cfg.frontend, None, 4)
+    monkeypatch.setattr(vo_eval, "run_offline", offline)
     def live(bag, fe, out, cfg, **kw):
         seen["live"] = dict(bag=bag, fe=fe, out=out, cfg=cfg, **kw)
         return vo_eval.Run("live", fe, None, kw["n_input"])
@@ -325,7 +338,7 @@ def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None):
         return {"markdown": "", "files": []}
     monkeypatch.setattr(vo_eval, "write_report", report)
     doc = ev.evaluate(mode, tmp_path / "bag", tmp_path / "out", ["sift"], "c.yaml", rate=2.0, progress=False,
-                      plots=False, command="fpc_eval both")
+                      plots=False, command="fpc_eval both", pairs=pairs)
     return doc, seen, seq
 
 
@@ -335,7 +348,7 @@ def test_evaluate_compares_offline_with_live_and_says_the_inputs_notes(monkeypat
     assert seen["bag"] == tmp_path / "bag"
     assert (seen["out"], seen["name"], seen["seq"]) == (tmp_path / "out", "seq", seq)
     assert seen["runs"] == ["sift offline", "sift live"] and seen["comparisons"] == [("offline", "live")]
-    assert seen["n_input"] == 4
+    assert seen["n_input"] == 4 and seen["offline_progress"] is False
     assert seen["live"] == dict(bag=tmp_path / "bag", fe="sift", out=tmp_path / "out", cfg="c.yaml", rate=2.0,
                                 lockstep=True, progress=False, n_input=4)
     assert (seen["plots"], seen["command"], seen["pairs"]) == (False, "fpc_eval both", None)
@@ -349,3 +362,11 @@ def test_evaluate_says_a_report_it_cannot_write_in_one_line(monkeypatch, tmp_pat
     with pytest.raises(DatasetError, match=rf"^--out {tmp_path / 'out'}: cannot write the report: No space left on "
                                            rf"device \({tmp_path / 'out' / 'results.md'}\)$"):
         _evaluate(monkeypatch, tmp_path, report_error=err)
+
+
+def test_the_pair_protocol_runs_only_with_ground_truth(monkeypatch, tmp_path):
+    _, seen, _ = _evaluate(monkeypatch, tmp_path, mode="offline", pairs=True)
+    assert "pair_call" not in seen and seen["pairs"] is None
+    (tmp_path / "2").mkdir()
+    _, seen, seq = _evaluate(monkeypatch, tmp_path / "2", mode="offline", pairs=True, ground_truth="gt")
+    assert seen["pair_call"] == (seq, {"sift": "sift front end"}, None, False) and seen["pairs"] == "pair results"
