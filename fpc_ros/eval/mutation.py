@@ -521,7 +521,8 @@ EQUIVALENT: dict[str, str] = {
     # core/bundle.py
     **{f"fpc_ros.core.bundle.{f}__mutmut_{k}": _NEG
        for f, k in (("x__reduced_system", 66), ("xǁBundleProblemǁ__post_init__", 54),
-                    ("xǁBundleProblemǁ__post_init__", 68), ("x__normal_equations", 125))},
+                    ("xǁBundleProblemǁ__post_init__", 68), ("x__normal_equations", 125),
+                    ("xǁBundleProblemǁ__post_init__", 49))},
     "fpc_ros.core.bundle.x__evaluate__mutmut_21": "an invalid observation's stand-in point (0, 1, 1) for (0, 0, 1): "
         "its residual is zeroed and its weight is 0, so its Jacobian rows are multiplied by sqrt(0)",
     "fpc_ros.core.bundle.x__gram__mutmut_1": "chunk 193 for 192: the same sum over other column blocks (only the "
@@ -531,8 +532,8 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.core.bundle.x__gram__mutmut_13": "k == 1 for k == 0: k = 3 P (points times their 3 columns) is never 1",
     "fpc_ros.core.bundle.x__measure_offset__mutmut_10": "n_offset=2 for 1: _Layout's nc is read only for its "
         "truth (_normal_equations' 'if lay.nc'), one offset column either way",
-    "fpc_ros.core.bundle.xǁ_Layoutǁ_segments__mutmut_24": "the empty starts' dtype dropped: _sum_by reads starts "
-        "only when order (as long as s) is not empty",
+    **{f"fpc_ros.core.bundle.xǁ_Layoutǁ_segments__mutmut_{k}": "the empty starts' dtype dropped (24) or [0] for an "
+       "empty s (14): _sum_by reads starts only when order (as long as s) is not empty" for k in (14, 24)},
     "fpc_ros.core.bundle.x__reduced_system__mutmut_88": "ucc / (1 + lam) for ucc * (1 + lam): the offset's row "
         "(extra) comes only from _measure_offset, at lam = 0",
     # core/covariance.py

@@ -408,3 +408,29 @@ def test_a_single_stereo_observation_at_exactly_the_minimum_depth_is_left_out():
                        np.array([u - CAM.fx_px * CAM.baseline_m / z_obs]))
     res = bundle_adjust(pb, CAM, BundleOptions(iterations=5))
     assert res.weights[0] == 0.0 and np.array_equal(res.points_world, X)
+
+
+def test_the_time_taken_is_reported_in_milliseconds(monkeypatch):
+    """A clock that reads 10 s at the start and 10.25 s at the end: 250 ms (no timing, a stand-in clock)."""
+    import time
+    reads = iter([10.0, 10.25])
+    monkeypatch.setattr(time, "perf_counter", lambda: next(reads))
+    res = bundle_adjust(BundleProblem(*_window(n_poses=2, n_pts=4)), CAM, BundleOptions(iterations=1))
+    assert res.timings_ms == {"bundle": pytest.approx(250.0, rel=1e-12)}
+
+
+def test_integer_and_float32_poses_are_read_as_float64():
+    """Integer poses (an identity and a whole-metre step) and a float32-rounded rotation (orthonormal to ~1e-7,
+    inside the 1e-6 the check allows): stored as float64, and the adjusted pose is not truncated to integers."""
+    import cv2
+    T, pts, ip, ix, xy, xr = _window(n_poses=2, n_pts=10, seed=13)
+    Ti = np.stack([np.eye(4, dtype=np.int64), np.eye(4, dtype=np.int64)])
+    Ti[1, 0, 3] = 1                                       # 1 m, the truth is 0.3 m
+    pb = BundleProblem(Ti, pts, ip, ix, xy, xr)
+    assert pb.T_world_cam.dtype == np.float64 and pb.T_world_cam[1, 0, 3] == 1.0
+    res = bundle_adjust(pb, CAM, BundleOptions(iterations=20))
+    assert res.T_world_cam.dtype == np.float64 and res.T_world_cam[1, 0, 3] == pytest.approx(0.3, abs=1e-6)
+    R32 = cv2.Rodrigues(np.array([0.3, -0.2, 0.5]))[0].astype(np.float32)
+    assert np.abs(R32.astype(np.float64) @ R32.T.astype(np.float64) - np.eye(3)).max() > 1e-8
+    T32 = np.stack([np.eye(4), make_T(R32.astype(np.float64), [0.3, 0.0, 0.0])]).astype(np.float32)
+    assert BundleProblem(T32, pts, ip, ix, xy, xr).T_world_cam.dtype == np.float64
