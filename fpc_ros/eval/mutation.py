@@ -403,6 +403,9 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.euroc.x_read_groundtruth_csv__mutmut_51": "np.array of Python int stamps without dtype is "
         "int64: parse_int refused every value outside the int64 range",
     "fpc_ros.datasets.euroc.x__sensor_yaml__mutmut_8": _NEG,
+    "fpc_ros.datasets.euroc.x_poses_at__mutmut_53": "np.minimum(j, len + 1) for np.minimum(j, len - 1): the clip "
+        "already holds j <= len - 1 for two rows or more; for one row j = 1 but lo and hi are that row, so the "
+        "nearer-side test is true and near is j - 1 = 0 either way",
     "fpc_ros.datasets.euroc.x_euroc_cameras_from_calib__mutmut_11": "T_right_left's dtype=float dropped: its "
         "inverse is multiplied into T_b0, float64 from the line before, so T_b1 is float64 with the same values",
     "fpc_ros.datasets.euroc.x_read_image_csv__mutmut_38": "the stamps' dtype=int64 dropped: check_increasing "

@@ -359,3 +359,34 @@ def test_cameras_from_integer_poses_hold_float_poses():
     a, b = euroc_cameras_from_calib(euroc_calibration(c0, c1), np.eye(4, dtype=int), np.eye(4, dtype=int))
     assert a.T_body_cam.dtype == b.T_body_cam.dtype == np.float64
     np.testing.assert_array_equal(a.T_body_cam, np.eye(4))
+
+
+def test_a_folder_holding_cam0_but_not_named_mav0_is_not_an_euroc_folder(tmp_path):
+    import shutil
+    root = _root(tmp_path)
+    shutil.copytree(root / "mav0", tmp_path / "flat")
+    with pytest.raises(DatasetError, match=r"flat/mav0: EuRoC folder not found \(expected ROOT/mav0/ with cam0/, "
+                                           r"cam1/\)$"):
+        read_euroc(tmp_path / "flat")
+
+
+def test_a_zero_height_resolution_is_refused(tmp_path):
+    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
+    n = _line(p, "resolution")
+    lines = p.read_text().splitlines()
+    lines[n - 1] = "resolution: [64, 0]"
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=rf"sensor.yaml line {n}: resolution \[64.0, 0.0\] must be positive integers"):
+        read_euroc_camera(p)
+
+
+def test_cameras_from_a_five_coefficient_calibration_keep_k1_k2_p1_p2(tmp_path):
+    from fpc_ros.core.calibration import StereoCalibration
+    c0, c1 = euroc_cameras()
+    T_rl = se3_inverse(c1.T_body_cam) @ c0.T_body_cam
+    calib = StereoCalibration.from_raw(c0.width, c0.height, c0.K, list(c0.D) + [0.0], c1.K, list(c1.D) + [0.0], T_rl)
+    assert calib.right.D.shape == (5,)
+    a, b = euroc_cameras_from_calib(calib, c0.T_body_cam, T_rl)
+    np.testing.assert_array_equal(a.D, c0.D)
+    np.testing.assert_array_equal(b.D, c1.D)
+    write_euroc(tmp_path / "V", a, b, random_frames(STAMPS[:1]))  # EuRoC's 4 coefficients: the writer takes them
