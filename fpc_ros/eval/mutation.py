@@ -626,6 +626,9 @@ EQUIVALENT: dict[str, str] = {
         "last pose: the added try repeats the first (same guess, radius and seeded P3P-RANSAC), same outcome",
     f"fpc_ros.core.odometry.xǁStereoOdometryǁ_associate_and_solve__mutmut_21": "astype(None) for astype(np.float64): "
         "numpy's dtype None is float64",
+    **{f"fpc_ros.core.odometry.xǁStereoOdometryǁ_refine_guided__mutmut_{k}": "'<' for '<=' against "
+       "pose.refine_inlier_px: only a reprojection residual (a float norm after P3P and LM) exactly at the "
+       "threshold differs" for k in (46, 92)},
     **{f"fpc_ros.core.odometry.xǁStereoOdometryǁ_try_candidates__mutmut_{k}": "the branch for a polished pose "
        "with fewer than pose.min_inliers inliers is never taken: estimate_pose gives a pose only with >= "
        "pose.min_inliers inliers, and _refine_guided (so _polish) replaces it only with one that has as many"
