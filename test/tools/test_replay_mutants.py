@@ -51,6 +51,8 @@ def test_summary_table():
     assert s.table().splitlines()[-1].endswith("; primed 2; lockstep: 4 answers, 1 timeouts, waited 0.50 s; "
                                                "INTERRUPTED")
     assert "(xnan)" in replay.ReplaySummary(bag="b").table()
+    assert "4 messages in 0.50 s wall for 2.00 s of bag (x4.00);" in replay.ReplaySummary(
+        bag="b", sent={"/a": 4}, wall_s=0.5, bag_s=2.0).table()
 
 
 # --- a simulated clock: Player's schedule, waits and /clock without DDS or real time ------------------
@@ -278,7 +280,9 @@ def test_parser_bounds_at_their_edges_and_every_help():
     help_text = " ".join(p.format_help().split())
     for text in ("reliability of the publishers", "message type of ANSWER", "seconds to wait for one answer",
                  "play again from --start when the end is reached", "topics to play (default: all)",
-                 "usage: fpc_replay ", " --ros-args ",
+                 "usage: fpc_replay ", " --ros-args ", "no progress bar", "play only D seconds of bag time",
+                 "rosbag2 folder (with metadata.yaml; mcap or sqlite3)",
+                 "publish a rosbag2 bag (mcap or sqlite3) through rclpy with its original timing.",
                  "what follows are ROS arguments (e.g. -r __ns:=/robot1, -r /stereo/left/image_raw:=/cam0)",
                  "wait up to S seconds until the topics somebody subscribes to (and every other played topic that "
                  "subscriber takes) are matched before playing", "playback speed factor in [0.001, 1e+06]"):
@@ -438,3 +442,43 @@ def test_a_lockstep_timeout_that_is_not_positive_is_refused_by_name():
     for bad in (0.0, -1.0):
         with pytest.raises(InputError, match=rf"^--lockstep-timeout must be > 0 s, got {bad}$"):
             replay.ReplayOptions(ack_timeout_s=bad)
+
+
+def test_a_play_without_a_message_on_the_answered_topic_waits_for_no_answer(monkeypatch, tmp_path):
+    """--lockstep on /cal, whose only message lies before --start: nothing to answer, so no wait (the answer
+    executor is never spun), before or after the pass."""
+    import rclpy.executors
+    import rclpy.node
+    spins = []
+
+    class Node:
+        def __init__(self, name, context):
+            pass
+
+        def create_subscription(self, *a, **kw):
+            pass
+
+        def destroy_node(self):
+            pass
+
+    class Exec:
+        def __init__(self, context):
+            pass
+
+        def add_node(self, n):
+            pass
+
+        def spin_once(self, timeout_sec):
+            spins.append(timeout_sec)
+
+        def shutdown(self):
+            pass
+    monkeypatch.setattr(rclpy.node, "Node", Node)
+    monkeypatch.setattr(rclpy.executors, "SingleThreadedExecutor", Exec)
+    monkeypatch.setattr(_Node, "context", None, raising=False)
+    stamps = 10 ** 9 + 200_000_000 + np.arange(3) * 10_000_000
+    p, node, clock = _player(monkeypatch, tmp_path, stamps, cal_ns=10 ** 9, start_s=0.1, ack_topic="/odom",
+                             ack_after="/cal")
+    s = p.run()
+    p.close()
+    assert s.sent == {"/a": 3, "/cal": 0} and spins == [] and (s.acks, s.ack_timeouts, s.ack_wait_s) == (0, 0, 0.0)
