@@ -528,6 +528,7 @@ EQUIVALENT: dict[str, str] = {
                     ("xǁBundleProblemǁ__post_init__", 49))},
     "fpc_ros.core.bundle.x__evaluate__mutmut_21": "an invalid observation's stand-in point (0, 1, 1) for (0, 0, 1): "
         "its residual is zeroed and its weight is 0, so its Jacobian rows are multiplied by sqrt(0)",
+    "fpc_ros.core.bundle.x__sum_by__mutmut_12": "reduceat's axis=0 left out: its default is 0",
     "fpc_ros.core.bundle.x__gram__mutmut_1": "chunk 193 for 192: the same sum over other column blocks (only the "
         "rounding of the order differs)",
     "fpc_ros.core.bundle.xǁ_Layoutǁ__init____mutmut_13": "held poses marked -2 for -1: every read of f tests f >= 0 or "
