@@ -109,6 +109,7 @@ def test_parser_bounds_at_their_edges_and_the_hidden_options():
     assert ("how many stereo pairs from a camera driver in a plain environment reach fpc_vo's input callbacks, per "
             "QoS and transport setting of the node's subscription.") in text
     assert "ROS domain (default: ROS_DOMAIN_ID, or 0)" in text and "pairs per second (default 10)" in text
+    assert "seconds the driver waits after matching before it streams (default 2)" in text
     for hidden in ("--role", "--param", "--done", "--linger", "--timeout"):
         assert hidden not in text, hidden
 
@@ -200,14 +201,16 @@ def test_receiver_takes_the_nodes_parameters_with_the_overrides(monkeypatch, tmp
     out = capsys.readouterr().out.splitlines()
     assert out[0] == "READY"
     assert json.loads(out[-1]) == {"left": 5, "right": 4, "paired": 4, "dds_lost_left": 2, "dds_lost_right": 1}
-    # no done file: it spins until the timeout (a simulated clock, 0.25 s a spin), not a spin past it
+    # no done file: it spins until the timeout (a simulated clock, 0.25 s a spin), not a spin past it, and
+    # looks for the file every 50 ms of spinning
     spins = []
     clock = SimpleNamespace(t=0.0)
     monkeypatch.setattr(bd, "time", SimpleNamespace(monotonic=lambda: clock.t))
-    Exec.spin_once = lambda self, timeout_sec: spins.append(clock.t) or setattr(clock, "t", clock.t + 0.25)
+    Exec.spin_once = lambda self, timeout_sec: spins.append((clock.t, timeout_sec)) or setattr(clock, "t",
+                                                                                               clock.t + 0.25)
     a.done, a.timeout = str(tmp_path / "never"), 1.0
     assert bd.run_receiver(a) == 0
-    assert spins == [0.0, 0.25, 0.5, 0.75]
+    assert spins == [(0.0, 0.05), (0.25, 0.05), (0.5, 0.05), (0.75, 0.05)]
 
 
 def test_measure_starts_both_sides_in_their_environments_with_the_settings(monkeypatch):
