@@ -445,6 +445,16 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_153": "np.full with an int fill and dtype None is int64, "
         "which is np.intp on the 64-bit platforms the renderer runs on",
     "fpc_ros.datasets.raycast.x__normalised__mutmut_29": _CVSHAPE,
+    "fpc_ros.datasets.raycast.x__pairs__mutmut_79": "a weaker bounding-box prefilter (x overlap by | instead of &): "
+        "more (primitive, tile) pairs reach the z-buffer, whose per-ray tests decide every hit; the same images, "
+        "only slower (as cull=False)",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_135": "argsort of the ranks without kind='stable': within one "
+        "rank each tile appears once (a layer is conflict-free), so the order of the pairs inside a layer changes "
+        "nothing",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_271": "tile_zmax as the layer's maximum depth instead of each "
+        "tile's: a larger bound only skips fewer hidden primitives; the per-ray tests decide the hits",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_279": "the shaded values' buffer as float64: _shade and _sky "
+        "return float32, the buffer holds them exactly and they go into the float32 image",
     "fpc_ros.datasets.raycast.x__pairs__mutmut_58": "the winding test area2 >= 1 for >= 0: _pairs gets only polygons "
         "that face the camera (render_view culls the others), and a front-facing polygon in front of the camera "
         "winds with area2 < 0 in normalised coordinates (clipping keeps the winding), where both give -1",

@@ -333,3 +333,14 @@ def test_a_ray_on_an_edge_shared_at_the_same_depth_sees_the_surface_built_first(
     _front_quad(b, -1.0, 1.0, _px(20.0, 2.0), _px(30.0, 2.0), 2.0, 1)  # U
     img, _ = render_view(b.build(_bank(0.75, 0.25), sky_tex=-1), np.eye(4), RayGrid(K, None, W, H), cull=cull)
     np.testing.assert_allclose(img[[19, 20, 21], 20], [_texel(0.75), _texel(0.75), _texel(0.25)], atol=2e-6)
+
+
+def test_the_sky_can_be_texture_0():
+    """sky_tex = 0 (the bank's first texture) is a sky, not the black void (only a negative id is)."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -1.0, 0.0, -1.0, 1.0, 2.0, 1)
+    img, depth = render_view(b.build(_bank(0.25, 0.75), sky_tex=0, sky_gain=0.8), np.eye(4), RayGrid(K, None, W, H))
+    sky = np.isinf(depth)
+    assert sky.sum() > 100 and (~sky).sum() > 100
+    np.testing.assert_allclose(img[sky], 0.8 * _texel(0.25), atol=2e-6)
+    np.testing.assert_allclose(img[~sky], _texel(0.75), atol=2e-6)
