@@ -509,7 +509,9 @@ EQUIVALENT: dict[str, str] = {
     **{f"fpc_ros.tools.bench_delivery.x_{fn}__mutmut_{k}": "a print's flush=True left out or False: measure() "
        "starts both processes with PYTHONUNBUFFERED=1 (_plain_env), and waits for the driver's exit"
        for fn, k in (("run_receiver", 40), ("run_driver", 71), ("run_driver", 69), ("run_driver", 111),
-                     ("run_receiver", 51))},
+                     ("run_receiver", 51), ("run_receiver", 55))},
+    "fpc_ros.tools.replay.xǁPlayerǁ__init____mutmut_112": "the answer subscription raw=False: _on_ack only counts "
+        "the message, deserialised or as bytes",
     "fpc_ros.tools.bench_delivery.x_run_driver__mutmut_26": "the images' seed 1 for 0: other random images, the same "
         "in every run",
     "fpc_ros.tools.evaluate.x_run_live__mutmut_101": "trajectory_topic='/odom' left out: it is RecordOptions' "

@@ -274,6 +274,7 @@ def test_parser_bounds_at_their_edges_and_every_help():
     p = replay.build_parser()
     assert p.parse_args(["bag", "--lockstep-timeout", "0.5"]).lockstep_timeout == 0.5
     assert p.parse_args(["bag", "--loops", "1"]).loops == 1 and p.parse_args(["bag", "--ros-args"])._ros_args
+    assert p.parse_args(["bag", "--clock", "0.5"]).clock == 0.5
     assert p.parse_args(["bag", "--qos", "best_effort"]).qos == "best_effort"
     with pytest.raises(SystemExit):
         p.parse_args(["bag", "--qos", "fast"])
@@ -281,6 +282,7 @@ def test_parser_bounds_at_their_edges_and_every_help():
     for text in ("reliability of the publishers", "message type of ANSWER", "seconds to wait for one answer",
                  "play again from --start when the end is reached", "topics to play (default: all)",
                  "usage: fpc_replay ", " --ros-args ", "no progress bar", "play only D seconds of bag time",
+                 "publish /clock (rosgraph_msgs/Clock) in bag time, at HZ between messages (default 100)",
                  "rosbag2 folder (with metadata.yaml; mcap or sqlite3)",
                  "publish a rosbag2 bag (mcap or sqlite3) through rclpy with its original timing.",
                  "what follows are ROS arguments (e.g. -r __ns:=/robot1, -r /stereo/left/image_raw:=/cam0)",
