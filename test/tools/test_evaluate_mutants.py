@@ -297,14 +297,15 @@ def test_a_node_that_exits_before_the_replay_is_an_error_with_its_last_lines(mon
         _live(monkeypatch, tmp_path, exit_during=-9)
 
 
-def test_a_live_run_of_several_passes_loops_the_replay(monkeypatch, tmp_path):
-    _, seen = _live(monkeypatch, tmp_path, loops=3, rate=4.0, lockstep=False, frame_timeout_s=7.0)
+@pytest.mark.parametrize("loops", [2, 3])
+def test_a_live_run_of_several_passes_loops_the_replay(monkeypatch, tmp_path, loops):
+    _, seen = _live(monkeypatch, tmp_path, loops=loops, rate=4.0, lockstep=False, frame_timeout_s=7.0)
     p = seen["opts"]
-    assert (p.loop, p.max_loops, p.rate, p.ack_topic, p.ack_after, p.ack_timeout_s) == (True, 3, 4.0, "", "", 7.0)
+    assert (p.loop, p.max_loops, p.rate, p.ack_topic, p.ack_after, p.ack_timeout_s) == (True, loops, 4.0, "", "", 7.0)
 
 
 # --- evaluate() on stand-ins for the sequence, the runs and the report ------------------------------------------
-def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None, pairs=False, ground_truth=None):
+def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None, pairs=False, ground_truth=None, rate=2.0):
     from types import SimpleNamespace
 
     from fpc_ros.eval import vo_eval
@@ -317,9 +318,10 @@ def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None, pairs=False
     from fpc_ros.eval import pairs as pairs_mod
     monkeypatch.setattr(frontends, "make_frontend", lambda cfg: f"{cfg.frontend} front end")
     monkeypatch.setattr(pairs_mod, "evaluate_pairs", lambda s, fes, base, progress: seen.setdefault(
-        "pair_call", (s, fes, base.frontend, progress)) and "pair results")
+        "pair_call", (s, fes, base.frontend, base.path, progress)) and "pair results")
     monkeypatch.setattr(ev, "_sequence", lambda bag: seen.setdefault("bag", bag) and seq)
-    monkeypatch.setattr(vo_eval, "load_odometry_config", lambda path, fe=None: (SimpleNamespace(frontend=fe), "c"))
+    monkeypatch.setattr(vo_eval, "load_odometry_config",
+                        lambda path, fe=None: (SimpleNamespace(frontend=fe, path=path), "c"))
     def offline(s, cfg, progress):
         seen["offline_progress"] = progress
         return vo_eval.Run("offline", cfg.frontend, None, 4)
@@ -337,8 +339,8 @@ def _evaluate(monkeypatch, tmp_path, mode="both", report_error=None, pairs=False
                     n_input=runs[-1].n_input, **kw)
         return {"markdown": "", "files": []}
     monkeypatch.setattr(vo_eval, "write_report", report)
-    doc = ev.evaluate(mode, tmp_path / "bag", tmp_path / "out", ["sift"], "c.yaml", rate=2.0, progress=False,
-                      plots=False, command="fpc_eval both", pairs=pairs)
+    doc = ev.evaluate(mode, tmp_path / "bag", tmp_path / "out", ["sift"], "c.yaml", progress=False,
+                      plots=False, command="fpc_eval both", pairs=pairs, **({} if rate is None else {"rate": rate}))
     return doc, seen, seq
 
 
@@ -369,4 +371,10 @@ def test_the_pair_protocol_runs_only_with_ground_truth(monkeypatch, tmp_path):
     assert "pair_call" not in seen and seen["pairs"] is None
     (tmp_path / "2").mkdir()
     _, seen, seq = _evaluate(monkeypatch, tmp_path / "2", mode="offline", pairs=True, ground_truth="gt")
-    assert seen["pair_call"] == (seq, {"sift": "sift front end"}, None, False) and seen["pairs"] == "pair results"
+    assert seen["pair_call"] == (seq, {"sift": "sift front end"}, None, "c.yaml", False)
+    assert seen["pairs"] == "pair results"
+
+
+def test_evaluate_replays_at_the_bags_rate_by_default(monkeypatch, tmp_path):
+    _, seen, _ = _evaluate(monkeypatch, tmp_path, rate=None)
+    assert seen["live"]["rate"] == 1.0
