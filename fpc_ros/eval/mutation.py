@@ -445,6 +445,12 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_153": "np.full with an int fill and dtype None is int64, "
         "which is np.intp on the 64-bit platforms the renderer runs on",
     "fpc_ros.datasets.raycast.x__normalised__mutmut_29": _CVSHAPE,
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_37": "distance - radius <= max_range_m for <: differs only for a "
+        "primitive whose bounding sphere touches the range exactly (a float bound of measure zero), and the far "
+        "clip plane hides what lies beyond anyway",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_145": "one more layer bound past the last rank: an empty layer, "
+        "skipped",
+    "fpc_ros.datasets.raycast.xǁRayGridǁ__init____mutmut_11": "astype(None) is float64",
     "fpc_ros.datasets.raycast.x__pairs__mutmut_79": "a weaker bounding-box prefilter (x overlap by | instead of &): "
         "more (primitive, tile) pairs reach the z-buffer, whose per-ray tests decide every hit; the same images, "
         "only slower (as cull=False)",

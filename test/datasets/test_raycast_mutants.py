@@ -344,3 +344,22 @@ def test_the_sky_can_be_texture_0():
     assert sky.sum() > 100 and (~sky).sum() > 100
     np.testing.assert_allclose(img[sky], 0.8 * _texel(0.25), atol=2e-6)
     np.testing.assert_allclose(img[~sky], _texel(0.75), atol=2e-6)
+
+
+def test_supersampling_a_floors_far_edge_and_a_triangles_long_side():
+    """s = 2 on tilted and triangular surfaces. A floor y = 1 m below the camera ends at z = 1.9 m: pixel (30, 35)'s
+    centre ray (z = 20 / 10.5) passes beyond it, its lower sub-rays (z = 20 / 10.75) hit it: half floor, half sky.
+    A triangle x_n + y_n <= 0.0125 at z = 2: pixel (20, 19)'s sub-ray (19.25, 20.25) is the only one past its long side
+    (sum 0.025): three quarters triangle."""
+    b = SceneBuilder()
+    b.quad((-5.0, 1.0, 0.5), (10.0, 0.0, 0.0), (0.0, 0.0, 1.4), 0, 0.01)  # the floor, normal -y
+    scene = b.build(_bank(0.5, 0.25), sky_tex=1)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    assert np.isinf(depth[30, 35]) and depth[31, 35] == pytest.approx(20 / 11.5, rel=1e-5)
+    floor = img[33, 35]
+    assert floor > 0 and img[30, 35] == pytest.approx((floor + _texel(0.25)) / 2, abs=2e-6)
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    b.triangle((-1.0, -1.0, 2.0), (-1.0, 1.025, 2.0), (1.025, -1.0, 2.0), 0, (0, 0), (0, 100), (100, 0))
+    img, depth = render_view(b.build(_bank(0.75, 0.25), sky_tex=1), np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    assert depth[20, 19] == pytest.approx(2.0) and np.isinf(depth[20, 20])
+    assert img[20, 19] == pytest.approx((3 * _texel(0.75) + _texel(0.25)) / 4, abs=2e-6)
