@@ -451,6 +451,13 @@ EQUIVALENT: dict[str, str] = {
     "fpc_ros.datasets.raycast.x_render_view__mutmut_145": "one more layer bound past the last rank: an empty layer, "
         "skipped",
     "fpc_ros.datasets.raycast.xǁRayGridǁ__init____mutmut_11": "astype(None) is float64",
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_158": "best_k's 'no hit' fill -2 for -1: only best_k >= 0 "
+        "is read",
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_183": "an eleventh plane column taken into c: only c[0] to "
+        "c[9] are read",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_253": "a < 1 + EPS_BARY for a <= 1 + EPS_BARY on a "
+        "parallelogram: differs only for a ray whose float32 barycentric a equals float32(1 + 2e-5) to the last bit "
+        "(a tolerance bound of measure zero)",
     "fpc_ros.datasets.raycast.x__pairs__mutmut_79": "a weaker bounding-box prefilter (x overlap by | instead of &): "
         "more (primitive, tile) pairs reach the z-buffer, whose per-ray tests decide every hit; the same images, "
         "only slower (as cull=False)",
