@@ -458,6 +458,13 @@ EQUIVALENT: dict[str, str] = {
         "is read",
     "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_183": "an eleventh plane column taken into c: only c[0] to "
         "c[9] are read",
+    "fpc_ros.datasets.raycast.x__sky__mutmut_49": "the sky's v from 1.5 - el / pi for 0.5 - el / pi: one texture "
+        "size further, and TextureBank.sample wraps u and v by the size, so the same texel but for the float32 "
+        "rounding of a coordinate near 1.5 sizes (a few 1e-5 texel)",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_115": "the unculled (primitive, tile) pairs from meshgrid's "
+        "'xy' order instead of 'ij': the same pairs, and within each tile the primitives in ascending index in "
+        "both orders, which the stable lexsort by (tile, nearest depth) keeps for equal depths: the same sorted "
+        "pairs",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_253": "a < 1 + EPS_BARY for a <= 1 + EPS_BARY on a "
         "parallelogram: differs only for a ray whose float32 barycentric a equals float32(1 + 2e-5) to the last bit "
         "(a tolerance bound of measure zero)",
