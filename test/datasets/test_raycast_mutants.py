@@ -363,3 +363,27 @@ def test_supersampling_a_floors_far_edge_and_a_triangles_long_side():
     img, depth = render_view(b.build(_bank(0.75, 0.25), sky_tex=1), np.eye(4), RayGrid(K, None, W, H, supersample=2))
     assert depth[20, 19] == pytest.approx(2.0) and np.isinf(depth[20, 20])
     assert img[20, 19] == pytest.approx((3 * _texel(0.75) + _texel(0.25)) / 4, abs=2e-6)
+
+
+def test_the_sky_near_a_crack_is_looked_for_in_the_pixels_own_neighbourhood():
+    """As the crack test above, with quad B starting lower (y = 18.5 px): the sky shows above B, up and to the right
+    of pixel (20, 29), outside its 3 x 3 neighbourhood, which sees only A and B. Its crack sub-rays take A."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -1.0, _px(29.1, 2.0), _px(10.0, 2.0), 1.0, 2.0, 0)  # A
+    _front_quad(b, _px(29.4, 2.0), 2.0, _px(18.5, 2.0), 1.0, 2.0, 1)  # B
+    scene = b.build(_bank(0.75, 0.5, 0.25), sky_tex=2)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    assert np.isinf(depth[17, 32:35]).all() and np.isfinite(depth[19:22, 28:31]).all()
+    assert img[20, 29] == pytest.approx(_texel(0.75), abs=2e-6)
+
+
+def test_supersampling_reaches_a_strip_only_the_left_neighbours_see():
+    """A strip Q (x 18.6 to 19.9 px, z = 2) before a wall (z = 3): of the pixels of row 20 only column 19's centre
+    sees Q. Pixel (20, 20)'s left sub-rays (x = 19.75) hit it; its right ones the wall."""
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -2.0, 2.0, -2.0, 2.0, 3.0, 1)  # the wall
+    _front_quad(b, _px(18.6, 2.0), _px(19.9, 2.0), _px(10.0, 2.0), _px(30.0, 2.0), 2.0, 0)  # Q
+    scene = b.build(_bank(0.75, 0.5), sky_tex=-1)
+    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
+    assert depth[20, 19] == pytest.approx(2.0) and depth[20, 18] == pytest.approx(3.0) == depth[20, 20]
+    assert img[20, 20] == pytest.approx((_texel(0.75) + _texel(0.5)) / 2, abs=2e-6)
