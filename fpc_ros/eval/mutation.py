@@ -458,6 +458,18 @@ EQUIVALENT: dict[str, str] = {
         "is read",
     "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_183": "an eleventh plane column taken into c: only c[0] to "
         "c[9] are read",
+    "fpc_ros.datasets.raycast.x__normalised__mutmut_40": _NEG,
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_110": "no de-duplication of a pixel's candidates: a "
+        "primitive tested twice meets its own depth, and the nearest-hit update is strict (t < best), so the "
+        "repeat changes nothing; only slower",
+    "fpc_ros.datasets.raycast.x__clip_near__mutmut_11": "q[2] > NEAR_M for >= NEAR_M: differs only for a vertex "
+        "exactly on the near plane, whose clip point is then that vertex, listed once more (or once less): the "
+        "same polygon, whose padded corners (_project repeats the last) give the same bounds and pairs",
+    "fpc_ros.datasets.raycast.x__pairs__mutmut_84": "the bounding-box prefilter's x test strict (< for <=): drops "
+        "only a primitive whose box ends exactly at a tile's first column bound, which no ray centre inside the "
+        "tile reaches (a tolerance bound of measure zero); the per-ray tests decide every hit",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_236": "t >= NEAR_M for t > NEAR_M: differs only for a hit at "
+        "exactly the near plane's depth (a tolerance bound of measure zero)",
     "fpc_ros.datasets.raycast.x__sky__mutmut_49": "the sky's v from 1.5 - el / pi for 0.5 - el / pi: one texture "
         "size further, and TextureBank.sample wraps u and v by the size, so the same texel but for the float32 "
         "rounding of a coordinate near 1.5 sizes (a few 1e-5 texel)",

@@ -387,3 +387,16 @@ def test_supersampling_reaches_a_strip_only_the_left_neighbours_see():
     img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
     assert depth[20, 19] == pytest.approx(2.0) and depth[20, 18] == pytest.approx(3.0) == depth[20, 20]
     assert img[20, 20] == pytest.approx((_texel(0.75) + _texel(0.5)) / 2, abs=2e-6)
+
+
+def test_timings_are_the_cpu_seconds_between_the_stages(monkeypatch):
+    """With a stand-in thread clock that advances 0.25 s a reading, every stage reported took 0.25 s (one reading
+    after the previous stage's)."""
+    import fpc_ros.datasets.raycast as rc
+    ticks = iter(np.arange(1000) * 0.25 + 100.0)
+    monkeypatch.setattr(rc.time, "thread_time", lambda: float(next(ticks)))
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -1.0, 1.0, -1.0, 1.0, 2.0, 0)
+    timings: dict = {}
+    render_view(b.build(_bank(0.75), sky_tex=-1), np.eye(4), RayGrid(K, None, W, H), timings=timings)
+    assert timings and all(v == 0.25 for v in timings.values()), timings
