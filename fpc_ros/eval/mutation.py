@@ -470,6 +470,13 @@ EQUIVALENT: dict[str, str] = {
         "tile reaches (a tolerance bound of measure zero); the per-ray tests decide every hit",
     "fpc_ros.datasets.raycast.x_render_view__mutmut_236": "t >= NEAR_M for t > NEAR_M: differs only for a hit at "
         "exactly the near plane's depth (a tolerance bound of measure zero)",
+    "fpc_ros.datasets.raycast.x__antialias_edges__mutmut_163": _ERRSTATE,
+    "fpc_ros.datasets.raycast.x__pairs__mutmut_78": "a weaker bounding-box prefilter (the x and y overlaps joined by "
+        "| instead of &): more (primitive, tile) pairs reach the z-buffer, whose per-ray tests decide every hit; "
+        "the same images, only slower (as _pairs 79)",
+    "fpc_ros.datasets.raycast.x__project__mutmut_29": "pf[..., 2:4] of a last axis of length 3 is pf[..., 2:3]",
+    "fpc_ros.datasets.raycast.x_render_view__mutmut_160": "np.full with the int fill -1 and no dtype is int64, "
+        "which is intp here",
     "fpc_ros.datasets.raycast.x__sky__mutmut_49": "the sky's v from 1.5 - el / pi for 0.5 - el / pi: one texture "
         "size further, and TextureBank.sample wraps u and v by the size, so the same texel but for the float32 "
         "rounding of a coordinate near 1.5 sizes (a few 1e-5 texel)",

@@ -400,3 +400,26 @@ def test_timings_are_the_cpu_seconds_between_the_stages(monkeypatch):
     timings: dict = {}
     render_view(b.build(_bank(0.75), sky_tex=-1), np.eye(4), RayGrid(K, None, W, H), timings=timings)
     assert timings and all(v == 0.25 for v in timings.values()), timings
+
+
+def test_a_texture_follows_the_quads_edges():
+    """A fronto-parallel quad whose first edge runs down the image (texture u along it) and second across (v): a
+    texture that varies along u only gives an image that varies down a column and not along a row."""
+    grad = np.tile((np.arange(16, dtype=np.float32) + 0.5) / 16, (16, 1))  # value by column (u)
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    b.quad((-1.0, -1.0, 2.0), (0.0, 2.0, 0.0), (2.0, 0.0, 0.0), 0, 0.2)  # 5 texels a metre: no minification
+    img, _ = render_view(b.build(TextureBank([grad]), sky_tex=-1), np.eye(4), RayGrid(K, None, W, H))
+    assert np.ptp(img[20, 11:29]) < 1e-6 and np.ptp(img[11:29, 20]) > 0.3  # the quad spans pixels 9.5 to 29.5
+
+
+def test_timings_add_up_over_renders_into_one_dict(monkeypatch):
+    """Two renders into the same timings dict: each stage holds the sum of both (0.25 s a reading each)."""
+    import fpc_ros.datasets.raycast as rc
+    ticks = iter(np.arange(1000) * 0.25)
+    monkeypatch.setattr(rc.time, "thread_time", lambda: float(next(ticks)))
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
+    _front_quad(b, -1.0, 1.0, -1.0, 1.0, 2.0, 0)
+    scene, timings = b.build(_bank(0.75), sky_tex=-1), {}
+    for _ in range(2):
+        render_view(scene, np.eye(4), RayGrid(K, None, W, H), timings=timings)
+    assert timings and all(v == 0.5 for v in timings.values()), timings
