@@ -24,6 +24,16 @@ def _window(n_poses=3, n_pts=30, stereo=lambda k, j: True, seed=0):
     return T, pts, np.array(ip), np.array(ix), np.array(xy), np.array(xr)
 
 
+def _numeric_jacobian(resid, n: int) -> np.ndarray:
+    """Central-difference Jacobian (len(resid(0)), n) of resid at 0, steps of 1e-6."""
+    cols = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1e-6
+        cols.append((resid(e) - resid(-e)) / 2e-6)
+    return np.stack(cols, axis=1)
+
+
 def test_a_point_seen_twice_without_stereo_is_free_and_triangulated():
     """Two mono observations fix a point (the keyframes' baseline): it is optimised, and ends where it is."""
     T, pts, ip, ix, xy, xr = _window(n_poses=2, stereo=lambda k, j: j >= 5)   # points 0-4: mono in both
@@ -262,12 +272,7 @@ def _offset_reference(res, T_cw0, ip, ix, xy, xr, n_fixed):
         return np.array(out)
 
     n = 6 * nf + 3 * P + 1
-    r0 = resid(np.zeros(n))
-    J = np.empty((len(r0), n))
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = 1e-6
-        J[:, j] = (resid(e) - resid(-e)) / 2e-6
+    r0, J = resid(np.zeros(n)), _numeric_jacobian(resid, n)
     Hinv = np.linalg.inv(J.T @ J)
     var = float(r0 @ r0) / (len(r0) - n)
     return float(-(Hinv @ (J.T @ r0))[-1]), 1.0 / Hinv[-1, -1] / var
@@ -384,12 +389,7 @@ def test_one_step_is_the_marquardt_damped_gauss_newton_step_of_the_whole_window(
                     u - CAM.fx_px * CAM.baseline_m / Xc[2] - xr[m]]
         return np.array(out)
     n = 6 * (K - 1) + 3 * P
-    r0 = resid(np.zeros(n))
-    J = np.empty((len(r0), n))
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = 1e-6
-        J[:, j] = (resid(e) - resid(-e)) / 2e-6
+    r0, J = resid(np.zeros(n)), _numeric_jacobian(resid, n)
     H = J.T @ J
     step = -np.linalg.solve(H + 0.5 * np.diag(np.diag(H)), J.T @ r0)
     np.testing.assert_allclose(res.points_world, X0 + step[6 * (K - 1):].reshape(P, 3), rtol=0, atol=1e-6)
