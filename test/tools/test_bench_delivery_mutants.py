@@ -14,6 +14,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 from node_helpers import domain_id  # noqa: E402
+from standins import stand_in_executor  # noqa: E402
 
 from fpc_ros.tools import bench_delivery as bd  # noqa: E402
 
@@ -169,18 +170,7 @@ def test_receiver_takes_the_nodes_parameters_with_the_overrides(monkeypatch, tmp
     from fpc_ros.ros import inputs, params
     seen = {}
 
-    class Exec:
-        def __init__(self, context):
-            pass
-
-        def add_node(self, n):
-            pass
-
-        def spin_once(self, timeout_sec):
-            pass
-
-        def shutdown(self, timeout_sec):
-            pass
+    Exec = stand_in_executor()
 
     class Input:
         def __init__(self, node, s, counters):
@@ -206,8 +196,7 @@ def test_receiver_takes_the_nodes_parameters_with_the_overrides(monkeypatch, tmp
     spins = []
     clock = SimpleNamespace(t=0.0)
     monkeypatch.setattr(bd, "time", SimpleNamespace(monotonic=lambda: clock.t))
-    Exec.spin_once = lambda self, timeout_sec: spins.append((clock.t, timeout_sec)) or setattr(clock, "t",
-                                                                                               clock.t + 0.25)
+    Exec.on_spin = lambda timeout_sec: spins.append((clock.t, timeout_sec)) or setattr(clock, "t", clock.t + 0.25)
     a.done, a.timeout = str(tmp_path / "never"), 1.0
     assert bd.run_receiver(a) == 0
     assert spins == [(0.0, 0.05), (0.25, 0.05), (0.5, 0.05), (0.75, 0.05)]

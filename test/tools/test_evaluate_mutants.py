@@ -3,6 +3,7 @@ with evaluate() stood in, the live node's command line, the mount read from the 
 default, and evaluate()'s argument checks before any work; run_live wired to stand-ins (nodes, executor, Recorder,
 Player, the fpc_vo process) on a simulated clock, and evaluate() with stand-in runs and report."""
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ import pytest
 from fpc_ros.errors import DatasetError, InputError
 from fpc_ros.tools import evaluate as ev
 from fpc_ros.tools.record import DEFAULT_BASE_T_CAMERA
+from standins import stand_in_executor
 
 
 def test_parser_defaults_and_help():
@@ -139,16 +141,7 @@ def _live(monkeypatch, tmp_path, *, odom=3, sent=3, ack_timeouts=0, diag=None, e
         def destroy_node(self):
             pass
 
-    class Exec:
-        def __init__(self, context):
-            pass
-
-        def add_node(self, _n):
-            pass
-
-        def spin_once(self, timeout_sec):
-            import time
-            time.sleep(0.0002)
+    Exec = stand_in_executor(lambda timeout_sec: time.sleep(0.0002))
 
     class Proc:
         def __init__(self, cmd, env, stdout, stderr):

@@ -11,6 +11,7 @@ from fpc_ros.errors import DatasetError, InputError
 
 pytest.importorskip("rclpy")
 from fpc_ros.tools import replay  # noqa: E402
+from standins import stand_in_executor  # noqa: E402
 
 
 def test_parser_defaults_and_bounds():
@@ -463,18 +464,7 @@ def test_a_play_without_a_message_on_the_answered_topic_waits_for_no_answer(monk
         def destroy_node(self):
             pass
 
-    class Exec:
-        def __init__(self, context):
-            pass
-
-        def add_node(self, n):
-            pass
-
-        def spin_once(self, timeout_sec):
-            spins.append(timeout_sec)
-
-        def shutdown(self):
-            pass
+    Exec = stand_in_executor(spins.append)
     monkeypatch.setattr(rclpy.node, "Node", Node)
     monkeypatch.setattr(rclpy.executors, "SingleThreadedExecutor", Exec)
     monkeypatch.setattr(_Node, "context", None, raising=False)
