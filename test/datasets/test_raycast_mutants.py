@@ -245,16 +245,23 @@ def _px(u, z):
     return (u - C) / F * z
 
 
-def test_supersampling_reaches_a_surface_only_the_top_left_neighbour_sees():
-    """s = 2: pixel (20, 20) sees the sky, its right neighbour quad C (so it is an edge pixel) and only its top-left
-    neighbour quad A, whose corner (19.9, 19.9 px) covers just the pixel's top-left sub-ray (19.75, 19.75): one
-    quarter A, three quarters sky."""
+@pytest.mark.parametrize("side", [1, -1], ids=["top_left", "top_right"])
+def test_supersampling_reaches_a_surface_only_a_top_corner_neighbour_sees(side):
+    """s = 2: pixel (20, 20) sees the sky, its neighbour on the other side quad C (so it is an edge pixel) and only
+    its top corner neighbour quad A (side 1: top-left, -1: its mirror image, top-right), whose corner (20 - 0.1
+    side, 19.9 px) covers just the pixel's sub-ray on that side (20 - 0.25 side, 19.75): one quarter A, three
+    quarters sky."""
+    def x(u):
+        return _px(20.0 + side * (u - 20.0), 2.0)
+
     b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
-    _front_quad(b, _px(14.6, 2.0), _px(19.9, 2.0), _px(14.6, 2.0), _px(19.9, 2.0), 2.0, 0)  # A
-    _front_quad(b, _px(20.6, 2.0), _px(26.0, 2.0), _px(14.6, 2.0), _px(25.4, 2.0), 2.0, 1)  # C
+    (a0, a1), (c0, c1) = sorted((x(14.6), x(19.9))), sorted((x(20.6), x(26.0)))
+    _front_quad(b, a0, a1, _px(14.6, 2.0), _px(19.9, 2.0), 2.0, 0)  # A
+    _front_quad(b, c0, c1, _px(14.6, 2.0), _px(25.4, 2.0), 2.0, 1)  # C
     scene = b.build(_bank(0.75, 0.5, 0.25), sky_tex=2, sky_gain=1.0)
     img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
-    assert np.isinf(depth[20, 20]) and depth[19, 19] == pytest.approx(2.0) and depth[20, 21] == pytest.approx(2.0)
+    assert np.isinf(depth[20, 20]) and depth[19, 20 - side] == pytest.approx(2.0)
+    assert depth[20, 20 + side] == pytest.approx(2.0)
     assert img[20, 20] == pytest.approx((_texel(0.75) + 3 * _texel(0.25)) / 4, abs=2e-6)
 
 
@@ -310,18 +317,6 @@ def test_a_sub_ray_on_an_edge_shared_by_two_neighbours_takes_the_upper_one():
     img, _ = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
     assert img[19, 21] == pytest.approx(_texel(0.5), abs=2e-6) and img[21, 21] == pytest.approx(_texel(0.25), abs=2e-6)
     assert img[20, 20] == pytest.approx((_texel(0.75) + _texel(0.5)) / 2, abs=2e-6)
-
-
-def test_supersampling_reaches_a_surface_only_the_top_right_neighbour_sees():
-    """The mirror image of the top-left case: pixel (20, 20) sees the sky, its left neighbour quad C and only its
-    top-right neighbour quad A, whose corner (20.1, 19.9 px) covers just the sub-ray (20.25, 19.75)."""
-    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))
-    _front_quad(b, _px(20.1, 2.0), _px(25.4, 2.0), _px(14.6, 2.0), _px(19.9, 2.0), 2.0, 0)  # A
-    _front_quad(b, _px(13.0, 2.0), _px(19.4, 2.0), _px(14.6, 2.0), _px(25.4, 2.0), 2.0, 1)  # C
-    scene = b.build(_bank(0.75, 0.5, 0.25), sky_tex=2, sky_gain=1.0)
-    img, depth = render_view(scene, np.eye(4), RayGrid(K, None, W, H, supersample=2))
-    assert np.isinf(depth[20, 20]) and depth[19, 21] == pytest.approx(2.0) and depth[20, 19] == pytest.approx(2.0)
-    assert img[20, 20] == pytest.approx((_texel(0.75) + 3 * _texel(0.25)) / 4, abs=2e-6)
 
 
 @pytest.mark.parametrize("cull", [True, False])
