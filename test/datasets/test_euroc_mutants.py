@@ -90,6 +90,10 @@ def _line(path, key):
     ("resolution", "resolution: [64, 48.5]", r"resolution \[64.0, 48.5\] must be positive integers"),
     ("intrinsics", "intrinsics: [0.0, 50.0, 32.0, 24.0]", r"intrinsics fu = 0, fv = 50: focal lengths must be > 0"),
     ("camera_model", "camera_model: omni", r"camera_model 'omni', expected 'pinhole'"),
+    ("resolution", "resolution: [64, 0]", r"resolution \[64.0, 0.0\] must be positive integers"),
+    ("intrinsics", "intrinsics: [.nan, 50.0, 32.0, 24.0]", r"'intrinsics' holds NaN or inf \(\[fu, fv, cu, cv\]"),
+    ("intrinsics", "intrinsics: 5",
+     r"'intrinsics' is '5', expected a list of 4 numbers \(\[fu, fv, cu, cv\] in pixels\)$"),
 ])
 def test_bad_sensor_yaml_values_are_put_on_their_line(tmp_path, key, new, text):
     p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
@@ -218,16 +222,6 @@ def test_an_implausible_baseline_is_put_on_cam1s_T_BS(tmp_path):
         read_euroc(root)
 
 
-def test_a_non_finite_sensor_value_is_put_on_its_line(tmp_path):
-    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
-    n = _line(p, "intrinsics")
-    lines = p.read_text().splitlines()
-    lines[n - 1] = "intrinsics: [.nan, 50.0, 32.0, 24.0]"
-    p.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DatasetError, match=rf"sensor.yaml line {n}: 'intrinsics' holds NaN or inf \(\[fu, fv, cu, cv\]"):
-        read_euroc_camera(p)
-
-
 def test_sequence_name_rates_from_calibration_and_the_T_BS_size(tmp_path):
     root = _root(tmp_path)
     assert read_euroc(root).name == "euroc_V" and read_euroc(root / "mav0").name == "euroc_V"
@@ -239,17 +233,6 @@ def test_sequence_name_rates_from_calibration_and_the_T_BS_size(tmp_path):
     p.write_text(p.read_text().replace("0.0, 0.0, 0.0, 1.0]", "0.0, 0.0, 1.0]"))
     with pytest.raises(DatasetError, match=r"'T_BS' holds 15 values, expected 16 \(the 4x4 row-major body-from-sensor "
                                            r"transform\)"):
-        read_euroc_camera(p)
-
-
-def test_a_scalar_where_a_list_belongs_is_put_on_its_line(tmp_path):
-    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
-    lines = p.read_text().splitlines()
-    n = _line(p, "intrinsics")
-    lines[n - 1] = "intrinsics: 5"
-    p.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DatasetError, match=rf"cam0/sensor.yaml line {n}: 'intrinsics' is '5', expected a list of 4 "
-                                           r"numbers \(\[fu, fv, cu, cv\] in pixels\)$"):
         read_euroc_camera(p)
 
 
@@ -368,16 +351,6 @@ def test_a_folder_holding_cam0_but_not_named_mav0_is_not_an_euroc_folder(tmp_pat
     with pytest.raises(DatasetError, match=r"flat/mav0: EuRoC folder not found \(expected ROOT/mav0/ with cam0/, "
                                            r"cam1/\)$"):
         read_euroc(tmp_path / "flat")
-
-
-def test_a_zero_height_resolution_is_refused(tmp_path):
-    p = _root(tmp_path) / "mav0/cam0/sensor.yaml"
-    n = _line(p, "resolution")
-    lines = p.read_text().splitlines()
-    lines[n - 1] = "resolution: [64, 0]"
-    p.write_text("\n".join(lines) + "\n")
-    with pytest.raises(DatasetError, match=rf"sensor.yaml line {n}: resolution \[64.0, 0.0\] must be positive integers"):
-        read_euroc_camera(p)
 
 
 def test_cameras_from_a_five_coefficient_calibration_keep_k1_k2_p1_p2(tmp_path):
