@@ -28,6 +28,19 @@ W, H, FX, B = 480, 300, 340.0, 0.12
 DT = 50_000_000
 
 
+def _count_calls(monkeypatch, name):
+    """Counts the calls of core.odometry's ``name`` per frame: the list returned gets a 0 appended by the test
+    before each frame, and each call adds 1 to its last entry (the real function still runs)."""
+    calls, real = [], getattr(odometry, name)
+
+    def spy(*a, **kw):
+        calls[-1] += 1
+        return real(*a, **kw)
+
+    monkeypatch.setattr(odometry, name, spy)
+    return calls
+
+
 @pytest.fixture(scope="module")
 def box12():
     """13 frames of the box scene, 0.25 m apart (the relocalisation cases need a gap and frames after it)."""
@@ -223,13 +236,7 @@ def test_without_lk_refinement_only_the_bootstrap_frame_is_lk_refined(box, monke
     initialisation (bootstrap_klt, no motion prior yet), never on a frame with a motion prior, whose
     re-association rounds follow the estimated pose alone."""
     cal, _, frames = box
-    calls, real = [], odometry.refine_klt
-
-    def spy(*a, **kw):
-        calls[-1] += 1
-        return real(*a, **kw)
-
-    monkeypatch.setattr(odometry, "refine_klt", spy)
+    calls = _count_calls(monkeypatch, "refine_klt")
     vo = StereoOdometry(cal, OdometryConfig(frontend="classical"))
     for k in range(5):
         calls.append(0)
@@ -411,13 +418,7 @@ def test_the_map_keeps_the_descriptor_of_each_landmarks_last_observation(box):
 def test_tracking_iterations_bounds_the_association_and_p3p_rounds_of_a_frame(box, monkeypatch, iterations):
     """tracking.iterations 1: one association + P3P solve per tracked frame; 2: at most two."""
     cal, _, frames = box
-    calls, real = [], odometry.estimate_pose
-
-    def spy(*a, **kw):
-        calls[-1] += 1
-        return real(*a, **kw)
-
-    monkeypatch.setattr(odometry, "estimate_pose", spy)
+    calls = _count_calls(monkeypatch, "estimate_pose")
     base = OdometryConfig(frontend="classical")
     vo = StereoOdometry(cal, dataclasses.replace(base, tracking=dataclasses.replace(base.tracking,
                                                                                      iterations=iterations)))
