@@ -694,10 +694,7 @@ class StereoOdometry:
                 trk = self._polish(f, trk)
                 n_inl, n_cand = int(trk.inliers.sum()), max(f.n_candidates, len(trk.li), 1)
                 self.relocalise_tries.append((name, r, n_inl, n_cand, se3_inverse(trk.T_cam_world), ""))
-                if n_inl < self.cfg.pose.min_inliers:
-                    why = f"{n_inl} inliers < pose.min_inliers {self.cfg.pose.min_inliers}"
-                    self.relocalise_tries[-1] = self.relocalise_tries[-1][:5] + (why,)
-                    continue
+                # n_inl >= pose.min_inliers: _estimate returns no pose with fewer, _polish none with fewer
                 if n_inl < self.reloc.min_inlier_fraction * n_cand:
                     why = (f"{n_inl} inliers of {n_cand} candidates (< {self.reloc.min_inlier_fraction:.0%}, and "
                            f"patches judge only >= {self.reloc.min_patch_inliers} inliers within "

@@ -687,10 +687,6 @@ EQUIVALENT: dict[str, str] = {
     **{f"fpc_ros.core.odometry.xǁStereoOdometryǁ_refine_guided__mutmut_{k}": "'<' for '<=' against "
        "pose.refine_inlier_px: only a reprojection residual (a float norm after P3P and LM) exactly at the "
        "threshold differs" for k in (46, 92)},
-    **{f"fpc_ros.core.odometry.xǁStereoOdometryǁ_try_candidates__mutmut_{k}": "the branch for a polished pose "
-       "with fewer than pose.min_inliers inliers is never taken: estimate_pose gives a pose only with >= "
-       "pose.min_inliers inliers, and _refine_guided (so _polish) replaces it only with one that has as many"
-       for k in range(71, 80)},
     f"{_PR}_discard_older__mutmut_2": "'<=' for '<': the paired stamp itself was popped (other side) or never "
                                       "pending (this side; duplicates return earlier), so no item has that stamp",
     # ros/fifo.py, ros/diagnostics.py
