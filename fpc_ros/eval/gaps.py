@@ -163,6 +163,10 @@ def run_case(seq, gap: str, frontend: str, baseline: dict | None = None, seed: i
                ate_tracked_m=_ate([r for r, t in zip(res, tracked) if t], s2[tracked], g2[tracked]),
                ate_nogap_tracked_m=_ate([r for r, t in zip(res0_kept, tracked) if t], s2[tracked], g2[tracked]),
                max_sigma_after=_max_sigma(res, g2, ret, cfg.bundle.enabled),
+               # the same figure of the run without the gap from the same image on: how often the covariance
+               # alone, with no gap, leaves a position past MAX_SIGMA
+               max_sigma_nogap=_max_sigma(res0, gt, int(np.searchsorted(np.asarray(stamps), s2[ret])),
+                                          cfg.bundle.enabled),
                lost_ms_mean=float(np.mean([r.timings_ms["total"] for r in res if r.status == TrackingStatus.LOST]))
                if out["lost_frames"] else 0.0, wall_s=wall)
     out["ate_ratio_all"] = out["ate_m"] / max(out["ate_nogap_m"], 1e-9)
@@ -196,16 +200,17 @@ def _line(r: dict) -> str:
     return (f"{r['kind']:8s} {r['seed']:4d} {r['frontend']:10s} {r['gap']:11s} {back:>5s} {str(r['same_frame']):>6s} "
             f"{r['relocalised']:3d} {r['ate_m']:7.3f} {r['ate_nogap_m']:7.3f} {r['ate_ratio_all']:6.2f} "
             f"{r['ate_tracked_m']:7.3f} {r['ate_nogap_tracked_m']:7.3f} {r['ate_ratio']:6.2f} "
-            f"{r['max_sigma_after']:6.2f} {r['lost_ms_mean']:7.1f} {r['reloc_jump_m']:6.2f} "
+            f"{r['max_sigma_after']:6.2f} {r['max_sigma_nogap']:6.2f} {r['lost_ms_mean']:7.1f} {r['reloc_jump_m']:6.2f} "
             f"{'ok' if r['ok'] else 'MISS'}")
 
 
-HEADER = ("scene    seed frontend   gap         back   same rel   ate_m nogap_m  ratio ate_trk nogap_t  ratio  sigma "
+HEADER = ("scene    seed frontend   gap         back   same rel   ate_m nogap_m  ratio ate_trk nogap_t  ratio  sigma sig_ng "
           "lost_ms  jump result\n"
           "(back: the frame after the images' return that is TRACKING again, 1 = the first; same: in the same "
           "odometry frame; rel: relocalisations; ate_m / nogap_m: ATE (SE3-aligned RMSE, m) of all frames with / "
           "without the gap; ate_trk / nogap_t: of the frames TRACKING with the gap (the acceptance's ratio); "
-          "sigma: the largest Mahalanobis distance of a position after the return; lost_ms: mean step while LOST; "
+          "sigma: the largest Mahalanobis distance of a position after the return; sig_ng: the same of the run without "
+          "the gap from the same image on; lost_ms: mean step while LOST; "
           "jump: the largest distance (m) of a relocalised position from the run without the gap at that frame)")
 
 
@@ -214,7 +219,9 @@ def summary(rows: list[dict]) -> str:
     back = sum(r["back_in_time"] for r in rows)
     return (f"{back}/{n} TRACKING again within {RETURN_FRAMES} frames in the same frame "
             f"({100 * back / max(n, 1):.0f} %); ATE ratio <= {ATE_RATIO}: {sum(r['ate_ratio'] <= ATE_RATIO for r in rows)}"
-            f"/{n}; max sigma after <= {MAX_SIGMA}: {sum(r['max_sigma_after'] <= MAX_SIGMA for r in rows)}/{n}; "
+            f"/{n}; max sigma after <= {MAX_SIGMA}: {sum(r['max_sigma_after'] <= MAX_SIGMA for r in rows)}/{n} "
+            f"(without the gap, over the same frames: {sum(r['max_sigma_nogap'] <= MAX_SIGMA for r in rows)}"
+            f"/{n}); "
             f"all three: {sum(r['ok'] for r in rows)}/{n}; relocalised > {WRONG_JUMP_M} m from the run without "
             f"the gap: {sum(r.get('reloc_jump_m', 0.0) > WRONG_JUMP_M for r in rows)}/{n}")
 

@@ -85,9 +85,10 @@ def test_cli_checks_its_options_before_the_work(tmp_path, capsys):
 
 
 def test_summary_counts_the_acceptance_and_the_far_relocalisations():
-    row = {"back_in_time": True, "ate_ratio": 1.2, "max_sigma_after": 2.0, "ok": True, "reloc_jump_m": 0.1}
-    far = dict(row, back_in_time=False, ate_ratio=3.0, ok=False, reloc_jump_m=2.2)
+    row = {"back_in_time": True, "ate_ratio": 1.2, "max_sigma_after": 2.0, "max_sigma_nogap": 3.0, "ok": True,
+           "reloc_jump_m": 0.1}
+    far = dict(row, back_in_time=False, ate_ratio=3.0, max_sigma_nogap=3.5, ok=False, reloc_jump_m=2.2)
     s = gaps.summary([row, far])
     assert s.startswith("1/2 TRACKING again within 3 frames in the same frame (50 %); ATE ratio <= 1.5: 1/2; "
-                        "max sigma after <= 3.0: 2/2; all three: 1/2"), s
+                        "max sigma after <= 3.0: 2/2 (without the gap, over the same frames: 1/2); all three: 1/2"), s
     assert s.endswith("relocalised > 1.0 m from the run without the gap: 1/2"), s
