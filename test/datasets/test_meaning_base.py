@@ -1,0 +1,32 @@
+"""datasets/base.py, what callers rely on beyond the ordinary path: a negative time beyond the int64 range is
+refused like a positive one, and an atomic output folder gets the mode the umask gives a new folder."""
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from fpc_ros.datasets.base import atomic_dir, ns_to_seconds, seconds_to_ns
+from fpc_ros.errors import DatasetError
+
+
+@pytest.mark.parametrize("text", ["9300000000", "-9300000000"])
+def test_a_time_beyond_the_int64_range_is_refused_either_side_of_zero(text):
+    with pytest.raises(DatasetError, match="beyond the int64 nanosecond range"):
+        seconds_to_ns(text, Path("times.txt"), 3)
+
+
+def test_a_negative_time_inside_the_range_round_trips():
+    for ns in (-9_000_000_000_000_000_000, -1_500_000_001, -1):
+        assert seconds_to_ns(ns_to_seconds(ns), Path("t"), 1) == ns
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027])
+def test_the_atomic_folder_gets_the_umasks_mode(tmp_path, umask):
+    old = os.umask(umask)
+    try:
+        with atomic_dir(tmp_path / "out") as tmp:
+            (tmp / "f").write_text("x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o777 & ~umask
