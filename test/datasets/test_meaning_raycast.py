@@ -76,7 +76,8 @@ def test_a_quad_beyond_the_range_is_not_drawn_and_one_inside_it_is():
 
 def _sky_scene():
     v = np.linspace(0, 1, 64, dtype=np.float32)
-    tex = np.clip(0.5 * v[:, None] + 0.5 * np.sin(np.arange(64) / 5.0)[None, :] ** 2, 0, 1).astype(np.float32)
+    noise = np.random.default_rng(6).uniform(0, 0.5, (64, 64))
+    tex = np.clip(0.5 * v[:, None] + noise, 0, 1).astype(np.float32)
     b = SceneBuilder()
     b.quad((100.0, 100.0, 100.0), (1.0, 0, 0), (0, 1.0, 0), 0, 0.1)  # far away, never in view here
     return b.build(TextureBank([tex]), sky_tex=0, sky_gain=0.8)
@@ -95,6 +96,13 @@ def test_the_sky_depends_on_the_world_direction_only():
     b = _sky(scene, R_WC @ Q, d2[:, 0].astype(np.float32), d2[:, 1].astype(np.float32), fp)
     np.testing.assert_allclose(a, b, atol=3e-3)
     assert np.ptp(a) > 0.05  # the rays see different parts of the sky
+    # a pixel's footprint fp (normalised units) spans the angle fp / |d| of its ray: the same world ray with
+    # the same angular footprint reads the same (coarser) mip levels through either camera
+    fp1 = np.full(40, 0.06, np.float32)
+    fp2 = (0.06 * np.linalg.norm(d2, axis=1) / np.linalg.norm(d_c, axis=1)).astype(np.float32)
+    a = _sky(scene, R_WC, d_c[:, 0].astype(np.float32), d_c[:, 1].astype(np.float32), fp1)
+    b = _sky(scene, R_WC @ Q, d2[:, 0].astype(np.float32), d2[:, 1].astype(np.float32), fp2)
+    np.testing.assert_allclose(a, b, atol=3e-3)
 
 
 def test_up_is_the_top_of_the_sky_texture():
@@ -113,3 +121,56 @@ def test_up_is_the_top_of_the_sky_texture():
     # elevation el looks at texture row (0.5 - el / 180) * 64: rows 0.1 + 0.8 * row / 63
     for el, v in seen.items():
         assert v == pytest.approx(0.1 + 0.8 * ((0.5 - el / 180) * 64 - 0.5) / 63, abs=0.01), el
+
+
+def test_a_triangles_texture_coordinates_are_affine_in_its_two_edges():
+    """Each pixel reads the texel uv0 + a (uv1 - uv0) + b (uv2 - uv0) of its barycentrics, with texture
+    coordinates that mix u and v along both edges, at the mip level of its footprint."""
+    F, C = 20.0, 19.5
+    Kc = np.array([[F, 0, C], [0, F, C], [0, 0, 1.0]])
+    rng = np.random.default_rng(8)
+    tex = rng.uniform(0, 1, (32, 32)).astype(np.float32)
+    bank = TextureBank([tex])
+    uv0, uv1, uv2 = np.array([10.0, 3.0]), np.array([2.0, 30.0]), np.array([25.0, 12.0])
+    b = SceneBuilder(light_dir=(0.0, 0.0, -1.0))  # facing the light: shade 1
+    b.triangle((-1.0, -1.0, 2.0), (-1.0, 1.0, 2.0), (1.0, -1.0, 2.0), 0, uv0, uv1, uv2)
+    scene = b.build(bank, sky_tex=-1)
+    img, depth = render_view(scene, np.eye(4), RayGrid(Kc, None, 40, 40))
+    xn = (np.arange(40) - C) / F
+    x, y = np.meshgrid(xn, xn)
+    a, bb = (2 * y + 1) / 2, (2 * x + 1) / 2  # p = p0 + a e1 + b e2, e1 = (0, 2, 0), e2 = (2, 0, 0)
+    inside = (a > 0.02) & (bb > 0.02) & (a + bb < 0.98)
+    uv = uv0 + a[inside][:, None] * (uv1 - uv0) + bb[inside][:, None] * (uv2 - uv0)
+    tpm = np.sqrt(np.linalg.norm(uv1 - uv0) / 2 * np.linalg.norm(uv2 - uv0) / 2)
+    lod = np.full(uv.shape[0], np.log2(2.0 * (1 / F) * tpm))  # z fp texels/m, seen head-on
+    want = bank.sample(np.zeros(uv.shape[0], np.int64), uv[:, 0], uv[:, 1], lod)
+    np.testing.assert_allclose(depth[inside], 2.0, rtol=1e-5)
+    np.testing.assert_allclose(img[inside], want, atol=2e-3)
+
+
+def test_a_floor_seen_at_a_slant_reads_coarser_mip_levels_by_its_anisotropy():
+    """The footprint's mip level is log2(z fp texels/m) plus aniso_weight log2(1 / |n.d|): a floor seen at a
+    slant (|n.d| < 1) is read from coarser levels than the distance alone gives."""
+    F, C = 20.0, 19.5
+    Kc = np.array([[F, 0, C], [0, F, C], [0, 0, 1.0]])
+    tex = np.random.default_rng(9).uniform(0, 1, (64, 64)).astype(np.float32)
+    bank = TextureBank([tex])
+    texel = 0.05
+    b = SceneBuilder()
+    b.quad((-5.0, 1.0, -5.0), (10.0, 0.0, 0.0), (0.0, 0.0, 15.0), 0, texel, uv0=(3.0, 7.0))  # the floor y = 1
+    scene = b.build(bank)
+    img, depth = render_view(scene, np.eye(4), RayGrid(Kc, None, 40, 40), aniso_weight=0.6)
+    xn = (np.arange(40) - C) / F
+    x, y = np.meshgrid(xn, xn)
+    with np.errstate(divide="ignore"):
+        t = np.where(y > 0, 1.0 / y, np.inf)
+    hit = (t < 9.0) & (np.abs(x * t) < 4.5)
+    assert hit.sum() > 100
+    X, Z = x[hit] * t[hit], t[hit]
+    u = 3.0 + (X + 5.0) / texel
+    v = 7.0 + (Z + 5.0) / texel
+    lod = np.log2(Z * (1 / F) / texel) + 0.6 * np.log2(1.0 / y[hit])
+    assert lod.max() - np.log2(Z * (1 / F) / texel).max() > 0.5  # the slant matters here
+    want = bank.sample(np.zeros(hit.sum(), np.int64), u, v, lod) * scene.shade[0]
+    np.testing.assert_allclose(depth[hit], Z, rtol=1e-5)
+    np.testing.assert_allclose(img[hit], want, atol=3e-3)

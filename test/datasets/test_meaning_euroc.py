@@ -1,0 +1,45 @@
+"""datasets/euroc.py: ground truth given for a sensor S (state_groundtruth_estimate0/sensor.yaml T_BS not the
+identity) is turned into the body pose T_world_body = T_world_S inv(T_BS), then into the left camera's."""
+import numpy as np
+import pytest
+from stereo_helpers import T0_NS, euroc_cameras, random_frames, random_poses
+
+from fpc_ros.core.geometry import R_from_quat, Trajectory, make_T
+from fpc_ros.datasets.euroc import read_euroc, write_euroc
+from fpc_ros.errors import DatasetError
+
+STAMPS = T0_NS + 50_000_000 * np.arange(4)
+
+
+def test_ground_truth_of_a_sensor_off_the_body_is_moved_to_the_body(tmp_path):
+    c0, c1 = euroc_cameras()
+    T_world_body = random_poses(len(STAMPS), seed=4)
+    T_B_S = make_T(R_from_quat([0.9, 0.2, -0.3, 0.25]), [0.3, -0.12, 0.07])  # R != R^T, off the body
+    gt_sensor = Trajectory(STAMPS, T_world_body @ T_B_S)  # what the ground-truth rows hold: T_world_S
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS), gt_sensor)
+    yaml = root / "mav0" / "state_groundtruth_estimate0" / "sensor.yaml"
+    data = ", ".join(repr(float(v)) for v in T_B_S.ravel())
+    text = yaml.read_text()
+    start = text.index("data: [")
+    yaml.write_text(text[:start] + f"data: [{data}]\n")
+    seq = read_euroc(root)
+    np.testing.assert_allclose(seq.ground_truth.T_world_cam, T_world_body @ c0.T_body_cam, atol=1e-9)
+
+
+def test_a_T_BS_whose_last_row_is_not_0_0_0_1_is_refused(tmp_path):
+    c0, c1 = euroc_cameras()
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS[:2]))
+    yaml = root / "mav0" / "cam0" / "sensor.yaml"
+    text = yaml.read_text()
+    assert text.count("0.0, 0.0, 0.0, 1.0]") == 1
+    yaml.write_text(text.replace("0.0, 0.0, 0.0, 1.0]", "0.0, 0.0, 0.0, 2.0]"))
+    with pytest.raises(DatasetError, match=r"sensor.yaml line \d+: T_BS is not a rigid transform"):
+        read_euroc(root)
+
+
+def test_the_writer_refuses_a_repeated_stamp(tmp_path):
+    c0, c1 = euroc_cameras()
+    frames = random_frames([STAMPS[0], STAMPS[1], STAMPS[1]])
+    with pytest.raises(DatasetError, match=rf"frame 2: stamp {STAMPS[1]} ns is not greater than the previous"):
+        write_euroc(tmp_path / "V", c0, c1, frames)
+    assert not (tmp_path / "V").exists()
