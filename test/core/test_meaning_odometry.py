@@ -1,0 +1,298 @@
+"""What StereoOdometry's pieces mean, called one at a time on small generated state: a motion that is a
+screw (its powers known exactly), NCC samples whose mean and median disagree, gates at and around their
+bounds in their units, a stamp that repeats and one that goes back, images wider than high, an inlier
+count on the keyframe bound, candidate poses that explain each other or not."""
+import dataclasses
+import types
+
+import cv2
+import numpy as np
+import pytest
+
+from fpc_ros.core.calibration import StereoCalibration
+from fpc_ros.core.config import OdometryConfig
+from fpc_ros.core.frontends import DescriptorFrontend, Features, HeatmapFrontend, make_frontend
+from fpc_ros.core.geometry import make_T, se3_inverse
+from fpc_ros.core.heatmap import ClassicalHeatmap
+from fpc_ros.core.odometry import (MIN_PATCH_NCC, NCC_SAMPLE, StereoOdometry, _check_calibration, _frontend_for,
+                                   _median_ncc, _ncc_rows, _scale_motion, _Track)
+from fpc_ros.core.tracking import project
+from fpc_ros.errors import CalibrationError, InputError
+
+W, H, FX, FY, CX, CY, B = 200, 120, 180.0, 150.0, 90.0, 70.0, 0.1
+
+
+def _rot(axis, deg):
+    return cv2.Rodrigues(np.asarray(axis, np.float64) / np.linalg.norm(axis) * np.radians(deg))[0]
+
+
+def _screw(deg=6.0, along=0.3):
+    """A rotation about an axis and a translation along it: delta^s is the rotation s deg and s along."""
+    a = np.array([0.3, 1.0, -0.2]) / np.linalg.norm([0.3, 1.0, -0.2])
+    return make_T(_rot(a, deg), along * a)
+
+
+def _cfg(**sections):
+    cfg = OdometryConfig(frontend="classical")
+    return dataclasses.replace(cfg, **{k: dataclasses.replace(getattr(cfg, k), **v) for k, v in sections.items()})
+
+
+def _odo(cfg=None):
+    cfg = cfg or _cfg()
+    calib = StereoCalibration.rectified(W, H, FX, FY, CX, CY, B)
+    return StereoOdometry(calib, cfg, frontend=HeatmapFrontend(ClassicalHeatmap("shi"), cfg.keypoints))
+
+
+# --- module helpers ------------------------------------------------------------------------------------------
+def test_scale_motion_scales_a_screw_along_itself():
+    d = _screw()
+    assert _scale_motion(d, 1.0) is d
+    np.testing.assert_allclose(_scale_motion(d, 2.0), d @ d, atol=1e-12)
+    np.testing.assert_allclose(_scale_motion(d, 3.0), d @ d @ d, atol=1e-12)
+    half = _scale_motion(d, 0.5)
+    np.testing.assert_allclose(half @ half, d, atol=1e-12)
+    np.testing.assert_allclose(_scale_motion(d, 0.0), np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(_scale_motion(d, -1.0), se3_inverse(d), atol=1e-12)
+
+
+def test_median_ncc_judges_the_median_of_the_finite_values():
+    ok, med = _median_ncc(np.array([0.6, np.nan, 0.6, -1.0, 0.7, np.inf * 0]))
+    assert ok and med == pytest.approx(0.6)                      # the mean (0.225) would fail
+    ok, med = _median_ncc(np.array([0.45, 0.9, 0.95, 0.1, 0.2]))  # the mean (0.52) would pass
+    assert not ok and med == pytest.approx(0.45)
+    assert _median_ncc(np.array([MIN_PATCH_NCC, MIN_PATCH_NCC])) == (True, MIN_PATCH_NCC)
+    ok, med = _median_ncc(np.array([np.nan, np.nan]))
+    assert not ok and np.isnan(med)
+    ok, med = _median_ncc(np.zeros(0))
+    assert not ok and np.isnan(med)
+
+
+def test_ncc_rows_spread_over_all_rows_first_and_last_included():
+    rows = np.arange(100, 400, 3)
+    out = _ncc_rows(rows)
+    assert len(out) == NCC_SAMPLE and out[0] == rows[0] and out[-1] == rows[-1]
+    assert (np.diff(out) > 0).all()
+    gaps = np.diff(np.searchsorted(rows, out))
+    assert gaps.max() - gaps.min() <= 1                         # evenly spread
+    few = np.array([5, 9, 2])
+    assert _ncc_rows(few).tolist() == [5, 9, 2]
+
+
+def test_check_calibration_refuses_what_is_not_a_stereo_calibration():
+    with pytest.raises(CalibrationError, match="expected a StereoCalibration, got dict"):
+        _check_calibration({})
+    _check_calibration(StereoCalibration.rectified(W, H, FX, FY, CX, CY, B))
+
+
+def test_frontend_for_keeps_rewraps_or_rebuilds():
+    old = _cfg()
+    fe = HeatmapFrontend(ClassicalHeatmap("shi"), old.keypoints)
+    assert _frontend_for(fe, old, old) is fe
+    kp = dataclasses.replace(old.keypoints, top_k=old.keypoints.top_k + 7)
+    new = dataclasses.replace(old, keypoints=kp)
+    re = _frontend_for(fe, old, new)
+    assert isinstance(re, HeatmapFrontend) and re.model is fe.model and re.cfg == kp
+    orb = dataclasses.replace(old, frontend="orb")
+    built = _frontend_for(fe, old, orb)
+    assert isinstance(built, DescriptorFrontend) and built.name == "orb"
+    d = make_frontend(orb)
+    d2 = _frontend_for(d, orb, dataclasses.replace(orb, keypoints=kp))
+    assert isinstance(d2, DescriptorFrontend) and d2.cfg == kp and d2 is not d
+
+
+# --- gates and state ---------------------------------------------------------------------------------------------
+def test_plausible_gates_speed_in_m_per_s_and_turn_rate_in_deg_per_s():
+    odo = _odo(_cfg(pose=dict(max_speed_mps=10.0, max_angular_deg_s=90.0)))
+    T0 = make_T(_rot([1.0, 0.5, 0.2], 35.0), np.array([2.0, -1.0, 4.0]))
+    odo._T_world_rect = T0
+    dt = 100_000_000                                             # 0.1 s
+
+    def moved(m, deg):
+        return T0 @ make_T(_rot([0.2, 1.0, 0.1], deg) if deg else np.eye(3), np.array([0.0, 0.6, 0.8]) * m)
+
+    assert odo._plausible(moved(0.9, 0.0), dt) == ""
+    assert "9.0 m/s" not in odo._plausible(moved(1.1, 0.0), dt)
+    assert "pose.max_speed_mps" in odo._plausible(moved(1.1, 0.0), dt)
+    assert odo._plausible(moved(0.0, 8.5), dt) == ""
+    assert "pose.max_angular_deg_s" in odo._plausible(moved(0.0, 9.5), dt)
+    # the interval is in nanoseconds; none (or 0) counts as 1 ms
+    assert odo._plausible(moved(0.9, 0.0), 50_000_000) != ""
+    assert odo._plausible(moved(0.009, 0.0), None) == "" and odo._plausible(moved(0.011, 0.0), None) != ""
+    assert odo._plausible(moved(0.011, 0.0), 0) != ""
+
+
+def test_predict_extrapolates_the_last_motion_over_the_new_interval():
+    odo = _odo()
+    T0 = make_T(_rot([1.0, 0.5, 0.2], 35.0), np.array([2.0, -1.0, 4.0]))
+    odo._T_world_rect = T0
+    assert odo._predict(50_000_000) is T0                        # no motion known: hold
+    d = _screw()
+    odo._delta, odo._dt_prev_ns = d, 50_000_000
+    np.testing.assert_allclose(odo._predict(100_000_000), T0 @ d @ d, atol=1e-12)
+    np.testing.assert_allclose(odo._predict(50_000_000), T0 @ d, atol=1e-12)
+    np.testing.assert_allclose(odo._predict(None), T0 @ d, atol=1e-12)
+    odo._dt_prev_ns = None
+    np.testing.assert_allclose(odo._predict(100_000_000), T0 @ d, atol=1e-12)
+
+
+def test_reset_on_stamp_only_when_the_stamp_does_not_advance():
+    odo = _odo()
+    kf = odo.map.add_keyframe(np.eye(4))
+    odo.map.add(kf, np.array([[0.0, 0.0, 5.0]]), np.array([[10.0, 20.0]]), np.array([0.1]))
+    odo._delta, odo._dt_prev_ns, odo._last_stamp = _screw(), 5, 1000
+    assert odo._reset_on_stamp(1001) == "" and len(odo.map) == 1 and odo._delta is not None
+    prefix = odo._reset_on_stamp(1000)
+    assert "did not advance: 1000 ns after 1000 ns" in prefix and "reset" in prefix
+    assert len(odo.map) == 0 and odo._delta is None and odo._dt_prev_ns is None and odo._last_stamp is None
+    odo._last_stamp = 2000
+    odo.map.add(odo.map.add_keyframe(np.eye(4)), np.array([[0.0, 0.0, 5.0]]), np.array([[1.0, 2.0]]),
+                np.array([0.1]))
+    assert "went backwards: 1999 ns after 2000 ns" in odo._reset_on_stamp(1999) and len(odo.map) == 0
+    odo._last_stamp = None
+    assert odo._reset_on_stamp(-5) == ""
+
+
+def test_check_input_names_the_size_as_width_x_height():
+    odo = _odo()
+    img = np.zeros((H, W), np.uint8)
+    s, left, right = odo._check_input(np.int64(7), img, img)
+    assert s == 7 and type(s) is int
+    with pytest.raises(InputError, match=f"left image: is {H}x{W}, the calibration says {W}x{H}"):
+        odo._check_input(7, img.T.copy(), img)
+    with pytest.raises(InputError, match=f"right image: is {W}x{H + 1}, the calibration says {W}x{H}"):
+        odo._check_input(7, img, np.zeros((H + 1, W), np.uint8))
+    with pytest.raises(InputError, match=f"left image: is {W + 1}x{H}, the calibration says {W}x{H}"):
+        odo._check_input(7, np.zeros((H, W + 1), np.uint8), img)
+    with pytest.raises(InputError, match="stamp_ns: expected an integer"):
+        odo._check_input("soon", img, img)
+
+
+def test_keyframe_decision_on_the_fraction_of_the_first_tracked_frames_inliers():
+    odo = _odo(_cfg(tracking=dict(keyframe_fraction=0.5, keyframe_min_inliers=20), bundle=dict(enabled=False)))
+    made = []
+    odo._new_keyframe = lambda f, kp, ids, xy: made.append((kp.tolist(), ids.tolist(), xy.tolist())) or 0
+    trk = _Track(np.eye(4), np.arange(4), np.array([7, 8, 9, 10]), np.array([True, False, True, True]),
+                 np.arange(8.0).reshape(4, 2))
+
+    def frame(n):
+        return types.SimpleNamespace(n_inliers=n)
+
+    assert odo._keyframe_decision(frame(100), trk, np.array([1, 2, 3])) is False and odo._kf_ref == 100
+    assert odo._keyframe_decision(frame(50), trk, np.array([1, 2, 3])) is False   # on the bound: not yet
+    assert made == [] and odo._kf_ref == 100                                      # the reference stays
+    assert odo._keyframe_decision(frame(49), trk, np.array([1, 2, 3])) is True
+    assert made == [([7, 9, 10], [1, 2, 3], [[0.0, 1.0], [4.0, 5.0], [6.0, 7.0]])]
+    odo._kf_ref = 30                                                              # 0.5 x 30 < 20: the floor
+    assert odo._keyframe_decision(frame(20), trk, np.array([1])) is False
+    assert odo._keyframe_decision(frame(19), trk, np.array([1])) is True
+
+
+def test_update_map_observes_the_inliers_only_and_prunes_the_long_missed():
+    odo = _odo(_cfg(tracking=dict(max_missed_frames=1)))
+    kf = odo.map.add_keyframe(np.eye(4))
+    odo.map.add(kf, np.c_[np.arange(4.0), np.zeros(4), np.full(4, 5.0)], np.c_[np.arange(4.0), np.ones(4)],
+                np.full(4, 0.1))
+    f = types.SimpleNamespace(feats=Features(np.zeros((6, 2), np.float32), np.zeros(6, np.float32)))
+    trk = _Track(np.eye(4), np.array([3, 1, 0]), np.array([5, 4, 2]), np.array([True, False, True]),
+                 np.array([[30.0, 31.0], [10.0, 11.0], [0.5, 1.5]]))
+    seen = odo._update_map(f, trk)
+    assert seen.tolist() == [3, 0] and odo.map.missed.tolist() == [0, 1, 1, 0]
+    np.testing.assert_allclose(odo.map.last_xy[[3, 0]], [[30.0, 31.0], [0.5, 1.5]])
+    np.testing.assert_allclose(odo.map.last_xy[1], [1.0, 1.0])
+    trk2 = _Track(np.eye(4), np.array([0]), np.array([0]), np.array([True]), np.array([[9.0, 9.0]]))
+    assert odo._update_map(f, trk2).tolist() == [0]
+    assert odo.map.ids.tolist() == [0, 3]                      # missed twice > max_missed_frames 1: gone
+
+
+def _map_scene(odo, n=40, seed=0):
+    rng = np.random.default_rng(seed)
+    X = np.c_[rng.uniform(-2, 2, n), rng.uniform(-1, 1, n), rng.uniform(4, 9, n)]
+    kf = odo.map.add_keyframe(np.eye(4))
+    odo.map.add(kf, X, np.zeros((n, 2)), np.full(n, 0.1))
+    return X
+
+
+def test_explained_is_the_fraction_of_inliers_within_tol_of_their_measurement():
+    odo = _odo()
+    X = _map_scene(odo)
+    T = se3_inverse(make_T(_rot([0.1, 1.0, 0.0], 5.0), np.array([0.2, 0.0, 0.3])))   # T_cam_world
+    uv, _z = project(X, T, odo.K)
+    xy = uv.copy()
+    xy[:10, 0] += 3.0                                       # 10 measured 3 px off
+    xy[10:14, 1] -= 1.9                                     # 4 measured 1.9 px off
+    li = np.arange(40)
+    inl = np.ones(40, bool)
+    inl[30:] = False                                        # the last 10 are not inliers: not counted
+    xy[30:] += 50.0
+    trk = _Track(T, li, li, inl, xy)
+    assert odo._explained(T, [trk], 2.0) == pytest.approx(20 / 30)
+    assert odo._explained(T, [trk], 3.5) == pytest.approx(1.0)
+    # several tracks: their inliers pooled
+    trk_b = _Track(T, li[:5], li[:5], np.ones(5, bool), xy[:5])
+    assert odo._explained(T, [trk, trk_b], 2.0) == pytest.approx(20 / 35)
+    # a landmark behind the camera explains nothing
+    behind = _Track(T, li[:1], li[:1], np.ones(1, bool), uv[:1])
+    assert odo._explained(make_T(_rot([0, 1, 0], 180.0), np.zeros(3)) @ T, [behind], 1e6) == 0.0
+    assert odo._explained(T, [_Track(T, li[:0], li[:0], np.ones(0, bool), xy[:0])], 2.0) == 0.0
+    # within tol_px counts its bound: exact measurements are explained at a tolerance of 0
+    assert odo._explained(T, [_Track(T, li, li, np.ones(40, bool), uv)], 0.0) == 1.0
+
+
+def test_consistent_poses_agree_or_explain_each_other():
+    odo = _odo()
+    X = _map_scene(odo)
+    Ta = se3_inverse(make_T(np.eye(3), np.array([0.0, 0.0, 0.0])))
+    far = se3_inverse(make_T(np.eye(3), np.array([0.0, 0.0, 2.0])))        # 2 m > ambiguity_m
+    near = se3_inverse(make_T(np.eye(3), np.array([0.0, 0.0, 0.1])))
+    li = np.arange(40)
+
+    def trk(T):
+        return _Track(T, li, li, np.ones(40, bool), project(X, T, odo.K)[0])
+
+    assert odo._consistent([trk(Ta), trk(near)])
+    assert not odo._consistent([trk(Ta), trk(far)])
+    assert not odo._consistent([trk(Ta), trk(near), trk(far)])                     # only the last pairs
+    # far apart along a direction the measurements hardly constrain (landmarks 1 km off, 2 m along the axis):
+    # each pose explains the other's inliers
+    odo2 = _odo(_cfg(tracking=dict(radius_px=8.0, guided_radius_px=2.5)))
+    X2 = _map_scene(odo2) * 200.0
+    odo2.map.set_positions(odo2.map.ids, X2)
+    t2 = [_Track(T, li, li, np.ones(40, bool), project(X2, T, odo2.K)[0]) for T in (Ta, far)]
+    assert odo2._consistent(t2)
+    # "explains" is within tracking.radius_px: measurements 5 px off still count
+    t2[1] = _Track(far, li, li, np.ones(40, bool), project(X2, Ta, odo2.K)[0] + [5.0, 0.0])
+    assert odo2._consistent(t2)
+    # ... but not when one explains the other's and not the other way round
+    one_way = _Track(far, li, li, np.ones(40, bool), project(X, Ta, odo.K)[0])
+    assert not odo._consistent([trk(Ta), one_way])
+
+
+def test_consistent_compares_the_camera_poses_in_the_world():
+    """Two poses 30 m from the world origin at one place, turned 2.9 deg apart (< ambiguity_deg): one pose
+    (their T_cam_world, inverted frames, lie 1.5 m apart); neither explains the other's inliers (9 px)."""
+    odo = _odo(_cfg(tracking=dict(radius_px=4.0)))
+    Tw_a = make_T(_rot([0.2, 1.0, 0.3], 70.0), np.array([30.0, 0.0, 0.0]))
+    Tw_b = Tw_a @ make_T(_rot([0.0, 1.0, 0.0], 2.9), np.zeros(3))
+    rng = np.random.default_rng(3)
+    Xc = np.c_[rng.uniform(-2, 2, 40), rng.uniform(-1, 1, 40), rng.uniform(4, 9, 40)]
+    X = Xc @ Tw_a[:3, :3].T + Tw_a[:3, 3]
+    odo.map.add(odo.map.add_keyframe(Tw_a), X, np.zeros((40, 2)), np.full(40, 0.1))
+    li = np.arange(40)
+    trks = [_Track(se3_inverse(T), li, li, np.ones(40, bool), project(X, se3_inverse(T), odo.K)[0])
+            for T in (Tw_a, Tw_b)]
+    assert odo._explained(trks[0].T_cam_world, [trks[1]], 4.0) < 0.5
+    assert odo._consistent(trks)
+
+
+def test_associate_keeps_predictions_up_to_a_radius_outside_the_image_in_x_and_y():
+    odo = _odo()
+    r = 6.0
+    # pixels (x, y): inside right of x = H; 4 px below the bottom; 4 px right of the edge; 8 px below; 8 px left
+    want = np.array([[180.0, 30.0], [40.0, H + 4.0], [W + 4.0, 60.0], [60.0, H + 8.0], [-8.0, 50.0]])
+    Z = 5.0
+    X = np.c_[(want[:, 0] - CX) / FX * Z, (want[:, 1] - CY) / FY * Z, np.full(5, Z)]
+    kf = odo.map.add_keyframe(np.eye(4))
+    odo.map.add(kf, X, want, np.full(5, 0.1))
+    f = types.SimpleNamespace(feats=Features(want.astype(np.float32), np.ones(5, np.float32)), left=None)
+    li, kj = odo._associate(f, np.eye(4), r, None)
+    assert sorted(zip(li.tolist(), kj.tolist())) == [(0, 0), (1, 1), (2, 2)]
