@@ -79,7 +79,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
                       "test/core/test_landmark_map_contracts.py", "test/core/test_meaning_landmarks.py"),
         "odometry": ("test/core/test_odometry.py", "test/core/test_odometry_gates.py",
                      "test/core/test_odometry_mutants.py", "test/core/test_blind_frame_covariance.py",
-                     "test/core/test_blind_coast_interval.py"),
+                     "test/core/test_blind_coast_interval.py", "test/core/test_meaning_odometry.py"),
         "relocalise": ("test/core/test_odometry.py", "test/core/test_relocalise_mutants.py",
                        "test/core/test_relocalise_gates.py", "test/core/test_relocalise_votes.py",
                        "test/core/test_meaning_relocalise.py"),
