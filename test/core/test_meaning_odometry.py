@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from fpc_ros.core import odometry
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.config import OdometryConfig
 from fpc_ros.core.frontends import DescriptorFrontend, Features, HeatmapFrontend, make_frontend
@@ -296,3 +297,136 @@ def test_associate_keeps_predictions_up_to_a_radius_outside_the_image_in_x_and_y
     f = types.SimpleNamespace(feats=Features(want.astype(np.float32), np.ones(5, np.float32)), left=None)
     li, kj = odo._associate(f, np.eye(4), r, None)
     assert sorted(zip(li.tolist(), kj.tolist())) == [(0, 0), (1, 1), (2, 2)]
+
+
+# --- report, window, patch checks ---------------------------------------------------------------------------------
+def _frame(odo, xy, left=None):
+    feats = Features(np.asarray(xy, np.float32), np.ones(len(xy), np.float32))
+    left = np.zeros((H, W), np.uint8) if left is None else left
+    return odometry._Frame(10, None, left, lambda: None, feats, {}, np.zeros(len(xy), np.uint8))
+
+
+def test_report_fills_the_rms_error_states_matches_and_camera_landmarks():
+    odo = _odo()
+    X = _map_scene(odo, n=12)
+    odo.map.observe(np.arange(12), np.c_[np.arange(12.0), np.arange(12.0) + 100.0])   # distinct last pixels
+    Tw = make_T(_rot([0.1, 1.0, 0.2], 4.0), np.array([0.1, -0.1, 0.2]))
+    T = se3_inverse(Tw)
+    li = np.array([5, 2, 7, 0, 9, 11])
+    kj = np.array([0, 3, 4, 6, 8, 9])
+    inl = np.array([True, True, False, True, True, True])
+    xy = project(X[li], T, odo.K)[0]
+    xy[[0, 1]] += [3.0, 4.0]                                 # 5 px off; the others exact
+    f = _frame(odo, np.zeros((10, 2)))
+    odo._report(f, _Track(T, li, kj, inl, xy))
+    assert f.reproj_error_px == pytest.approx(np.sqrt(2 * 25.0 / 5))   # RMS over the inliers (mean: 2.0)
+    assert f.n_inliers == 5 and f.n_candidates == 6
+    assert f.keypoint_state.tolist() == [2, 0, 0, 2, 1, 0, 2, 0, 2, 2]
+    np.testing.assert_allclose(f.matches_xy[:, 0], odo.map.last_xy[li[inl]], atol=1e-4)
+    np.testing.assert_allclose(f.matches_xy[:, 1], xy[inl], atol=1e-4)
+    Xc = X[li[inl]] @ T[:3, :3].T + T[:3, 3]                  # rectified calibration: raw == rectified
+    np.testing.assert_allclose(f.landmarks_cam, Xc, atol=1e-5)
+    assert f.cov.shape == (6, 6) and np.isfinite(f.cov).all()
+
+
+@pytest.mark.parametrize("right_x", ["all", "birth"])
+def test_window_problem_right_x_only_at_the_birth_keyframe_when_asked(right_x):
+    odo = _odo(_cfg(bundle=dict(right_x=right_x)))
+    k1 = odo.map.add_keyframe(np.eye(4))
+    ids1 = odo.map.add(k1, np.array([[0.0, 0.0, 5.0], [1.0, 0.0, 6.0]]), np.array([[10.0, 20.0], [30.0, 40.0]]),
+                       np.full(2, 0.1), x_right=np.array([8.0, 27.0]))
+    k2 = odo.map.add_keyframe(make_T(np.eye(3), np.array([0.0, 0.0, 0.5])))
+    odo.map.add_observations(k2, ids1, np.array([[11.0, 21.0], [31.0, 41.0]]), np.array([9.0, 28.0]))
+    odo.map.add(k2, np.array([[0.5, 0.5, 7.0]]), np.array([[50.0, 60.0]]), np.full(1, 0.1),
+                x_right=np.array([47.0]))
+    win, prob = odo._window_problem(5)
+    assert win.kf_ids.tolist() == [k1, k2]
+    got = dict(zip(zip(win.kf_ids[prob.obs_pose].tolist(), win.lm_ids[prob.obs_point].tolist()),
+                   prob.obs_x_right.tolist()))
+    born = {(k1, 0): 8.0, (k1, 1): 27.0, (k2, 2): 47.0}
+    later = {(k2, 0): 9.0, (k2, 1): 28.0}
+    for key, v in born.items():
+        assert got[key] == v
+    for key, v in later.items():
+        assert got[key] == v if right_x == "all" else np.isnan(got[key])
+    assert odo._window_problem(1)[1] is None                  # one keyframe: nothing to adjust
+
+
+def test_patches_mismatch_samples_at_the_depth_ratio_of_then_over_now(monkeypatch):
+    odo = _odo()
+    X = _map_scene(odo, n=6)
+    odo.map.observe(np.array([0, 1, 2, 4, 5]), np.c_[np.arange(5.0) + 10, np.arange(5.0) + 50])  # row 3 missed
+    T_then = make_T(_rot([0.3, 1.0, 0.1], 8.0), np.array([0.2, -0.1, -0.5]))
+    T_now = make_T(_rot([-0.2, 1.0, 0.3], -6.0), np.array([0.1, 0.1, 1.0]))   # nearer: landmarks look larger
+    seen = {}
+
+    def fake(img0, xy0, img1, xy1, scale, half):
+        seen.update(img0=img0, xy0=np.array(xy0), img1=img1, xy1=np.array(xy1), scale=np.array(scale), half=half)
+        return np.full(len(xy0), 0.9)
+
+    monkeypatch.setattr(odometry, "scaled_patch_ncc", fake)
+    left0, left1 = np.full((H, W), 1, np.uint8), np.full((H, W), 2, np.uint8)
+    kept = types.SimpleNamespace(T_world_rect=T_then, left=left0)
+    li = np.array([4, 3, 0, 1])
+    inl = np.array([True, True, True, False])
+    meas = np.arange(8.0).reshape(4, 2) + 300
+    f = _frame(odo, np.zeros((4, 2)), left=left1)
+    assert odo._patches_mismatch(f, _Track(se3_inverse(T_now), li, li, inl, meas), kept) == ""
+    rows = [0, 2]                                              # inliers seen in the last good frame (not row 3)
+    assert seen["img0"] is left0 and seen["img1"] is left1 and seen["half"] == odometry.NCC_HALF_PX
+    np.testing.assert_allclose(seen["xy0"], odo.map.last_xy[li[rows]])
+    np.testing.assert_allclose(seen["xy1"], meas[rows])
+    z0, z1 = project(X[li[rows]], se3_inverse(T_then), odo.K)[1], project(X[li[rows]], se3_inverse(T_now), odo.K)[1]
+    assert (z0 / z1 > 1.1).all()
+    np.testing.assert_allclose(seen["scale"], z0 / z1)
+    monkeypatch.setattr(odometry, "scaled_patch_ncc", lambda *a: np.array([0.9, 0.1]))
+    assert odo._patches_mismatch(f, _Track(se3_inverse(T_now), li, li, inl, meas), kept) == ""   # median 0.5
+    monkeypatch.setattr(odometry, "scaled_patch_ncc", lambda *a: np.array([0.3, 0.1]))
+    assert "median NCC 0.20" in odo._patches_mismatch(f, _Track(se3_inverse(T_now), li, li, inl, meas), kept)
+
+
+def test_contradicted_compares_the_inliers_seen_in_the_previous_frame(monkeypatch):
+    odo = _odo()
+    _map_scene(odo, n=6)
+    odo.map.observe(np.array([0, 2, 3, 4, 5]), np.c_[np.arange(5.0) + 10, np.arange(5.0) + 50])   # row 1 missed
+    seen = {}
+
+    def fake(img0, xy0, img1, xy1, half):
+        seen.update(img0=img0, xy0=np.array(xy0), img1=img1, xy1=np.array(xy1))
+        return np.full(len(xy0), seen.get("value", 0.9))
+
+    monkeypatch.setattr(odometry, "patch_ncc", fake)
+    prev, cur = np.full((H, W), 1, np.uint8), np.full((H, W), 2, np.uint8)
+    li = np.array([1, 3, 5, 2])
+    inl = np.array([True, True, False, True])
+    meas = np.arange(8.0).reshape(4, 2) + 300
+    trk = _Track(np.eye(4), li, li, inl, meas)
+    f = _frame(odo, np.zeros((4, 2)), left=cur)
+    assert odo._contradicted(f, trk) == ""                     # no previous frame: nothing to judge
+    odo._prev_left = prev
+    assert odo._contradicted(f, trk) == ""
+    assert seen["img0"] is prev and seen["img1"] is cur
+    np.testing.assert_allclose(seen["xy0"], odo.map.last_xy[[3, 2]])
+    np.testing.assert_allclose(seen["xy1"], meas[[1, 3]])
+    seen["value"] = 0.2
+    assert "do not match the previous frame's (median NCC 0.20" in odo._contradicted(f, trk)
+    only_missed = _Track(np.eye(4), np.array([1]), np.array([0]), np.array([True]), meas[:1])
+    assert odo._contradicted(f, only_missed) == ""
+
+
+def test_reconfigure_renews_the_right_cx_estimate_only_when_its_settings_change():
+    odo = _odo()
+    est = odo.right_cx
+    odo.reconfigure(dataclasses.replace(odo.cfg, tracking=dataclasses.replace(odo.cfg.tracking, radius_px=7.0)))
+    assert odo.right_cx is est
+    odo.reconfigure(_cfg(bundle=dict(right_cx_deadband_px=odo.cfg.bundle.right_cx_deadband_px + 0.1)))
+    assert odo.right_cx is not est
+    est = odo.right_cx
+    odo.reconfigure(_cfg(bundle=dict(right_cx_deadband_px=odo.cfg.bundle.right_cx_deadband_px,
+                                     right_cx_window_keyframes=odo.cfg.bundle.right_cx_window_keyframes + 1)))
+    assert odo.right_cx is not est
+    est = odo.right_cx
+    odo.reconfigure(_cfg(bundle=dict(right_cx_deadband_px=odo.cfg.bundle.right_cx_deadband_px,
+                                     right_cx_window_keyframes=odo.cfg.bundle.right_cx_window_keyframes,
+                                     right_cx_sigma_px=odo.cfg.bundle.right_cx_sigma_px * 2)))
+    assert odo.right_cx is not est
