@@ -430,3 +430,129 @@ def test_reconfigure_renews_the_right_cx_estimate_only_when_its_settings_change(
                                      right_cx_window_keyframes=odo.cfg.bundle.right_cx_window_keyframes,
                                      right_cx_sigma_px=odo.cfg.bundle.right_cx_sigma_px * 2)))
     assert odo.right_cx is not est
+
+
+# --- lost, relocalisation gates, window adjustment -------------------------------------------------------------
+def _lost_odo(**reloc):
+    odo = _odo(_cfg(relocalise=reloc, pose=dict(min_inliers=6)))
+    _map_scene(odo, n=10)
+    odo._T_world_rect = make_T(_rot([0.1, 1.0, 0.0], 10.0), np.array([1.0, 0.0, 2.0]))
+    odo._delta, odo._dt_prev_ns, odo._last_stamp = _screw(2.0, 0.1), 100_000_000, 5_000_000_000
+    odo._prev_left = np.full((H, W), 9, np.uint8)
+    odo._new_keyframe = lambda f, *a: 0
+    return odo
+
+
+def test_on_lost_keeps_the_last_good_state_to_relocalise_against():
+    odo = _lost_odo()
+    T_good, d, m = odo._T_world_rect.copy(), odo._delta, odo.map
+    f = _frame(odo, np.zeros((0, 2)))
+    f.stamp_ns = 5_300_000_000
+    status, reason, is_kf = odo._on_lost(f, np.eye(4), "no pose")
+    k = odo._kept
+    assert status == "LOST" and is_kf is False and "relocalising against the 10 landmarks kept" in reason
+    assert k.map is m and len(odo.map) == 0 and odo.map is not m
+    np.testing.assert_allclose(k.T_world_rect, T_good)
+    assert k.delta is d and k.dt_prev_ns == 100_000_000 and k.left is odo._prev_left
+    assert (k.stamp_ns, k.lost_since_ns) == (5_000_000_000, 5_300_000_000)
+    # coasting: the last motion over 0.3 s (3 intervals)
+    np.testing.assert_allclose(odo._T_world_rect, T_good @ d @ d @ d, atol=1e-12)
+
+
+@pytest.mark.parametrize("motion, held", [("constant_velocity", False), ("hold", True)])
+def test_on_lost_without_relocalisation_extrapolates_or_holds(motion, held):
+    odo = _lost_odo(enabled=False)
+    odo.cfg = dataclasses.replace(odo.cfg, pose=dataclasses.replace(odo.cfg.pose, lost_motion=motion))
+    T_good, T_pred = odo._T_world_rect.copy(), make_T(np.eye(3), np.array([5.0, 5.0, 5.0]))
+    status, reason, is_kf = odo._on_lost(_frame(odo, np.zeros((0, 2))), T_pred, "no pose")
+    assert status == "LOST" and is_kf is True and odo._kept is None and odo._delta is None
+    np.testing.assert_allclose(odo._T_world_rect, T_good if held else T_pred)
+    assert len(odo.map) == 0 and "re-initialised 0 landmarks" in reason
+
+
+def _relocalising(odo, stamp_ns, **kept):
+    f = _frame(odo, np.zeros((0, 2)), left=_texture_img())
+    f.stamp_ns = stamp_ns
+    odo._on_lost(_frame(odo, np.zeros((0, 2))), np.eye(4), "no pose")
+    odo._kept.left = _texture_img()
+    for k, v in kept.items():
+        setattr(odo._kept, k, v)
+    odo._initialise = lambda fr: ("INITIALIZING", "initialised", True)
+    return f
+
+
+def _texture_img(seed=0):
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur(rng.uniform(0, 255, (H, W)).astype(np.float32), (0, 0), 1.0).astype(np.uint8)
+
+
+@pytest.mark.parametrize("lost_s, failed, gives_up", [(2.0, 0, False), (2.01, 0, True), (1.0, 3, True),
+                                                      (1.0, 2, False)])
+def test_relocalise_gives_up_after_max_lost_s_or_max_failed_frames(lost_s, failed, gives_up):
+    odo = _lost_odo(max_lost_s=2.0, max_failed_frames=3, min_image_std=250.0)   # no try gets past the std gate
+    f = _relocalising(odo, 5_000_000_000 + int(lost_s * 1e9), failed=failed)
+    k = odo._kept
+    status, reason, _kf, relocalised = odo._relocalise(f)
+    assert relocalised is False
+    assert (odo._kept is None) == gives_up and odo.n_relocalise_given_up == int(gives_up)
+    if gives_up:
+        assert reason.startswith(f"relocalisation gave up after {lost_s:.2f} s lost") and status == "INITIALIZING"
+    else:
+        assert "no contrast" in reason and k.tries == 1 and k.failed == 0
+
+
+def test_relocalise_skips_a_flat_or_blurred_frame_without_counting_it_failed():
+    odo = _lost_odo(min_image_std=4.0, min_sharpness_ratio=0.4)
+    f = _relocalising(odo, 5_500_000_000, failed=2)
+    f.left = np.full((H, W), 100, np.uint8)
+    f.left[::4, ::4] = 104                                     # std of the subsampled image: 0
+    status, reason, _kf, _r = odo._relocalise(f)
+    assert "no contrast" in reason and odo._kept.failed == 0 and odo._kept.tries == 1
+    odo._kept.failed = 2
+    f.left = cv2.blur(_texture_img(), (1, 25))                 # blurred along y only
+    status, reason, _kf, _r = odo._relocalise(f)
+    assert "blurred" in reason and odo._kept.failed == 0 and odo._kept.tries == 2
+
+
+@pytest.mark.parametrize("n_tried, failed_after", [(6, 3), (5, 0)])
+def test_relocalise_counts_a_frame_failed_only_when_it_had_enough_to_try(n_tried, failed_after):
+    odo = _lost_odo(min_image_std=1.0, min_sharpness_ratio=0.01)
+    f = _relocalising(odo, 5_500_000_000, failed=2)
+    odo._try_candidates = lambda *a, **kw: ("nothing fits", n_tried)
+    odo._voted_candidates = lambda *a: []
+    status, reason, _kf, _r = odo._relocalise(f)
+    assert status == "LOST" and reason == "relocalising (0.50 s lost): nothing fits"
+    assert odo._kept.failed == failed_after and len(odo.map) == 0
+
+
+def test_adjust_window_holds_the_oldest_keyframe_and_carries_the_motion_prior(monkeypatch):
+    odo = _odo(_cfg(bundle=dict(window_keyframes=3, estimate_right_cx=False)))
+    poses = [make_T(_rot([0, 1, 0], 3.0 * i), np.array([0.0, 0.0, 0.5 * i])) for i in range(3)]
+    for i, T in enumerate(poses):
+        kf = odo.map.add_keyframe(T)
+        odo.map.add(kf, np.array([[0.0, 0.0, 6.0 + i], [1.0, 0.5, 7.0 + i]]), np.ones((2, 2)), np.full(2, 0.1))
+    adjusted = [T @ make_T(_rot([1, 0, 0], 1.0), np.array([0.01, 0.02, 0.03])) for T in poses]
+    pts = np.arange(18.0).reshape(6, 3)
+    monkeypatch.setattr(odometry, "bundle_adjust",
+                        lambda problem, cam, opts: types.SimpleNamespace(T_world_cam=np.stack(adjusted),
+                                                                         points_world=pts))
+    T_cur, d = poses[2], _screw(2.0, 0.2)
+    T_prev = T_cur @ se3_inverse(d)
+    odo._T_world_rect, odo._delta = T_cur, d
+    odo._adjust_window(_frame(odo, np.zeros((0, 2))))
+    kfs = odo.map.keyframe_ids
+    np.testing.assert_allclose(odo.map.keyframe(kfs[0]).T_world_rect, poses[0])      # the gauge: held
+    for i in (1, 2):
+        np.testing.assert_allclose(odo.map.keyframe(kfs[i]).T_world_rect, adjusted[i])
+    np.testing.assert_allclose(odo.map.xyz_world, pts)
+    np.testing.assert_allclose(odo._T_world_rect, adjusted[2])
+    np.testing.assert_allclose(odo._delta, se3_inverse(T_prev) @ adjusted[2], atol=1e-12)   # from the same previous pose
+
+
+@pytest.mark.parametrize("n, kept", [(6, True), (5, False)])
+def test_on_lost_keeps_a_map_of_at_least_min_inliers_landmarks(n, kept):
+    odo = _lost_odo()
+    odo.map.clear()
+    _map_scene(odo, n=n)                                        # pose.min_inliers 6
+    odo._on_lost(_frame(odo, np.zeros((0, 2))), np.eye(4), "no pose")
+    assert (odo._kept is not None) == kept
