@@ -1,0 +1,87 @@
+"""core/bundle.py with a camera whose axes differ (fx != fy, cx != cy, a right-camera offset), posed with
+non-symmetric rotations: residuals by hand, the Jacobian against central differences, and an adjustment that
+brings a disturbed window back to the exact one (points seen once in stereo re-triangulated with fy)."""
+import cv2
+import numpy as np
+
+from fpc_ros.core.bundle import (BundleOptions, BundleProblem, StereoCamera, _jacobian_into, bundle_adjust,
+                                 stereo_residuals)
+from fpc_ros.core.geometry import make_T, se3_inverse
+
+CAM = StereoCamera(520.0, 430.0, 300.0, 215.0, 0.12, right_cx_offset_px=0.4)
+
+
+def test_residuals_by_hand():
+    Xc = np.array([[1.0, 2.0, 10.0], [-0.5, 0.3, 4.0]])
+    xy = np.array([[351.0, 302.0], [235.0, 247.0]])
+    xr = np.array([345.0, np.nan])
+    r = stereo_residuals(CAM, Xc, xy, xr)
+    # u = 520 * 0.1 + 300 = 352, v = 430 * 0.2 + 215 = 301, right x = 352 - 520 * 0.12 / 10 + 0.4 = 346.16
+    np.testing.assert_allclose(r[0], [1.0, -1.0, 1.16], atol=1e-12)
+    # u = 520 * -0.125 + 300 = 235, v = 430 * 0.075 + 215 = 247.25; no right x: 0
+    np.testing.assert_allclose(r[1], [0.0, 0.25, 0.0], atol=1e-12)
+
+
+def _rodrigues(v):
+    return cv2.Rodrigues(np.asarray(v, float))[0]
+
+
+def test_jacobian_matches_central_differences_of_the_residuals():
+    rng = np.random.default_rng(4)
+    R_cw = np.stack([_rodrigues(rng.normal(0, 0.4, 3)) for _ in range(5)])
+    Xc = np.c_[rng.uniform(-2, 2, (5, 2)), rng.uniform(3, 12, 5)]
+    has_right = np.array([True, True, False, True, False])
+    xy = np.zeros((5, 2))
+    xr = np.where(has_right, 0.0, np.nan)
+    A = np.zeros((5, 3, 10))
+    _jacobian_into(A, CAM, Xc, R_cw, has_right)
+    eps = 1e-6
+
+    def res(X):
+        return stereo_residuals(CAM, X, xy, xr)
+
+    for j in range(6):   # left pose update: Xc <- Exp(rho, phi) Xc = R(phi) Xc + rho
+        d = np.zeros(6)
+        d[j] = eps
+        plus = (Xc @ _rodrigues(d[3:]).T) + d[:3]
+        d[j] = -eps
+        minus = (Xc @ _rodrigues(d[3:]).T) + d[:3]
+        np.testing.assert_allclose(A[:, :, j], (res(plus) - res(minus)) / (2 * eps), rtol=1e-5, atol=1e-5)
+    for j in range(3):   # world point: d Xc / d X = R_cw
+        dX = np.einsum("mij,j->mi", R_cw, np.eye(3)[j]) * eps
+        np.testing.assert_allclose(A[:, :, 6 + j], (res(Xc + dX) - res(Xc - dX)) / (2 * eps), rtol=1e-5, atol=1e-5)
+
+
+def _window(seed=0):
+    """3 keyframes turned about different axes, 40 points seen at every keyframe (stereo at the first two) and
+    6 seen once, in stereo, at the last; observations exact."""
+    rng = np.random.default_rng(seed)
+    T_wc = np.stack([make_T(_rodrigues([0.02 * k, -0.05 * k, 0.03 * k]), [0.1 * k, -0.05 * k, 0.4 * k])
+                     for k in range(3)])
+    T_cw = se3_inverse(T_wc)
+    X = np.c_[rng.uniform(-3, 3, (46, 2)), rng.uniform(4, 15, 46)]
+    ip, ix, xy, xr = [], [], [], []
+    for j in range(46):
+        for k in ((0, 1, 2) if j < 40 else (2,)):
+            Xc = T_cw[k, :3, :3] @ X[j] + T_cw[k, :3, 3]
+            r = stereo_residuals(CAM, Xc[None], np.zeros((1, 2)), np.zeros(1))[0]
+            ip.append(k)
+            ix.append(j)
+            xy.append(r[:2])
+            xr.append(r[2] if (k < 2 or j >= 40) else np.nan)
+    return T_wc, X, np.array(ip), np.array(ix), np.array(xy), np.array(xr)
+
+
+def test_a_disturbed_window_comes_back_to_the_exact_one():
+    T_wc, X, ip, ix, xy, xr = _window()
+    T0 = T_wc.copy()
+    T0[1] = T0[1] @ make_T(_rodrigues([0.004, -0.003, 0.002]), [0.02, -0.015, 0.01])
+    T0[2] = T0[2] @ make_T(_rodrigues([-0.003, 0.002, 0.004]), [-0.01, 0.02, 0.015])
+    rng = np.random.default_rng(1)
+    X0 = X + rng.normal(0, 0.03, X.shape)
+    res = bundle_adjust(BundleProblem(T0, X0, ip, ix, xy, xr), CAM, BundleOptions(iterations=30))
+    assert res.cost_initial > 1.0 and res.cost_final < 1e-10
+    np.testing.assert_allclose(res.T_world_cam, T_wc, atol=1e-6)
+    np.testing.assert_allclose(res.points_world, X, atol=1e-5)
+    np.testing.assert_array_equal(res.T_world_cam[0], T0[0])     # the gauge
+    assert res.n_free_poses == 2 and res.n_free_points == 46
