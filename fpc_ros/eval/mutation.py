@@ -44,7 +44,7 @@ REPO = Path(__file__).resolve().parents[2]
 #: module key -> (file to mutate, its own test files)
 MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "stereo": ("fpc_ros/core/stereo.py", ("test/core/test_stereo.py", "test/core/test_disparity_bias.py",
-                                              "test/core/test_stereo_mutants.py")),
+                                              "test/core/test_stereo_mutants.py", "test/core/test_meaning_stereo.py")),
     "pose": ("fpc_ros/core/pose.py", ("test/core/test_pose.py", "test/core/test_pose_mutants.py")),
     "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py", "test/core/test_tracking_mutants.py")),
     "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py", "test/core/test_keypoint_selection.py",
@@ -57,7 +57,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     # written against its classes of bugs, and the callers' tests where it has no file of its own)
     **{f"core.{m}": (f"fpc_ros/core/{m}.py", t) for m, t in {
         "bundle": ("test/core/test_bundle.py", "test/core/test_right_cx_birge.py", "test/core/test_blind_bundle.py",
-                   "test/core/test_bundle_mutants.py"),
+                   "test/core/test_bundle_mutants.py", "test/core/test_meaning_bundle.py"),
         "calibration": ("test/core/test_calibration.py", "test/core/test_calibration_is_rectified.py",
                         "test/core/test_calibration_mutants.py", "test/core/test_blind_calibration.py",
                         "test/core/test_blind_intrinsics.py", "test/core/test_meaning_calibration.py"),
