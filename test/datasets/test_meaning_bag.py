@@ -40,3 +40,43 @@ def test_a_gap_of_exactly_the_jump_factor_is_not_a_jump_and_one_beyond_it_is():
     notes, _ = stamp_notes(np.array([0, 100, 200, 300, 801]), "left", jump_factor=5.0)
     assert len(notes) == 1 and "1 time jump(s) over 5x the median frame interval" in notes[0]
     assert "(first 300 -> 801 ns" in notes[0]
+
+
+@pytest.mark.parametrize("stamp", [-1, -1_000_000_001])
+def test_a_negative_stamp_is_refused(stamp):
+    with pytest.raises(DatasetError, match=f"stamp {stamp} ns is negative"):
+        image_msg(stamp, "cam", np.zeros((2, 3), np.uint8))
+    assert image_msg(0, "cam", np.zeros((2, 3), np.uint8)).header.stamp.sec == 0
+
+
+def test_a_step_back_of_one_nanosecond_is_a_step_back():
+    from fpc_ros.datasets.bag import stamp_notes
+
+    _, back = stamp_notes(np.array([10, 20, 19, 30, 29]), "right")
+    assert back == "right: header stamps go back 2 time(s) (first at message 2: 19 ns after 20 ns)"
+
+
+def test_the_jpeg_quality_is_the_one_asked_for():
+    import cv2
+
+    from fpc_ros.datasets.bag import compressed_image_msg
+
+    img = np.random.default_rng(2).integers(0, 256, (32, 40), dtype=np.uint8)
+    for q in (10, 60):
+        m = compressed_image_msg(5, "cam", img, "jpeg", jpeg_quality=q)
+        ok, want = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, q])
+        assert ok and np.array_equal(np.asarray(m.data), want.reshape(-1))
+    assert m.format == "mono8; jpeg compressed mono8"
+
+
+def test_a_change_of_roi_do_rectify_alone_is_a_change():
+    import copy
+
+    from fpc_ros.core.calibration import StereoCalibration
+    from fpc_ros.datasets.bag import camera_info_change, camera_info_msg
+
+    a = camera_info_msg(0, "cam", StereoCalibration.rectified(64, 48, 50, 52, 31, 23, 0.1).left)
+    b = copy.deepcopy(a)
+    b.roi.do_rectify = True
+    assert camera_info_change(a, b) == "roi: (0, 0, 0, 0, False) -> (0, 0, 0, 0, True)"
+    assert camera_info_change(a, copy.deepcopy(a)) == ""

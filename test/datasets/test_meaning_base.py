@@ -30,3 +30,22 @@ def test_the_atomic_folder_gets_the_umasks_mode(tmp_path, umask):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == 0o777 & ~umask
+
+
+def test_parse_floats_wants_exactly_n_numbers():
+    from fpc_ros.datasets.base import parse_floats
+
+    p = Path("calib.txt")
+    np_vals = parse_floats(["1", "2.5", "-3"], 3, p, 4, "a vector")
+    assert np_vals.tolist() == [1.0, 2.5, -3.0]
+    for tokens in (["1"] * 2, ["1"] * 4):
+        with pytest.raises(DatasetError, match=rf"calib.txt line 4: expected 3 numbers for a vector, got {len(tokens)}"):
+            parse_floats(tokens, 3, p, 4, "a vector")
+
+
+@pytest.mark.parametrize("text", ["inf", "-inf", "nan"])
+def test_parse_float_refuses_what_is_not_finite(text):
+    from fpc_ros.datasets.base import parse_float
+
+    with pytest.raises(DatasetError, match=rf"'{text}' is not finite \(expected a pose\)"):
+        parse_float(text, Path("poses.txt"), 2, "a pose")

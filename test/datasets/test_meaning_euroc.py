@@ -43,3 +43,42 @@ def test_the_writer_refuses_a_repeated_stamp(tmp_path):
     with pytest.raises(DatasetError, match=rf"frame 2: stamp {STAMPS[1]} ns is not greater than the previous"):
         write_euroc(tmp_path / "V", c0, c1, frames)
     assert not (tmp_path / "V").exists()
+
+
+@pytest.mark.parametrize("fu, fv", [(45.0, 0.0), (0.0, 45.0), (45.0, -3.0)])
+def test_each_focal_length_must_be_positive(tmp_path, fu, fv):
+    from fpc_ros.datasets.euroc import read_euroc_camera
+
+    c0, c1 = euroc_cameras()
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS[:1]))
+    yaml = root / "mav0" / "cam1" / "sensor.yaml"
+    lines = yaml.read_text().splitlines()
+    k = next(i for i, t in enumerate(lines) if t.startswith("intrinsics:"))
+    cu, cv = c1.K[0, 2], c1.K[1, 2]
+    lines[k] = f"intrinsics: [{fu}, {fv}, {cu}, {cv}]"
+    yaml.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=rf"sensor.yaml line {k + 1}: intrinsics fu = {fu:g}, fv = {fv:g}: "
+                                           "focal lengths must be > 0 px"):
+        read_euroc_camera(yaml)
+
+
+def test_a_ground_truth_row_of_seven_fields_is_refused(tmp_path):
+    c0, c1 = euroc_cameras()
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS), Trajectory(STAMPS, random_poses(4, seed=1)))
+    p = root / "mav0" / "state_groundtruth_estimate0" / "data.csv"
+    lines = p.read_text().splitlines()
+    lines[2] = ",".join(lines[2].split(",")[:7])  # the stamp, p x y z, q w x y: q z missing
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"data.csv line 3: expected at least 8 fields .* got 7"):
+        read_euroc(root)
+
+
+def test_the_right_cameras_first_image_is_checked_against_the_resolution(tmp_path):
+    from fpc_ros.datasets.base import write_png
+
+    c0, c1 = euroc_cameras()
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS))
+    write_png(root / "mav0" / "cam1" / "data" / f"{STAMPS[0]}.png", np.zeros((10, 12), np.uint8))
+    with pytest.raises(DatasetError, match=rf"cam1/data/{STAMPS[0]}.png: image is 12x10, sensor.yaml resolution "
+                                           rf"says {c0.width}x{c0.height}"):
+        read_euroc(root)

@@ -43,3 +43,12 @@ def test_the_rectified_views_ground_truth_is_the_rectified_left_camera(seq):
         p_rect = (se3_inverse(gt.T_world_cam[k]) @ X)[:3]
         np.testing.assert_allclose(p_rect, R1 @ p_cam0, atol=1e-12)
     assert calib.is_rectified and calib.baseline_m == pytest.approx(seq.calib.baseline_m)
+
+
+def test_frames_outside_the_sequence_are_refused(seq):
+    from fpc_ros.errors import InputError
+
+    for i in (-1, len(seq)):
+        with pytest.raises(InputError, match=rf"frame {i} is outside 0..{len(seq) - 1}"):
+            seq.render(i)
+    assert seq.render(len(seq) - 1).stamp_ns == seq.stamps_ns[-1]

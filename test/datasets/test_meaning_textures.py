@@ -1,5 +1,6 @@
 """datasets/textures.py: a texture wraps at its size along u and v independently (a lookup shifted by
-different whole periods in u and in v reads the same value), on textures that are not symmetric."""
+different whole periods in u and in v, near or far from the origin, reads the same value), on textures that are
+not symmetric."""
 import numpy as np
 
 from fpc_ros.datasets.textures import TextureBank
@@ -14,7 +15,8 @@ def test_lookups_wrap_independently_in_u_and_v():
     u, v = rng.uniform(0, 32, n), rng.uniform(0, 32, n)
     lvl = rng.uniform(0, bank.n_levels - 1, n)
     ref = bank.sample(tid, u, v, lvl)
-    for ku, kv in ((3, -2), (-5, 0), (0, 7), (40, 1)):
+    # far texture coordinates (a long road's texels): float32 alone would lose the fraction there
+    for ku, kv in ((3, -2), (-5, 0), (0, 7), (40, 1), (0, 400_000), (-300_000, 5), (250_000, -250_000)):
         got = bank.sample(tid, u + ku * 32, v + kv * 32, lvl)
         np.testing.assert_allclose(got, ref, atol=2e-5, err_msg=f"{ku}, {kv}")
     # the texel centre (c + 0.5, r + 0.5) at level 0 reads row r (v), column c (u)
