@@ -556,3 +556,85 @@ def test_on_lost_keeps_a_map_of_at_least_min_inliers_landmarks(n, kept):
     _map_scene(odo, n=n)                                        # pose.min_inliers 6
     odo._on_lost(_frame(odo, np.zeros((0, 2))), np.eye(4), "no pose")
     assert (odo._kept is not None) == kept
+
+
+# --- guided refinement, candidate acceptance -----------------------------------------------------------------
+@pytest.mark.parametrize("depth_weighting", [False, True])
+def test_refine_guided_refits_on_the_measurements_that_agree(depth_weighting):
+    odo = _odo(_cfg(pose=dict(min_inliers=6, refine_inlier_px=1.0, depth_weighting=depth_weighting),
+                    tracking=dict(refine_measurements="keypoint")))
+    X = _map_scene(odo, n=30, seed=4)
+    T_true = se3_inverse(make_T(_rot([0.2, 1.0, 0.1], 3.0), np.array([0.05, -0.02, 0.1])))
+    xy = project(X, T_true, odo.K)[0]
+    xy[:6] += [4.0, -3.0]                                     # 6 outliers
+    li = np.arange(30)[::-1].copy()
+    kj = np.arange(30)[::-1].copy()
+    f = _frame(odo, xy)
+    odo._associate = lambda fr, T, radius, klt: (li, kj)
+    T_guess = T_true @ make_T(_rot([0, 1, 0], 0.05), np.array([0.002, 0.0, 0.0]))   # a fraction of a pixel off
+    trk = _Track(T_guess, li, kj, np.ones(30, bool), xy[kj].astype(np.float64))
+    out = odo._refine_guided(f, trk)
+    assert out is not trk
+    np.testing.assert_allclose(out.T_cam_world, T_true, atol=1e-6)
+    assert out.inliers.tolist() == (kj >= 6).tolist()
+    np.testing.assert_allclose(out.xy, xy[kj])
+    # fewer agreeing measurements than half of the estimate's inliers: the estimate stands
+    many = _Track(T_guess, li, kj, np.ones(30, bool), xy[kj].astype(np.float64))
+    xy2 = xy.copy()
+    xy2[:18] += [4.0, -3.0]                                   # 12 agree < 30 // 2
+    assert odo._refine_guided(_frame(odo, xy2), many) is many
+
+
+def _accepting(odo, poses):
+    """odo whose _estimate gives, per call, the next pose in ``poses`` (T_world_rect) with 40 of 40 inliers."""
+    it = iter(poses)
+
+    def est(f, T_cand, tries, klt=None, dt_ns=None, rounds=None):
+        T = next(it)
+        f.n_candidates = 40
+        return _Track(se3_inverse(T), np.arange(40), np.arange(40), np.ones(40, bool), np.zeros((40, 2))), ""
+
+    odo._estimate = est
+    odo._polish = lambda f, trk: trk
+    return odo
+
+
+@pytest.mark.parametrize("lost_s, dev, accepted", [(1.0, 4.9, True), (1.0, 5.1, False), (0.1, 0.45, True),
+                                                   (0.1, 0.55, False)])
+def test_try_candidates_accepts_within_half_a_t_squared_of_the_motion_model(lost_s, dev, accepted):
+    """max_accel 10 m/s^2: 5 m after 1 s; after 0.1 s 0.05 m, so min_deviation_m 0.5 rules."""
+    odo = _accepting(_odo(_cfg(relocalise=dict(max_accel_mps2=10.0, min_deviation_m=0.5, min_inlier_fraction=0.5),
+                               pose=dict(min_inliers=6))), [])
+    # positions compared in the world: the motion model's pose away from the origin and turned
+    T_motion = make_T(_rot([0.3, 1.0, 0.2], 40.0), np.array([10.0, -4.0, 3.0]))
+    odo = _accepting(odo, [T_motion @ make_T(_rot([1.0, 0.0, 0.0], 5.0), np.array([0.0, dev, 0.0]))] * 9)
+    found, implausible = [], []
+    odo._try_candidates(_frame(odo, np.zeros((0, 2))), None, [("motion model", T_motion)], lost_s, int(lost_s * 1e9),
+                        T_motion, found, implausible, "")
+    assert (len(found), len(implausible)) == ((1, 0) if accepted else (0, 1))
+
+
+def test_try_candidates_skips_a_candidate_near_a_pose_found_already():
+    odo = _accepting(_odo(_cfg(relocalise=dict(ambiguity_m=0.5), pose=dict(min_inliers=6))),
+                     [make_T(np.eye(3), np.array([0.0, 0.0, 1.0])), make_T(np.eye(3), np.array([3.0, 0.0, 0.0]))])
+    found, implausible = [], []
+    cands = [("a", make_T(np.eye(3), np.array([0.0, 0.0, 0.9]))),
+             ("b", make_T(np.eye(3), np.array([0.0, 0.0, 1.3]))),      # 0.3 m from a's pose: skipped
+             ("c", make_T(np.eye(3), np.array([0.0, 0.0, 1.6])))]      # 0.6 m: tried
+    odo._try_candidates(_frame(odo, np.zeros((0, 2))), None, cands, 0.2, 200_000_000, None, found, implausible, "")
+    assert [n for n, _r, _t in found] == ["a", "c"]
+
+
+def test_refine_guided_counts_the_inliers_again_at_the_refined_pose():
+    odo = _odo(_cfg(pose=dict(min_inliers=6, refine_inlier_px=1.0), tracking=dict(refine_measurements="keypoint")))
+    X = _map_scene(odo, n=30, seed=5)
+    T_true = np.eye(4)
+    xy = project(X, T_true, odo.K)[0]
+    li = kj = np.arange(30)
+    odo._associate = lambda fr, T, radius, klt: (li, kj)
+    T_guess = make_T(_rot([0, 0, 1], np.degrees(1 / 35.0)), np.zeros(3))   # a roll: far from the centre > 1 px
+    first = np.linalg.norm(project(X, T_guess, odo.K)[0] - xy, axis=1) <= 1.0
+    assert 15 <= first.sum() < 30
+    out = odo._refine_guided(_frame(odo, xy), _Track(T_guess, li, kj, np.ones(30, bool), xy.copy()))
+    np.testing.assert_allclose(out.T_cam_world, T_true, atol=1e-6)
+    assert out.inliers.all()
