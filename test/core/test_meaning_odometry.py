@@ -638,3 +638,43 @@ def test_refine_guided_counts_the_inliers_again_at_the_refined_pose():
     out = odo._refine_guided(_frame(odo, xy), _Track(T_guess, li, kj, np.ones(30, bool), xy.copy()))
     np.testing.assert_allclose(out.T_cam_world, T_true, atol=1e-6)
     assert out.inliers.all()
+
+
+# --- a keyframe ------------------------------------------------------------------------------------------------
+def test_new_keyframe_makes_landmarks_of_the_untracked_stereo_matches_in_the_world():
+    from fpc_ros.core.stereo import StereoMatches
+    odo = _odo(_cfg(pose=dict(disparity_sigma_px=0.5), tracking=dict(refine_measurements="keypoint"),
+                    bundle=dict(estimate_right_cx=False)))
+    xy = np.array([[20.0, 30.0], [60.0, 40.0], [100.0, 50.0], [140.0, 90.0], [170.0, 20.0]])
+    disp = np.array([9.0, 6.0, 12.0, 4.5, 3.0])
+    Z = FX * B / disp
+    pts = np.c_[(xy[:, 0] - CX) / FX * Z, (xy[:, 1] - CY) / FY * Z, Z]
+    idx = np.array([0, 1, 2, 3, 4])
+    m = StereoMatches(idx, disp, pts, np.ones(5))
+    odo._assoc = types.SimpleNamespace(stereo=lambda *a: m)
+    T = make_T(_rot([0.2, 1.0, 0.1], 20.0), np.array([1.0, 2.0, 3.0]))
+    odo._T_world_rect = T
+    f = _frame(odo, np.r_[xy, [[5.0, 5.0]]])                  # a 6th keypoint without a stereo match
+    odo._kf_ref = 77
+    # keypoints 1 and 3 track landmarks 70, 71 (in the map already), measured 0.5 px right of the keypoint
+    old = odo.map.add(odo.map.add_keyframe(np.eye(4)), np.zeros((2, 3)) + [0.0, 0.0, 5.0], np.zeros((2, 2)),
+                      np.full(2, 0.1))
+    n = odo._new_keyframe(f, np.array([1, 3]), old, xy[[1, 3]] + [0.5, 0.0])
+    assert n == 3 and f.n_stereo == 5 and odo._kf_ref is None
+    kf = odo.map.keyframe_ids[-1]
+    assert odo.map.keyframe(kf).image is None                 # refine_measurements 'keypoint': no image kept
+    new = odo.map.birth_kf == kf
+    np.testing.assert_allclose(odo.map.xyz_world[new], pts[[0, 2, 4]] @ T[:3, :3].T + T[:3, 3])
+    np.testing.assert_allclose(odo.map.birth_xy[new], xy[[0, 2, 4]])
+    # the stereo depth's sigma along the ray: dZ = Z^2 / (fx b) sigma_d, times |X| / Z
+    p = pts[[0, 2, 4]]
+    np.testing.assert_allclose(odo.map.birth_sigma_ray[new], p[:, 2] * np.linalg.norm(p, axis=1) * 0.5 / (FX * B))
+    for i, lm in zip((0, 2, 4), odo.map.ids[new]):
+        assert odo.map.observations(int(lm))[kf] == (xy[i, 0], xy[i, 1], xy[i, 0] - disp[i])
+    for i, lm in zip((1, 3), old):    # tracked: right x moved with the measured left x
+        assert odo.map.observations(int(lm))[kf] == (xy[i, 0] + 0.5, xy[i, 1], xy[i, 0] - disp[i] + 0.5)
+    # with keyframe LK the keyframe keeps its left image
+    odo.cfg = dataclasses.replace(odo.cfg, tracking=dataclasses.replace(odo.cfg.tracking,
+                                                                        refine_measurements="keyframe_lk"))
+    odo._new_keyframe(f)
+    assert odo.map.keyframe(odo.map.keyframe_ids[-1]).image is f.left
