@@ -80,3 +80,44 @@ def test_a_change_of_roi_do_rectify_alone_is_a_change():
     b.roi.do_rectify = True
     assert camera_info_change(a, b) == "roi: (0, 0, 0, 0, False) -> (0, 0, 0, 0, True)"
     assert camera_info_change(a, copy.deepcopy(a)) == ""
+
+
+def test_unpaired_images_are_counted_and_the_first_one_named(tmp_path):
+    from stereo_helpers import rewrite_bag
+
+    from fpc_ros.core.calibration import StereoCalibration
+    from fpc_ros.datasets.bag import TOPIC_LEFT, TOPIC_RIGHT, read_bag_sequence, write_bag
+    from fpc_ros.datasets.base import in_memory_sequence
+
+    stamps = 1_000_000_000 + 50_000_000 * np.arange(6)
+    cal = StereoCalibration.rectified(32, 24, 30.0, 31.0, 16.0, 12.0, 0.1)
+    imgs = [np.full((24, 32), k, np.uint8) for k in range(6)]
+    good = write_bag(in_memory_sequence("s", cal, stamps, imgs, imgs), tmp_path / "good")
+    drop = lambda topic, k, m: None if (topic == TOPIC_RIGHT and k in (1, 4)) else m  # noqa: E731
+    seq = read_bag_sequence(rewrite_bag(good, tmp_path / "edited", drop))
+    assert seq.stamps_ns.tolist() == stamps[[0, 2, 3, 5]].tolist()
+    note = [s for s in seq.skipped if "no partner" in s]
+    assert len(note) == 1 and f"2 {TOPIC_LEFT} images have no partner at the same stamp (first {stamps[1]} ns)" in note[0]
+    assert [int(f[1][0, 0]) for f in seq.frames()] == [0, 2, 3, 5]
+
+
+def test_reading_a_range_stops_at_its_last_frame(tmp_path, monkeypatch):
+    import fpc_ros.datasets.bag as bagmod
+    from fpc_ros.core.calibration import StereoCalibration
+    from fpc_ros.datasets.base import in_memory_sequence
+
+    stamps = 1_000_000_000 + 50_000_000 * np.arange(8)
+    cal = StereoCalibration.rectified(32, 24, 30.0, 31.0, 16.0, 12.0, 0.1)
+    imgs = [np.full((24, 32), k, np.uint8) for k in range(8)]
+    seq = bagmod.read_bag_sequence(bagmod.write_bag(in_memory_sequence("s", cal, stamps, imgs, imgs), tmp_path / "b"))
+    pulled = []
+    real = bagmod.read_messages
+
+    def counting(*a, **kw):
+        for item in real(*a, **kw):
+            pulled.append(item[0].topic)
+            yield item
+    monkeypatch.setattr(bagmod, "read_messages", counting)
+    got = list(seq.iter_pairs(1, 3))
+    assert [int(l[0, 0]) for l, _ in got] == [1, 2]
+    assert len(pulled) == 6  # the images of frames 0..2, not the rest of the bag

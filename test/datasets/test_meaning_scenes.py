@@ -104,3 +104,11 @@ def test_drone_path_is_offset_plus_two_sinusoids_per_axis():
     T = path.T_world_cam(t)
     for i in range(len(t)):
         np.testing.assert_allclose(T[i], pose_from_ypr(q[:3, i], q[3, i], q[4, i], q[5, i]), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 4])
+def test_a_long_road_never_turns_more_than_80_degrees_from_its_start(seed):
+    road = make_road(np.random.default_rng(seed), 2000.0)
+    h = np.degrees(road.heading)
+    assert np.abs(h).max() <= 80.0 + 1e-6
+    assert np.ptp(h) > 60.0  # it does turn, both ways
