@@ -85,3 +85,59 @@ def test_a_disturbed_window_comes_back_to_the_exact_one():
     np.testing.assert_allclose(res.points_world, X, atol=1e-5)
     np.testing.assert_array_equal(res.T_world_cam[0], T0[0])     # the gauge
     assert res.n_free_poses == 2 and res.n_free_points == 46
+
+
+def test_only_what_valid_observations_constrain_moves():
+    """A keyframe without observations and a point whose only stereo observation lies behind its camera (one
+    valid mono observation left: its depth is unobservable) are held: they come back as they went in."""
+    T_wc, X, ip, ix, xy, xr = _window()
+    T0 = np.concatenate([T_wc, make_T(_rodrigues([0.1, 0.2, -0.1]), [0.3, 0.1, 1.5])[None]])
+    p = np.array([0.1, -0.05, 0.6])                 # in front of keyframe 1 (z 0.4), behind keyframe 2 (z 0.8)
+    T_cw = se3_inverse(T_wc)
+    seen = stereo_residuals(CAM, (T_cw[1, :3, :3] @ p + T_cw[1, :3, 3])[None], np.zeros((1, 2)), np.zeros(1))[0]
+    X0 = np.r_[X, (p + [0.01, -0.02, 0.015])[None]]
+    ip2, ix2 = np.r_[ip, 1, 2], np.r_[ix, 46, 46]
+    xy2, xr2 = np.r_[xy, seen[None, :2], [[300.0, 200.0]]], np.r_[xr, np.nan, 290.0]
+    res = bundle_adjust(BundleProblem(T0, X0, ip2, ix2, xy2, xr2), CAM, BundleOptions(iterations=5))
+    assert res.n_free_poses == 2 and res.n_free_points == 46
+    np.testing.assert_array_equal(res.T_world_cam[3], T0[3])
+    np.testing.assert_array_equal(res.points_world[46], X0[46])
+    assert res.weights[-1] == 0.0 and res.weights[-2] > 0
+
+
+def _noisy(seed=3, sigma=0.3):
+    T_wc, X, ip, ix, xy, xr = _window()
+    rng = np.random.default_rng(seed)
+    return T_wc, X, ip, ix, xy + rng.normal(0, sigma, xy.shape), xr + rng.normal(0, sigma, xr.shape)
+
+
+def test_the_measured_offset_is_the_held_one_plus_what_the_data_want():
+    T_wc, X, ip, ix, xy, xr = _window()
+    opts = BundleOptions(iterations=3, measure_right_cx=True)
+    res = bundle_adjust(BundleProblem(T_wc, X, ip, ix, xy, xr), CAM, opts)   # exact data, the true 0.4 px held
+    assert abs(res.right_cx_measured_px - 0.4) < 1e-6 and res.right_cx_measured_info > 0
+    held_wrong = StereoCamera(CAM.fx_px, CAM.fy_px, CAM.cx_px, CAM.cy_px, CAM.baseline_m, right_cx_offset_px=0.1)
+    res = bundle_adjust(BundleProblem(T_wc, X, ip, ix, xy, xr), held_wrong, opts)
+    assert abs(res.right_cx_measured_px - 0.4) < 0.05
+
+
+def test_a_gross_outlier_barely_moves_the_measured_offset_or_its_information():
+    """Cauchy loss: the outlier's weight takes it out of the normal equations and of the residual variance."""
+    T_wc, X, ip, ix, xy, xr = _noisy()
+    opts = BundleOptions(iterations=10, loss="cauchy", measure_right_cx=True)
+    clean = bundle_adjust(BundleProblem(T_wc, X, ip, ix, xy, xr), CAM, opts)
+    xr2 = xr.copy()
+    xr2[np.flatnonzero(np.isfinite(xr))[5]] += 60.0
+    out = bundle_adjust(BundleProblem(T_wc, X, ip, ix, xy, xr2), CAM, opts)
+    assert abs(out.right_cx_measured_px - clean.right_cx_measured_px) < 0.05
+    assert 0.5 < out.right_cx_measured_info / clean.right_cx_measured_info < 2.0
+
+
+def test_right_cx_estimate_ignores_a_measurement_without_positive_information():
+    from fpc_ros.core.bundle import RightCxEstimate
+    e = RightCxEstimate(prior_sigma_px=0.5, deadband_px=0.07, overlap=3)
+    for info in (0.0, -5.0):
+        e.add(0.3, info)
+    assert (e.n, e.mean_px, e.sigma_px, e.applied_px) == (0, 0.0, 0.5, 0.0)
+    e.add(0.3, 400.0)
+    assert e.n == 1 and 0 < e.mean_px < 0.3
