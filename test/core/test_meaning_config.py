@@ -38,3 +38,12 @@ def test_a_node_block_with_more_than_ros_parameters_is_refused(tmp_path):
         load_config(p)
     p.write_text("fpc_vo:\n  ros__parameters:\n    threads: 2\n")
     assert load_config(p).threads == 2
+
+
+def test_a_flag_given_as_a_number_and_a_key_nested_under_a_value_are_refused():
+    from fpc_ros.core.config import config_from_params, params_to_config
+    with pytest.raises(InputError, match="keypoints.subpixel: expected true/false, got 1"):
+        config_from_params({"keypoints": {"subpixel": 1}})
+    with pytest.raises(InputError, match="'threads.count' clashes with a scalar parameter"):
+        params_to_config({"threads": 2, "threads.count": 1})
+    assert params_to_config({"threads": 2, "keypoints.top_k": 50}).keypoints.top_k == 50
