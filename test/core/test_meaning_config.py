@@ -47,3 +47,20 @@ def test_a_flag_given_as_a_number_and_a_key_nested_under_a_value_are_refused():
     with pytest.raises(InputError, match="'threads.count' clashes with a scalar parameter"):
         params_to_config({"threads": 2, "threads.count": 1})
     assert params_to_config({"threads": 2, "keypoints.top_k": 50}).keypoints.top_k == 50
+
+
+@pytest.mark.parametrize("text, message", [
+    ("/**:\n  ros__parameters: {}\nfpc_vo:\n  ros__parameters: {}\n", "expected a top-level 'fpc_vo:' key"),
+    ("fpc_vo:\n  ros__parameters:\n    stereo: 5\n", "'stereo' must be a mapping, got 5"),
+])
+def test_a_params_file_that_is_not_one_node_of_mappings_is_refused(tmp_path, text, message):
+    p = tmp_path / "bad.yaml"
+    p.write_text(text)
+    with pytest.raises(InputError, match=message):
+        load_config(p)
+
+
+def test_an_empty_ros_parameters_block_is_the_defaults(tmp_path):
+    p = tmp_path / "empty_block.yaml"
+    p.write_text("fpc_vo:\n  ros__parameters:\n")
+    assert load_config(p) == OdometryConfig()
