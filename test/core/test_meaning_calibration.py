@@ -94,3 +94,15 @@ def test_a_matrix_with_too_many_values_is_refused_by_name():
     with pytest.raises(CalibrationError, match=r"left.K: expected 9 values \(shape \(3, 3\)\), got 10"):
         CameraCalibration(W, H, np.r_[K.ravel(), 0.0], np.zeros(5), "plumb_bob", np.eye(3),
                           np.hstack([K, np.zeros((3, 1))]), "left")
+
+
+def test_a_raw_rotation_a_little_off_and_a_right_P_whose_last_row_differs_are_refused():
+    T = make_T(np.eye(3) * 1.001, [-0.1, 0.0, 0.0])
+    with pytest.raises(CalibrationError, match="T_right_left: rotation part is not a rotation matrix"):
+        StereoCalibration.from_raw(W, H, K, np.zeros(4), K, np.zeros(4), T)
+    P0 = np.hstack([K, np.zeros((3, 1))])
+    P1 = P0.copy()
+    P1[0, 3] = -K[0, 0] * 0.12
+    P1[2, 2] = 1.01
+    with pytest.raises(CalibrationError, match="right.P: its 3x3 part must equal left.P's"):
+        StereoCalibration(_cam("left", P0), _cam("right", P1, Kc=K))
