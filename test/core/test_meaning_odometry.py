@@ -678,3 +678,44 @@ def test_new_keyframe_makes_landmarks_of_the_untracked_stereo_matches_in_the_wor
                                                                         refine_measurements="keyframe_lk"))
     odo._new_keyframe(f)
     assert odo.map.keyframe(odo.map.keyframe_ids[-1]).image is f.left
+
+
+def _smooth(seed):
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.uniform(0, 255, (H, W)).astype(np.float32), (0, 0), 2.0)
+    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+@pytest.mark.parametrize("lk_failed", ["drop", "keypoint"])
+def test_measure_refines_the_keypoint_by_lk_of_the_birth_keyframes_patch(lk_failed):
+    odo = _odo(_cfg(tracking=dict(refine_measurements="keyframe_lk", lk_failed=lk_failed, guided_radius_px=2.5)))
+    shift = np.array([1.3, -0.7])
+    A, Bimg = _smooth(8), _smooth(9)
+    M = np.array([[1, 0, shift[0]], [0, 1, shift[1]]])
+    now = cv2.warpAffine(A, M, (W, H), flags=cv2.INTER_LINEAR)
+    # around (150, 60) the frame shows keyframe 2's image, moved the same
+    now[30:90, 120:185] = cv2.warpAffine(Bimg, M, (W, H), flags=cv2.INTER_LINEAR)[30:90, 120:185]
+    k1 = odo.map.add_keyframe(np.eye(4), A)
+    k2 = odo.map.add_keyframe(np.eye(4), Bimg)
+    birth = np.array([[50.0, 40.0], [150.0, 60.0], [60.0, 95.0], [90.0, 70.0]])
+    odo.map.add(k1, np.c_[np.zeros(2), np.zeros(2), np.full(2, 5.0)], birth[[0, 2]], np.full(2, 0.1))
+    odo.map.add(k2, np.c_[np.zeros(1), np.zeros(1), np.full(1, 5.0)], birth[[1]], np.full(1, 0.1))
+    odo.map.add(k1, np.c_[np.zeros(1), np.zeros(1), np.full(1, 5.0)], birth[[3]], np.full(1, 0.1))
+    birth = birth[[0, 2, 1, 3]]                                # rows: 0, 1 at k1, 2 at k2, 3 at k1
+    odo.map.observe(np.arange(4), birth + 3.0)                 # last seen elsewhere: LK starts at the birth pixel
+    # keypoints near where each patch went, the last 6 px off (LK lands > guided_radius_px from it)
+    kp = np.r_[np.round(birth[:3] + shift), [birth[3] + shift + [6.0, 0.0]]]
+    li = np.array([2, 0, 1, 3])
+    kj = np.array([1, 3, 0, 2])
+    xy = np.zeros((4, 2))
+    xy[kj] = kp[li]
+    feats = Features(xy.astype(np.float32), np.ones(4, np.float32))
+    out = odo._measure(li, kj, feats, now)
+    np.testing.assert_allclose(out[:3], birth[li[:3]] + shift, atol=0.05)
+    if lk_failed == "drop":
+        assert np.isnan(out[3]).all()
+    else:
+        np.testing.assert_allclose(out[3], kp[3], atol=1e-5)
+    odo.cfg = dataclasses.replace(odo.cfg, tracking=dataclasses.replace(odo.cfg.tracking,
+                                                                        refine_measurements="keypoint"))
+    np.testing.assert_allclose(odo._measure(li, kj, feats, now), feats.xy[kj])
