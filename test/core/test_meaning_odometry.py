@@ -719,3 +719,107 @@ def test_measure_refines_the_keypoint_by_lk_of_the_birth_keyframes_patch(lk_fail
     odo.cfg = dataclasses.replace(odo.cfg, tracking=dataclasses.replace(odo.cfg.tracking,
                                                                         refine_measurements="keypoint"))
     np.testing.assert_allclose(odo._measure(li, kj, feats, now), feats.xy[kj])
+
+
+# --- estimate: the tries and the rounds ----------------------------------------------------------------------
+def _solving(odo, results):
+    """odo whose _associate_and_solve answers from ``results`` [(ok, T_world_rect)] in turn, recording its calls."""
+    calls, it = [], iter(results)
+    n = len(odo.map)
+
+    def solve(f, T_cam_world, radius, klt):
+        calls.append((np.array(T_cam_world), radius, klt))
+        ok, Tw, *m = next(it)
+        k = m[0] if m else n
+        e = types.SimpleNamespace(ok=ok, reason="too few", T_cam_world=se3_inverse(Tw), inliers=np.ones(k, bool))
+        return e, np.arange(k), np.arange(k)
+
+    odo._associate_and_solve = solve
+    return calls
+
+
+def test_estimate_tries_the_prediction_then_the_last_pose_under_the_wide_radius():
+    odo = _odo(_cfg(tracking=dict(radius_px=8.0, fallback_radius_px=30.0, iterations=1, bootstrap_klt=True),
+                    pose=dict(max_speed_mps=100.0)))
+    _map_scene(odo, n=10)
+    T_last = make_T(_rot([0, 1, 0], 5.0), np.array([1.0, 0.0, 0.0]))
+    T_pred = T_last @ make_T(np.eye(3), np.array([0.0, 0.0, 0.3]))
+    odo._T_world_rect, odo._delta = T_last, _screw()
+    f = _frame(odo, np.zeros((10, 2)))
+    f.dt_ns = 100_000_000
+    found = T_last @ make_T(np.eye(3), np.array([0.0, 0.0, 0.1]))
+    calls = _solving(odo, [(False, np.eye(4)), (True, found)])
+    trk, why = odo._estimate(f, T_pred)
+    assert why == "" and len(calls) == 2
+    np.testing.assert_allclose(calls[0][0], se3_inverse(T_pred))
+    np.testing.assert_allclose(calls[1][0], se3_inverse(T_last))
+    assert [c[1] for c in calls] == [8.0, 30.0] and [c[2] for c in calls] == [False, False]   # a prior: no LK
+    np.testing.assert_allclose(trk.T_cam_world, se3_inverse(found))
+    # no motion prior: LK-bootstrapped; a fallback radius no wider than radius_px adds no second try
+    odo2 = _odo(_cfg(tracking=dict(radius_px=8.0, fallback_radius_px=8.0, iterations=1, bootstrap_klt=True)))
+    _map_scene(odo2, n=10)
+    calls = _solving(odo2, [(False, np.eye(4))])
+    trk, why = odo2._estimate(f, np.eye(4))
+    assert trk is None and why == "too few" and len(calls) == 1 and calls[0][2] is True
+    # no motion prior, a wider fallback: the last pose under it, both LK-bootstrapped; the candidates counted
+    # are the most any try had
+    odo3 = _odo(_cfg(tracking=dict(radius_px=8.0, fallback_radius_px=30.0, iterations=2, bootstrap_klt=True)))
+    _map_scene(odo3, n=10)
+    f3 = _frame(odo3, np.zeros((10, 2)))
+    calls = _solving(odo3, [(False, np.eye(4), 9), (True, np.eye(4), 4), (True, np.eye(4), 3)])
+    trk, why = odo3._estimate(f3, np.eye(4))
+    assert [c[1:] for c in calls] == [(8.0, True), (30.0, True), (8.0, False)]   # the round: no LK
+    assert f3.n_candidates == 9
+
+
+def test_estimate_refuses_an_implausible_pose_and_tries_on():
+    odo = _odo(_cfg(tracking=dict(radius_px=8.0, fallback_radius_px=30.0, iterations=1),
+                    pose=dict(max_speed_mps=10.0)))
+    _map_scene(odo, n=10)
+    odo._delta = _screw()
+    f = _frame(odo, np.zeros((10, 2)))
+    f.dt_ns = 100_000_000
+    jump = make_T(np.eye(3), np.array([0.0, 0.0, 5.0]))        # 50 m/s
+    near = make_T(np.eye(3), np.array([0.0, 0.0, 0.5]))
+    calls = _solving(odo, [(True, jump), (True, near)])
+    trk, why = odo._estimate(f, np.eye(4))
+    assert len(calls) == 2 and why == ""
+    np.testing.assert_allclose(trk.T_cam_world, se3_inverse(near))
+    calls = _solving(odo, [(True, jump), (True, jump)])
+    trk, why = odo._estimate(f, np.eye(4))
+    assert trk is None and "pose jump rejected" in why
+    # the speed gate's interval: the one passed (relocalisation: since the last good frame), else the frame's
+    calls = _solving(odo, [(True, jump)])
+    trk, why = odo._estimate(f, np.eye(4), tries=[(np.eye(4), 8.0)], dt_ns=1_000_000_000)
+    assert why == "" and len(calls) == 1
+
+
+def test_estimate_rounds_reassociate_around_the_new_pose_until_it_stops_moving():
+    odo = _odo(_cfg(tracking=dict(radius_px=8.0, iterations=4, converged_px=0.2), pose=dict(max_speed_mps=50.0)))
+    _map_scene(odo, n=10)
+    odo._delta = _screw()
+    f = _frame(odo, np.zeros((10, 2)))
+    f.dt_ns = 100_000_000
+    poses = [make_T(np.eye(3), np.array([0.0, 0.0, z])) for z in (0.3, 0.2, 0.2005, 9.0)]
+    calls = _solving(odo, [(True, T) for T in poses])
+    trk, why = odo._estimate(f, np.eye(4))
+    # the first round moves the pose (> 0.2 px), the second hardly: stop there, its pose kept
+    assert len(calls) == 3
+    for c, T in zip(calls[1:], poses[:2]):
+        np.testing.assert_allclose(c[0], se3_inverse(T))
+        assert c[1] == 8.0 and c[2] is False
+    np.testing.assert_allclose(trk.T_cam_world, se3_inverse(poses[2]))
+    # a round that fails keeps the pose before it
+    calls = _solving(odo, [(True, poses[0]), (False, poses[3])])
+    trk, why = odo._estimate(f, np.eye(4))
+    assert len(calls) == 2
+    np.testing.assert_allclose(trk.T_cam_world, se3_inverse(poses[0]))
+    # a round whose pose the speed gate refuses keeps the pose before it
+    calls = _solving(odo, [(True, poses[0]), (True, poses[3])])
+    trk, why = odo._estimate(f, np.eye(4))
+    assert len(calls) == 2 and why == ""
+    np.testing.assert_allclose(trk.T_cam_world, se3_inverse(poses[0]))
+    # relocalisation's fewer rounds
+    calls = _solving(odo, [(True, poses[0]), (True, poses[1]), (True, poses[3])])
+    odo._estimate(f, np.eye(4), rounds=1)
+    assert len(calls) == 2
