@@ -52,3 +52,16 @@ def test_frames_outside_the_sequence_are_refused(seq):
         with pytest.raises(InputError, match=rf"frame {i} is outside 0..{len(seq) - 1}"):
             seq.render(i)
     assert seq.render(len(seq) - 1).stamp_ns == seq.stamps_ns[-1]
+
+
+def test_the_euroc_layout_holds_body_ground_truth_at_its_rate(seq, tmp_path):
+    from fpc_ros.datasets.euroc import read_euroc, read_euroc_camera, read_groundtruth_csv
+    from fpc_ros.datasets.synthetic import write_sequence
+
+    out = write_sequence(seq, tmp_path / "e", layout="euroc")
+    gt = read_groundtruth_csv(out / "mav0" / "state_groundtruth_estimate0" / "data.csv")
+    assert np.all(np.diff(gt.stamps_ns) == 5_000_000)  # 200 Hz
+    assert gt.stamps_ns[0] == seq.stamps_ns[0] and gt.stamps_ns[-1] == seq.stamps_ns[-1] and len(gt) == 21
+    np.testing.assert_allclose(read_euroc_camera(out / "mav0" / "cam1" / "sensor.yaml").T_body_cam, EUROC_T_BS1)
+    back = read_euroc(out)
+    np.testing.assert_allclose(back.ground_truth.T_world_cam, seq.ground_truth.T_world_cam, atol=1e-9)
