@@ -823,3 +823,80 @@ def test_estimate_rounds_reassociate_around_the_new_pose_until_it_stops_moving()
     calls = _solving(odo, [(True, poses[0]), (True, poses[1]), (True, poses[3])])
     odo._estimate(f, np.eye(4), rounds=1)
     assert len(calls) == 2
+
+
+# --- polish, track, relocalised -------------------------------------------------------------------------------
+def _trk_at(Tw, n_inl, n=40):
+    inl = np.zeros(n, bool)
+    inl[:n_inl] = True
+    return _Track(se3_inverse(Tw), np.arange(n), np.arange(n), inl, np.zeros((n, 2)))
+
+
+def test_polish_repeats_the_refinement_until_the_pose_stops_moving():
+    odo = _odo(_cfg(relocalise=dict(polish_rounds=3)))
+    seq = [_trk_at(make_T(np.eye(3), np.array([0.0, 0.0, z])), k)
+           for z, k in ((0.5, 20), (0.505, 20), (0.5053, 20), (0.7, 30), (0.8, 31))]
+    calls = []
+
+    def refine(f, trk):
+        calls.append(trk)
+        return seq[len(calls) - 1]
+
+    odo._refine_guided = refine
+    out = odo._polish(None, _trk_at(np.eye(4), 10))
+    assert out is seq[2] and len(calls) == 3               # 5 mm: on; 0.3 mm, same inliers: stopped
+    assert calls[1] is seq[0] and calls[2] is seq[1]       # each from the previous result
+    # still gaining inliers: on, up to polish_rounds + 1 refinements
+    seq[2] = _trk_at(make_T(np.eye(3), np.array([0.0, 0.0, 0.5053])), 28)
+    calls.clear()
+    assert odo._polish(None, _trk_at(np.eye(4), 10)) is seq[3] and len(calls) == 4
+    # the refinement keeping its input: done
+    calls.clear()
+    odo._refine_guided = lambda f, trk: calls.append(trk) or (seq[0] if len(calls) == 1 else trk)
+    assert odo._polish(None, _trk_at(np.eye(4), 10)) is seq[0] and len(calls) == 2
+
+
+def test_track_takes_the_refined_pose_and_its_motion_from_the_previous_pose():
+    odo = _odo()
+    _map_scene(odo, n=10)
+    T_prev = make_T(_rot([0.2, 1.0, 0.0], 12.0), np.array([3.0, 1.0, -2.0]))
+    odo._T_world_rect, odo._delta, odo._dt_prev_ns = T_prev, _screw(), 50_000_000
+    T_new = T_prev @ make_T(_rot([0.0, 1.0, 0.3], 2.0), np.array([0.1, 0.0, 0.4]))
+    rough, fine = _trk_at(T_new @ make_T(np.eye(3), np.array([0.01, 0.0, 0.0])), 10, 10), _trk_at(T_new, 10, 10)
+    seen = {}
+    odo._estimate = lambda f, T_pred: (seen.setdefault("pred", T_pred), (rough, ""))[1]
+    odo._refine_guided = lambda f, trk: fine if trk is rough else None
+    odo._blurred = odo._contradicted = lambda f, trk: ""
+    odo._report = lambda f, trk: None
+    odo._update_map = lambda f, trk: np.array([1, 2])
+    odo._keyframe_decision = lambda f, trk, ids: seen.setdefault("kf", (trk, ids.tolist())) and False
+    f = _frame(odo, np.zeros((10, 2)))
+    f.dt_ns = 100_000_000
+    status, reason, is_kf = odo._track(f)
+    assert status == "TRACKING"
+    np.testing.assert_allclose(seen["pred"], T_prev @ _screw() @ _screw(), atol=1e-12)
+    np.testing.assert_allclose(odo._T_world_rect, T_new, atol=1e-12)
+    np.testing.assert_allclose(odo._delta, se3_inverse(T_prev) @ T_new, atol=1e-12)
+    assert seen["kf"][0] is fine and seen["kf"][1] == [1, 2]
+
+
+def test_relocalised_frame_tracks_from_the_found_pose_without_a_motion_prior():
+    odo = _lost_odo(min_image_std=1.0, min_sharpness_ratio=0.01)
+    f = _relocalising(odo, 5_400_000_000)
+    T_found = make_T(_rot([0, 1, 0], 7.0), np.array([1.5, 0.0, 2.5]))
+
+    def found_one(f, k, cands, lost_s, dt_ns, T_motion, found, implausible, why, voted=False):
+        found.append(("motion model", 8.0, _trk_at(T_found, 10, 10)))
+        return "", 10
+
+    odo._try_candidates = found_one
+    seen = {}
+    odo._report = lambda f, trk: setattr(f, "n_inliers", 10)
+    odo._update_map = lambda f, trk: np.array([3])
+    odo._keyframe_decision = lambda f, trk, ids, adjust=True: seen.setdefault("adjust", adjust) and False
+    odo._kf_ref = 55
+    status, reason, is_kf, relocalised = odo._relocalise(f)
+    assert status == "TRACKING" and relocalised and reason.startswith("relocalised after 0.40 s lost (motion model")
+    assert odo._kept is None and odo.n_relocalised == 1 and odo._delta is None and odo._kf_ref is None
+    np.testing.assert_allclose(odo._T_world_rect, T_found, atol=1e-12)
+    assert seen["adjust"] is False
