@@ -47,3 +47,14 @@ def test_a_right_keypoint_is_matched_to_its_best_left_keypoint_only():
     m = match_keypoints(left, right, xy, right_xy, K, B, cfg)
     np.testing.assert_array_equal(m.index, [0])
     np.testing.assert_allclose(m.disparity_px, [10.0])
+
+
+def test_lk_refinement_refuses_a_left_patch_too_flat_to_correlate():
+    from fpc_ros.core.stereo import refine_disparity
+    rng = np.random.default_rng(1)
+    right = cv2.GaussianBlur((rng.random((60, 120)) * 255).astype(np.float32), (0, 0), 2.0).astype(np.uint8)
+    left = np.full((60, 120), 100, np.uint8)
+    left[30, 60] = 101                          # centred norm sqrt(48 / 49) < 1: nothing to correlate
+    left[30, 80:90] = right[30, 70:80]          # a textured patch beside it for contrast
+    d, ok = refine_disparity(left, right, np.array([[60.0, 30.0]]), np.array([10.0]), StereoConfig())
+    assert not ok[0]
