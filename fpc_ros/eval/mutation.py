@@ -49,7 +49,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "tracking": ("fpc_ros/core/tracking.py", ("test/core/test_tracking.py", "test/core/test_tracking_mutants.py",
                                                   "test/core/test_meaning_tracking.py")),
     "keypoints": ("fpc_ros/core/keypoints.py", ("test/core/test_keypoints.py", "test/core/test_keypoint_selection.py",
-                                                    "test/core/test_keypoints_mutants.py")),
+                                                    "test/core/test_keypoints_mutants.py", "test/core/test_meaning_keypoints.py")),
     "heatmap": ("fpc_ros/core/heatmap.py", ("test/core/test_heatmap.py", "test/core/test_heatmap_mutants.py")),
     "metrics": ("fpc_ros/eval/metrics.py", ("test/eval/test_metrics.py", "test/eval/test_metrics_mutants.py")),
     "repeatability": ("fpc_ros/eval/repeatability.py", ("test/eval/test_repeatability.py",)),
