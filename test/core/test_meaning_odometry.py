@@ -15,6 +15,7 @@ from fpc_ros.core.config import OdometryConfig
 from fpc_ros.core.frontends import DescriptorFrontend, Features, HeatmapFrontend, make_frontend
 from fpc_ros.core.geometry import make_T, se3_inverse
 from fpc_ros.core.heatmap import ClassicalHeatmap
+from fpc_ros.core.landmarks import LandmarkMap
 from fpc_ros.core.odometry import (MIN_PATCH_NCC, NCC_SAMPLE, StereoOdometry, _check_calibration, _frontend_for,
                                    _median_ncc, _ncc_rows, _scale_motion, _Track)
 from fpc_ros.core.tracking import project
@@ -900,3 +901,75 @@ def test_relocalised_frame_tracks_from_the_found_pose_without_a_motion_prior():
     assert odo._kept is None and odo.n_relocalised == 1 and odo._delta is None and odo._kf_ref is None
     np.testing.assert_allclose(odo._T_world_rect, T_found, atol=1e-12)
     assert seen["adjust"] is False
+
+
+# --- raw calibrations, associations ---------------------------------------------------------------------------
+def _raw_odo():
+    from fpc_ros.core.geometry import R_from_quat
+    Kr = np.array([[170.0, 0, 96.0], [0, 160.0, 62.0], [0, 0, 1]])
+    D = np.array([-0.2, 0.05, 0.001, -0.001, 0.0])
+    T_rl = make_T(R_from_quat([1, 0.02, -0.03, 0.01]), [-0.11, 0.001, -0.0005])
+    calib = StereoCalibration.from_raw(W, H, Kr, D, Kr * [[1.01], [1.01], [1]], D * 0.5, T_rl)
+    cfg = _cfg()
+    return StereoOdometry(calib, cfg, frontend=HeatmapFrontend(ClassicalHeatmap("shi"), cfg.keypoints)), calib
+
+
+def test_rectify_uses_each_sides_own_maps_and_poses_are_of_the_raw_camera():
+    odo, calib = _raw_odo()
+    assert not calib.is_rectified and not np.allclose(calib.left.R, calib.left.R.T)
+    img = _smooth(3)
+    maps = calib.rectification_maps()
+    np.testing.assert_array_equal(odo._rectify(img, 0), cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR))
+    np.testing.assert_array_equal(odo._rectify(img, 1), cv2.remap(img, maps[2], maps[3], cv2.INTER_LINEAR))
+    # x_rect = R_left x_raw: the world (the raw left camera at the start) has the pose identity
+    np.testing.assert_allclose(odo.T_world_cam, np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(odo.T_rect_raw[:3, :3], calib.left.R)
+    X_raw = np.array([0.3, -0.2, 4.0])
+    np.testing.assert_allclose(odo.T_rect_raw[:3, :3] @ X_raw, calib.left.R @ X_raw)
+    np.testing.assert_allclose(odo.K, calib.K_rect) and odo.baseline_m == calib.baseline_m
+    # a rectified pose T_world_rect is reported as the raw camera's: T_world_rect @ T_rect_raw
+    T = make_T(_rot([0.3, 1.0, 0.2], 15.0), np.array([1.0, 2.0, 3.0]))
+    odo._T_world_rect = T
+    np.testing.assert_allclose(odo.T_world_cam, T @ odo.T_rect_raw, atol=1e-12)
+
+
+def test_right_cx_offset_is_the_estimates_only_while_estimated():
+    odo = _odo(_cfg(bundle=dict(estimate_right_cx=True)))
+    odo.right_cx = types.SimpleNamespace(applied_px=0.7, mean_px=0.6, sigma_px=0.1)
+    assert odo.right_cx_offset_px == 0.7
+    odo.cfg = _cfg(bundle=dict(estimate_right_cx=False))
+    assert odo.right_cx_offset_px == 0.0
+
+
+def test_associations_pass_their_radius_images_and_the_maps_last_pixels(monkeypatch):
+    od = odometry
+    cfg = _cfg(tracking=dict(descriptor_radius_px=40.0, klt_window_px=13, klt_levels=2, klt_max_shift_px=25.0))
+    lm = LandmarkMap()
+    lm.add(lm.add_keyframe(np.eye(4)), np.c_[np.zeros(3), np.zeros(3), np.full(3, 5.0)],
+           np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]), np.full(3, 0.1), desc=np.zeros((3, 32), np.uint8))
+    lm.observe(np.arange(3), np.array([[7.0, 8.0], [9.0, 10.0], [11.0, 12.0]]))   # last seen off the birth pixel
+    feats = Features(np.zeros((4, 2), np.float32), np.ones(4, np.float32), np.zeros((4, 32), np.uint8))
+    pred, valid = np.array([[10.0, 20.0], [30.0, 40.0], [50.0, 60.0]]), np.ones(3, bool)
+    got = {}
+    monkeypatch.setattr(od, "associate_descriptors",
+                        lambda p, d, xy, dk, norm, radius, ratio, v: got.update(radius=radius) or ("d", radius))
+    monkeypatch.setattr(od, "associate_proximity", lambda p, xy, radius, v: ("p", radius, np.array(p)))
+    monkeypatch.setattr(od, "refine_klt", lambda a, b, p0, p1, win, lev, mx: (
+        got.update(prev=a, cur=b, p0=np.array(p0), win=win, lev=lev, mx=mx) or (np.array(p1) + 1.0, None)))
+    desc = od._DescriptorAssociation(types.SimpleNamespace(norm=cv2.NORM_HAMMING), cfg)
+    assert desc.temporal(pred, valid, feats, 8.0, lm, None, None, False) == ("d", 40.0)
+    assert desc.temporal(pred, valid, feats, 60.0, lm, None, None, False) == ("d", 60.0)
+    assert desc.guided(pred, valid, feats, 2.5, lm) == ("d", 2.5) and desc.rounds == 0
+    prox = od._ProximityAssociation(None, cfg)
+    prev, cur = np.zeros((H, W), np.uint8), np.ones((H, W), np.uint8)
+    kind, radius, p = prox.temporal(pred, valid, feats, 8.0, lm, prev, cur, True)
+    assert radius == 8.0 and got["prev"] is prev and got["cur"] is cur
+    np.testing.assert_allclose(got["p0"], lm.last_xy)
+    assert (got["win"], got["lev"], got["mx"]) == (13, 2, 25.0)
+    np.testing.assert_allclose(p, pred + 1.0)                 # associated around the LK-refined predictions
+    got.clear()
+    kind, radius, p = prox.temporal(pred, valid, feats, 8.0, lm, prev, cur, False)
+    assert got == {} and np.array_equal(p, pred)
+    kind, radius, p = prox.temporal(pred, valid, feats, 8.0, lm, None, cur, True)   # no previous image: no LK
+    assert got == {} and np.array_equal(p, pred)
+    assert prox.guided(pred, valid, feats, 2.5, lm)[1] == 2.5
