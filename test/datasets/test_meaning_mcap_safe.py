@@ -32,3 +32,47 @@ def test_a_closed_file_without_a_summary_is_whole(tmp_path):
     assert res.closed and res.problem == "" and res.summary_problem == ""
     assert res.chunks == full.chunks and dict(res.counts) == dict(full.counts)
     assert (res.start_ns, res.end_ns) == (full.start_ns, full.end_ns)
+
+
+def test_the_time_span_is_the_earliest_to_the_latest_message_in_any_order(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin
+
+    from fpc_ros.datasets.bag import TYPESTORE
+    from fpc_ros.datasets.mcap_safe import SafeWriter
+
+    msg = TYPESTORE.types["std_msgs/msg/String"](data="x")
+    raw = TYPESTORE.serialize_cdr(msg, "std_msgs/msg/String")
+    with SafeWriter(tmp_path / "b", version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        a = w.add_connection("/a", "std_msgs/msg/String", typestore=TYPESTORE)
+        c = w.add_connection("/c", "std_msgs/msg/String", typestore=TYPESTORE)
+        w.add_connection("/empty", "std_msgs/msg/String", typestore=TYPESTORE)
+        for conn, t in ((a, 5_000), (c, 1_000), (a, 9_000), (c, 3_000)):  # log times out of order
+            w.write(conn, t, raw)
+    res = scan_mcap(next((tmp_path / "b").glob("*.mcap")))
+    assert (res.start_ns, res.end_ns) == (1_000, 9_000)
+    assert sorted(res.counts.values()) == [2, 2] and not res.problem and not res.summary_problem
+    # metadata.yaml as a repair writes it: the span and each topic's count, 0 for a topic without messages
+    import yaml
+
+    from fpc_ros.datasets.mcap_safe import _metadata_yaml
+    info = yaml.safe_load(_metadata_yaml(next((tmp_path / "b").glob("*.mcap")), res))["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+    assert counts == {"/a": 2, "/c": 2, "/empty": 0} and info["message_count"] == 4
+    assert info["starting_time"]["nanoseconds_since_epoch"] == 1_000 and info["duration"]["nanoseconds"] == 8_000
+
+
+def test_a_bag_folder_with_two_mcap_files_is_not_repaired(tmp_path):
+    import shutil
+
+    import pytest
+
+    from fpc_ros.datasets.mcap_safe import repair_bag
+    from fpc_ros.errors import DatasetError
+
+    bag = _bag(tmp_path)
+    mcap = next(bag.glob("*.mcap"))
+    shutil.copy(mcap, bag / "second.mcap")
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+    with pytest.raises(DatasetError, match=r"expected one \.mcap file, found 2"):
+        repair_bag(bag)
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == before

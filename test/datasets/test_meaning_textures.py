@@ -23,3 +23,11 @@ def test_lookups_wrap_independently_in_u_and_v():
     r, c = 5, 21
     got = bank.sample(np.array([1]), np.array([c + 0.5 + 64.0]), np.array([r + 0.5 - 96.0]), np.zeros(1))
     assert abs(float(got[0]) - np.rint(texs[1][r, c] * 255) / 255) < 1e-6
+
+
+def test_blobs_wider_than_half_a_small_texture_are_cut_to_it():
+    from fpc_ros.datasets.textures import add_blobs
+
+    tex = np.full((16, 16), 0.5)
+    add_blobs(tex, np.random.default_rng(1), 4, 4.0, 6.0, 0.8)  # 3 sigma + 1 > 16 / 2: the window is 15 texels
+    assert np.isfinite(tex).all() and np.abs(tex - 0.5).max() > 0.01
