@@ -202,6 +202,11 @@ class StereoCalibration:
         if float(np.linalg.norm(t)) < MIN_BASELINE_M:
             raise CalibrationError(f"T_right_left: the two cameras are at the same position (baseline "
                                    f"{float(np.linalg.norm(t)):.3g} m); a stereo pair needs a baseline > 0")
+        c = -Rm.T @ t.reshape(3)   # the right camera's centre in the left camera
+        if abs(c[2]) > max(abs(c[0]), abs(c[1])):
+            raise CalibrationError(f"T_right_left: the right camera is {abs(c[2]):.3g} m {'ahead of' if c[2] > 0 else 'behind'} "
+                                   f"the left one and {float(np.hypot(c[0], c[1])):.3g} m beside it (centre "
+                                   f"{np.round(c, 6).tolist()} m in the left camera); only side-by-side stereo is supported")
         for name, K in (("left.K", Kl), ("right.K", Kr)):
             if K[0, 0] <= 0 or K[1, 1] <= 0:
                 raise CalibrationError(f"{name}: fx, fy must be > 0, got {K.ravel().tolist()}")

@@ -84,10 +84,18 @@ def test_a_focal_ratio_that_is_not_finite_is_refused():
             cal._check_focal_ratio("left.D", "undistorted", bad, cam, "why")
 
 
-def test_a_camera_ahead_of_the_other_is_not_at_the_same_position():
+def test_a_camera_ahead_of_or_behind_the_other_is_refused_as_such():
+    """Not 'the same position' (the baseline is the whole distance), and not a distortion fault (OpenCV's
+    rectification of such a pair gives a negative focal length, which the focal-ratio check blamed on D)."""
+    for t, where in (([1e-7, 0.0, -0.1], "0.1 m ahead of"), ([0.02, 0.01, 0.1], "0.1 m behind")):
+        with pytest.raises(CalibrationError, match=rf"^T_right_left: the right camera is {where} the left one and "
+                                                   r".* only side-by-side stereo is supported$"):
+            StereoCalibration.from_raw(W, H, K, np.zeros(4), K, np.zeros(4), make_T(np.eye(3), t))
+    # turned 90 deg about y, a translation along the right camera's z is a sideways baseline for the left one
+    R = cv2.Rodrigues(np.array([0.0, np.pi / 2, 0.0]))[0]
     with pytest.raises(CalibrationError) as e:
-        StereoCalibration.from_raw(W, H, K, np.zeros(4), K, np.zeros(4), make_T(np.eye(3), [1e-7, 0.0, 0.1]))
-    assert "same position" not in str(e.value)
+        StereoCalibration.from_raw(W, H, K, np.zeros(4), K, np.zeros(4), make_T(R, [0.0, 0.0, -0.1]))
+    assert "side-by-side" not in str(e.value)
 
 
 def test_a_matrix_with_too_many_values_is_refused_by_name():
