@@ -76,3 +76,16 @@ def test_a_bag_folder_with_two_mcap_files_is_not_repaired(tmp_path):
     with pytest.raises(DatasetError, match=r"expected one \.mcap file, found 2"):
         repair_bag(bag)
     assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
+
+
+def test_a_closed_bag_with_a_damaged_footer_gets_the_copy_hint(tmp_path):
+    from fpc_ros.datasets.mcap_safe import FOOTER_LEN, check_bag
+
+    bag = _bag(tmp_path)
+    mcap = next(bag.glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    data[-FOOTER_LEN] = 0x7F  # not the footer opcode; the file still ends in the magic: a closed file
+    mcap.write_bytes(bytes(data))
+    text = check_bag(bag)
+    assert text.startswith(f"{mcap.name}: the footer is damaged")
+    assert text.endswith(f"fpc_record --recover {bag} writes a copy without it beside the bag")
