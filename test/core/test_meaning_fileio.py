@@ -31,3 +31,12 @@ def test_a_folder_named_metadata_yaml_does_not_make_a_bag(tmp_path):
     (out / "metadata.yaml").mkdir(parents=True)
     with pytest.raises(DatasetError, match="holds no metadata.yaml"):
         check_replaceable(out, "record")
+
+
+def test_an_existing_path_that_is_not_a_regular_file_needs_overwrite_too(tmp_path):
+    from fpc_ros.core.fileio import check_output_file
+    fifo = tmp_path / "out.pipe"
+    os.mkfifo(fifo)
+    with pytest.raises(DatasetError, match="exists"):
+        check_output_file(fifo, "record", overwrite=False)
+    assert check_output_file(fifo, "record", overwrite=True) == fifo
