@@ -18,6 +18,7 @@ from fpc_ros.core.heatmap import ClassicalHeatmap
 from fpc_ros.core.landmarks import LandmarkMap
 from fpc_ros.core.odometry import (MIN_PATCH_NCC, NCC_SAMPLE, StereoOdometry, _check_calibration, _frontend_for,
                                    _median_ncc, _ncc_rows, _scale_motion, _Track)
+from fpc_ros.core.relocalise import candidate_poses
 from fpc_ros.core.tracking import project
 from fpc_ros.errors import CalibrationError, InputError
 
@@ -973,3 +974,60 @@ def test_associations_pass_their_radius_images_and_the_maps_last_pixels(monkeypa
     kind, radius, p = prox.temporal(pred, valid, feats, 8.0, lm, None, cur, True)   # no previous image: no LK
     assert got == {} and np.array_equal(p, pred)
     assert prox.guided(pred, valid, feats, 2.5, lm)[1] == 2.5
+
+
+def test_relocalise_refuses_ambiguous_poses_and_votes_only_when_nothing_was_found():
+    odo = _lost_odo(min_image_std=1.0, min_sharpness_ratio=0.01, ambiguity_m=0.5)
+    f = _relocalising(odo, 5_400_000_000)
+    A = make_T(np.eye(3), np.array([0.0, 0.0, 1.0]))
+    Bp = make_T(np.eye(3), np.array([3.0, 0.0, 1.0]))
+    voted = []
+    odo._voted_candidates = lambda fr, T, lost: voted.append(T) or []
+
+    def two(f, k, cands, lost_s, dt_ns, T_motion, found, implausible, why, voted=False):
+        found.append(("a", 8.0, _trk_at(A, 10, 10)))
+        implausible.append(("b", 8.0, _trk_at(Bp, 10, 10)))
+        return "", 10
+
+    odo._try_candidates = two
+    odo._consistent = lambda trks: len(trks) < 2
+    status, reason, _kf, relocalised = odo._relocalise(f)
+    assert status == "LOST" and not relocalised and "ambiguous: a at 8 px, b at 8 px give different poses" in reason
+    assert voted == [] and odo._kept is not None
+    # a pose only refused by the motion gate: no votes either
+    f = _relocalising(odo, 5_450_000_000)
+
+    def refused(f, k, cands, lost_s, dt_ns, T_motion, found, implausible, why, voted=False):
+        implausible.append(("b", 8.0, _trk_at(Bp, 10, 10)))
+        return "too far", 10
+
+    odo._try_candidates = refused
+    status, reason, _kf, relocalised = odo._relocalise(f)
+    assert status == "LOST" and voted == []
+    # nothing found, nothing refused: the motion model turned by the votes
+    f = _relocalising(odo, 5_500_000_000)
+    odo._try_candidates = lambda *a, **kw: ("none", 0)
+    odo._relocalise(f)
+    assert len(voted) == 1
+    np.testing.assert_allclose(voted[0], candidate_poses(odo._kept, 5_500_000_000, odo.reloc, _scale_motion)[0][1])
+
+
+def test_relocalise_keeps_of_the_poses_found_the_one_that_explains_them_best():
+    odo = _lost_odo(min_image_std=1.0, min_sharpness_ratio=0.01)
+    f = _relocalising(odo, 5_400_000_000)
+    A = make_T(np.eye(3), np.array([0.0, 0.0, 1.0]))
+    Bp = make_T(np.eye(3), np.array([0.1, 0.0, 1.0]))
+
+    def two(f, k, cands, lost_s, dt_ns, T_motion, found, implausible, why, voted=False):
+        found.extend([("a", 8.0, _trk_at(A, 10, 10)), ("b", 16.0, _trk_at(Bp, 8, 10))])
+        return "", 10
+
+    odo._try_candidates = two
+    odo._consistent = lambda trks: True
+    odo._explained = lambda T, trks, tol: 0.9 if np.allclose(T, se3_inverse(Bp)) else 0.5
+    odo._report = lambda f, trk: None
+    odo._update_map = lambda f, trk: np.array([1])
+    odo._keyframe_decision = lambda f, trk, ids, adjust=True: False
+    status, reason, _kf, relocalised = odo._relocalise(f)
+    assert relocalised and "(b, 16 px)" in reason
+    np.testing.assert_allclose(odo._T_world_rect, Bp, atol=1e-12)
