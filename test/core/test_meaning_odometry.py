@@ -1031,3 +1031,45 @@ def test_relocalise_keeps_of_the_poses_found_the_one_that_explains_them_best():
     status, reason, _kf, relocalised = odo._relocalise(f)
     assert relocalised and "(b, 16 px)" in reason
     np.testing.assert_allclose(odo._T_world_rect, Bp, atol=1e-12)
+
+
+def test_blurred_judges_only_a_pose_with_few_inliers_against_the_previous_image():
+    odo = _odo(_cfg(relocalise=dict(min_inlier_fraction=0.5, min_sharpness_ratio=0.4)))
+    sharp = _smooth(1)
+    blurred = cv2.blur(sharp, (1, 31))
+    f = _frame(odo, np.zeros((10, 2)), left=blurred)
+    f.n_candidates = 10
+    assert odo._blurred(f, _trk_at(np.eye(4), 3, 10)) == ""             # no previous image
+    odo._prev_left = sharp
+    assert odo._blurred(f, _trk_at(np.eye(4), 5, 10)) == ""             # half the candidates: not judged
+    why = odo._blurred(f, _trk_at(np.eye(4), 4, 10))
+    assert why.startswith("the left image is blurred") and "4 inliers of 10 candidates" in why
+    f.left = sharp
+    assert odo._blurred(f, _trk_at(np.eye(4), 4, 10)) == ""
+
+
+def test_initialise_needs_min_inliers_landmarks():
+    odo = _odo(_cfg(pose=dict(min_inliers=6)))
+    f = _frame(odo, np.zeros((10, 2)))
+
+    def new_kf(n):
+        def make(fr, *a):
+            _map_scene(odo, n=n)
+            return n
+        return make
+
+    odo._new_keyframe = new_kf(6)
+    status, reason, is_kf = odo._initialise(f)
+    assert status == "INITIALIZING" and is_kf and len(odo.map) == 6 and reason == "initialised 6 landmarks from stereo"
+    odo.map.clear()
+    odo._new_keyframe = new_kf(5)
+    status, reason, is_kf = odo._initialise(f)
+    assert status == "LOST" and len(odo.map) == 0 and "(need 6)" in reason
+
+
+def test_lazy_computes_once_and_times_it():
+    timings, calls = {}, []
+    lazy = odometry._Lazy(lambda: calls.append(1) or np.ones(3), timings, "rectify_right")
+    assert timings == {}
+    a = lazy()
+    assert lazy() is a and calls == [1] and "rectify_right" in timings
