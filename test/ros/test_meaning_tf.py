@@ -3,7 +3,6 @@ parameter says still becomes the mount's source: the log names /tf_static, and b
 is left to its publisher."""
 from types import SimpleNamespace
 
-
 from fpc_ros.core.calibration import StereoCalibration
 from fpc_ros.core.geometry import make_T
 from fpc_ros.ros import convert as cv
