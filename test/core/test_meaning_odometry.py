@@ -1073,3 +1073,36 @@ def test_lazy_computes_once_and_times_it():
     assert timings == {}
     a = lazy()
     assert lazy() is a and calls == [1] and "rectify_right" in timings
+
+
+def test_step_picks_the_stage_and_carries_the_state_to_the_next_frame():
+    odo = _odo()
+    img = _smooth(2)
+    order = []
+
+    def init(f):
+        order.append("init")
+        _map_scene(odo, n=10)
+        return odometry.TrackingStatus.INITIALIZING, "init", True
+
+    odo._initialise = init
+    odo._track = lambda f: order.append(("track", f.dt_ns)) or (odometry.TrackingStatus.TRACKING, "track", False)
+    r0 = odo.step(1_000, img, img)
+    assert order == ["init"] and r0.status == "INITIALIZING" and odo._dt_prev_ns is None
+    r1 = odo.step(1_500, img, img)
+    assert order[-1] == ("track", 500) and odo._dt_prev_ns == 500 and odo._last_stamp == 1_500
+    assert odo._prev_left is odo.left_rect and r1.lost_s == 0.0 and r1.relocalised is False
+    # lost with a kept map: the relocaliser runs; lost_s from the last good frame's stamp
+    odo._kept = types.SimpleNamespace(stamp_ns=1_500)
+    odo._relocalise = lambda f: order.append("reloc") or (odometry.TrackingStatus.LOST, "reloc", False, False)
+    r2 = odo.step(301_500, img, img)
+    assert order[-1] == "reloc" and r2.lost_s == pytest.approx(0.0003) and odo._dt_prev_ns == 500
+    # a repeated stamp: the reason says so, and the stages run on a reset odometry (no map: initialise)
+    odo._kept = None
+    r3 = odo.step(301_500, img, img)
+    assert order[-1] == "init" and r3.reason.startswith("stamp did not advance") and r3.reason.endswith("; init")
+    # one landmark is a map: tracked against
+    odo.map.clear()
+    _map_scene(odo, n=1)
+    odo.step(400_000, img, img)
+    assert order[-1] == ("track", 400_000 - 301_500)
