@@ -181,3 +181,16 @@ def test_window_holds_the_last_n_keyframes_and_every_observation_they_made():
     assert lm.window(1).kf_ids.tolist() == kfs[3:]
     with pytest.raises(InputError, match="n must be >= 1"):
         lm.window(0)
+
+
+def test_window_of_an_empty_map_and_the_unknown_keyframe():
+    w = LandmarkMap().window(3)
+    assert w.kf_ids.shape == (0,) and w.T_world_rect.shape == (0, 4, 4) and w.lm_ids.shape == (0,)
+    assert w.xyz_world.shape == (0, 3) and w.obs_xy.shape == (0, 2) and w.obs_kf.shape == w.obs_lm.shape == (0,)
+    lm = LandmarkMap()
+    ks = [lm.add_keyframe(np.eye(4)) for _ in range(7)]
+    with pytest.raises(InputError, match=r"keyframe 9: not in the map \(keyframes \[3, 4, 5, 6, 7\]"):
+        lm.keyframe(9)
+    with pytest.raises(InputError, match="keyframe 0"):
+        lm.set_keyframe_pose(0, np.eye(4))
+    assert lm.keyframe(ks[2]).id == 3
