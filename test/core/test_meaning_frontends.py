@@ -90,3 +90,24 @@ def test_make_frontend_builds_the_kind_named_with_the_configs_keypoints():
     assert isinstance(fe, HeatmapFrontend) and fe.cfg == kp and isinstance(fe.model, ClassicalHeatmap)
     with pytest.raises(InputError, match="'surf' is not 'sift' or 'orb'"):
         DescriptorFrontend("surf")
+
+
+def test_make_frontend_fpc_net_passes_the_model_settings(monkeypatch):
+    from fpc_ros.core import frontends
+    got = {}
+
+    class Model:
+        name = "fpc_net"
+
+        def __init__(self, path, providers, threads, input_scale):
+            got.update(path=path, providers=providers, threads=threads, input_scale=input_scale)
+
+    monkeypatch.setattr(frontends, "OnnxHeatmapModel", Model)
+    kp = dataclasses.replace(KeypointConfig(), top_k=77)
+    base = OdometryConfig()
+    cfg = dataclasses.replace(base, frontend="fpc_net", model_path="model.onnx", threads=3, input_scale=1.5, keypoints=kp)
+    fe = make_frontend(cfg)
+    assert isinstance(fe, HeatmapFrontend) and fe.cfg == kp and fe.name == "fpc_net"
+    assert got == dict(path="model.onnx", providers=cfg.providers, threads=3, input_scale=1.5)
+    make_frontend(dataclasses.replace(cfg, model_path=""))
+    assert got["path"] is None                                  # empty: the shipped model
