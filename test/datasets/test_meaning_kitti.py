@@ -35,3 +35,34 @@ def test_the_writer_refuses_a_camera_whose_K_is_not_Ps_left_block(tmp_path):
     with pytest.raises(DatasetError, match="holds rectified images only"):
         write_kitti(tmp_path / "k", "00", calib, random_frames(STAMPS[:1]))
     assert not (tmp_path / "k").exists()
+
+
+def test_a_times_line_with_two_values_is_named(tmp_path):
+    from fpc_ros.datasets.kitti import read_kitti_times
+
+    p = tmp_path / "times.txt"
+    p.write_text("0.0\n0.1 0.2\n0.3\n")
+    with pytest.raises(DatasetError, match=r"times.txt line 2: expected one time in seconds, got '0.1 0.2'"):
+        read_kitti_times(p)
+
+
+def test_a_label_given_twice_is_named(tmp_path):
+    from fpc_ros.datasets.kitti import read_kitti_calib
+
+    row = " ".join(["1"] * 12)
+    p = tmp_path / "calib.txt"
+    p.write_text(f"P0: {row}\nP1: {row}\nP0: {row}\n")
+    with pytest.raises(DatasetError, match=r"calib.txt line 3: label 'P0:' appears twice"):
+        read_kitti_calib(p)
+
+
+def test_a_later_image_of_another_width_alone_is_named(tmp_path):
+    from fpc_ros.datasets.base import write_png
+
+    root = write_kitti(tmp_path / "k", "00", rectified_calib(), random_frames(STAMPS))
+    bad = root / "sequences" / "00" / "image_1" / "000002.png"
+    write_png(bad, np.zeros((H, W + 2), np.uint8))  # same height, 2 px wider
+    seq = read_kitti(root, "00")
+    with pytest.raises(DatasetError, match=rf"000002.png: image is {W + 2}x{H}, expected {W}x{H} like frame "
+                                           "000000.png"):
+        list(seq.frames())

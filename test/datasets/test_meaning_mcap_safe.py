@@ -89,3 +89,20 @@ def test_a_closed_bag_with_a_damaged_footer_gets_the_copy_hint(tmp_path):
     text = check_bag(bag)
     assert text.startswith(f"{mcap.name}: the footer is damaged")
     assert text.endswith(f"fpc_record --recover {bag} writes a copy without it beside the bag")
+
+
+def test_a_message_index_whose_length_is_not_whole_entries_makes_its_chunk_corrupt(tmp_path):
+    from fpc_ros.datasets.mcap_safe import OP_MSG_INDEX
+
+    bag = _bag(tmp_path)
+    mcap = next(bag.glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    first = scan_mcap(mcap).good[0]
+    q = first.end  # the chunk's first message index record
+    assert data[q] == OP_MSG_INDEX
+    n = int.from_bytes(data[q + 11:q + 15], "little")
+    assert n >= 16 and n % 16 == 0
+    data[q + 11:q + 15] = (n - 8).to_bytes(4, "little")  # half an entry short; the record's length unchanged
+    mcap.write_bytes(bytes(data))
+    res = scan_mcap(mcap)
+    assert [b.at for b in res.bad] == [first.at] and "bad length" in res.bad[0].why
