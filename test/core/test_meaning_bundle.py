@@ -3,6 +3,7 @@ non-symmetric rotations: residuals by hand, the Jacobian against central differe
 brings a disturbed window back to the exact one (points seen once in stereo re-triangulated with fy)."""
 import cv2
 import numpy as np
+import pytest
 
 from fpc_ros.core.bundle import (BundleOptions, BundleProblem, StereoCamera, _jacobian_into, bundle_adjust,
                                  stereo_residuals)
@@ -141,3 +142,25 @@ def test_right_cx_estimate_ignores_a_measurement_without_positive_information():
     assert (e.n, e.mean_px, e.sigma_px, e.applied_px) == (0, 0.0, 0.5, 0.0)
     e.add(0.3, 400.0)
     assert e.n == 1 and 0 < e.mean_px < 0.3
+
+
+@pytest.mark.parametrize("loss", ["huber", "cauchy"])
+def test_the_solution_is_a_stationary_point_of_the_robust_cost(loss):
+    """With a gross outlier (the robust weights far from 1), the adjusted points are where the robust cost's
+    gradient vanishes: central differences of the cost (an adjustment of 0 iterations evaluates it)."""
+    T_wc, X, ip, ix, xy, xr = _noisy()
+    xy = xy.copy()
+    xy[7] += [40.0, -30.0]
+    res = bundle_adjust(BundleProblem(T_wc, X, ip, ix, xy, xr), CAM,
+                        BundleOptions(iterations=50, loss=loss, relative_tolerance=1e-12))
+
+    def cost(Xp):
+        return bundle_adjust(BundleProblem(res.T_world_cam, Xp, ip, ix, xy, xr), CAM,
+                             BundleOptions(iterations=0, loss=loss)).cost_initial
+
+    for j in (ix[7], 0, 20):
+        for k in range(3):
+            Xp, Xm = res.points_world.copy(), res.points_world.copy()
+            Xp[j, k] += 1e-5
+            Xm[j, k] -= 1e-5
+            assert abs(cost(Xp) - cost(Xm)) / 2e-5 < 1e-3
