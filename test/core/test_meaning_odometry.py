@@ -1106,3 +1106,52 @@ def test_step_picks_the_stage_and_carries_the_state_to_the_next_frame():
     _map_scene(odo, n=1)
     odo.step(400_000, img, img)
     assert order[-1] == ("track", 400_000 - 301_500)
+
+
+def test_measure_right_cx_fuses_one_measurement_of_the_right_cx_window(monkeypatch):
+    odo = _odo(_cfg(bundle=dict(right_cx_window_keyframes=2, window_keyframes=5)))
+    for i in range(3):
+        kf = odo.map.add_keyframe(make_T(np.eye(3), np.array([0.0, 0.0, 0.5 * i])))
+        odo.map.add(kf, np.array([[0.0, 0.0, 6.0 + i]]), np.ones((1, 2)), np.full(1, 0.1), x_right=np.array([0.5]))
+    got = {}
+
+    def ba(problem, cam, opts):
+        got.update(n_poses=len(problem.T_world_cam), opts=opts)
+        return types.SimpleNamespace(right_cx_measured_px=0.42, right_cx_measured_info=9.0)
+
+    monkeypatch.setattr(odometry, "bundle_adjust", ba)
+    added = []
+    odo.right_cx = types.SimpleNamespace(add=lambda px, info: added.append((px, info)))
+    odo._measure_right_cx(_frame(odo, np.zeros((0, 2))), None)
+    assert got["n_poses"] == 2 and got["opts"].iterations == 0 and got["opts"].measure_right_cx is True
+    assert added == [(0.42, 9.0)]
+
+
+def test_voted_candidates_of_the_odometry_use_its_map_calibration_and_gates(monkeypatch):
+    odo = _odo(_cfg(pose=dict(min_inliers=9)))
+    X = _map_scene(odo, n=5)
+    got = {}
+    monkeypatch.setattr(odometry, "voted_candidates", lambda *a: got.update(args=a) or [])
+    f = _frame(odo, np.arange(8.0).reshape(4, 2))
+    T = make_T(np.eye(3), np.array([1.0, 2.0, 3.0]))
+    odo._voted_candidates(f, T, 1.25)
+    xyz, T_m, K, size, xy, lost_s, opts, min_z, min_votes = got["args"]
+    np.testing.assert_allclose(xyz, X)
+    assert T_m is T and K is odo.K and size == (W, H) and lost_s == 1.25 and opts is odo.reloc
+    np.testing.assert_allclose(xy, f.feats.xy)
+    assert (min_z, min_votes) == (odometry.VOTE_MIN_Z, 9)
+
+
+@pytest.mark.parametrize("motion", ["constant_velocity", "hold"])
+def test_coast_extrapolates_the_kept_motion_or_holds(motion):
+    odo = _odo(_cfg(pose=dict(lost_motion=motion)))
+    T0, d = make_T(_rot([0.2, 1.0, 0.0], 12.0), np.array([3.0, 1.0, -2.0])), _screw()
+    odo._kept = types.SimpleNamespace(T_world_rect=T0, delta=d, dt_prev_ns=100_000_000, stamp_ns=1_000_000_000,
+                                      lost_since_ns=1_100_000_000)
+    odo._coast(1_250_000_000)
+    np.testing.assert_allclose(odo._T_world_rect, T0 @ _scale_motion(d, 2.5) if motion == "constant_velocity" else T0,
+                               atol=1e-12)
+    odo._kept.delta = None
+    odo._coast(1_250_000_000)
+    np.testing.assert_allclose(odo._T_world_rect, T0)
+    assert odo._T_world_rect is not T0                          # a copy: the kept pose stays as it was
