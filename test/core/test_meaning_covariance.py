@@ -95,3 +95,28 @@ def test_an_offset_without_an_estimate_adds_nothing_even_where_one_is_applied():
     S0 = _run(DriftCovariance(CovarianceConfig(offset_scale=False)), (0.1, 0.1, 0.1))
     S1 = _run(DriftCovariance(), (0.1, float("nan"), 0.1))
     np.testing.assert_allclose(S1, S0, atol=1e-15)
+
+
+def test_reset_forgets_everything_of_the_run_before():
+    """A run with an offset, a principal point sigma, ending lost, then reset(): the next run's covariances (a loss
+    and a relocalised frame among them) are a fresh instance's, whatever the first run left (origin, anchor,
+    offset sums, the anchor before the loss)."""
+    cfg = CovarianceConfig(principal_point_sigma_px=1.0)
+    C = np.diag([1e-6] * 3 + [1e-8] * 3)
+
+    def run(dc, R, n, lose, reloc=()):
+        out = []
+        dc.update(make_T(R, [5.0, 1.0, -2.0]), np.full((6, 6), np.nan), True)
+        for i in range(1, n + 1):
+            lost = i in lose
+            out.append(dc.update(make_T(R, [5.0, 1.0, -2.0 + i]), np.full((6, 6), np.nan) if lost else C, i % 3 == 0,
+                                 has_estimate=not lost, right_cx=(0.1, 0.15, 0.05), scale_per_px=0.01,
+                                 relocalised=i in reloc)[0])
+        return out
+
+    used = DriftCovariance(cfg, focal_px=(500.0, 450.0))
+    run(used, np.eye(3), 12, lose={11, 12})
+    used.reset()
+    fresh = DriftCovariance(cfg, focal_px=(500.0, 450.0))
+    for a, b in zip(run(used, R_TURNED, 8, lose={1, 2}, reloc={3}), run(fresh, R_TURNED, 8, lose={1, 2}, reloc={3})):
+        np.testing.assert_array_equal(a, b)
