@@ -1155,3 +1155,33 @@ def test_coast_extrapolates_the_kept_motion_or_holds(motion):
     odo._coast(1_250_000_000)
     np.testing.assert_allclose(odo._T_world_rect, T0)
     assert odo._T_world_rect is not T0                          # a copy: the kept pose stays as it was
+
+
+def test_reconfigure_uses_a_given_front_end_and_its_association_and_starts_over():
+    odo = _odo()
+    _map_scene(odo, n=5)
+    odo._delta, odo._last_stamp = _screw(), 123
+    orb = DescriptorFrontend("orb")
+    odo.reconfigure(odo.cfg, frontend=orb)
+    assert odo.frontend is orb and isinstance(odo._assoc, odometry._DescriptorAssociation)
+    assert len(odo.map) == 0 and odo._delta is None and odo._last_stamp is None
+    # the fields the front end is built from unchanged: the given one is kept
+    odo.reconfigure(_cfg(tracking=dict(iterations=3)))
+    assert odo.frontend is orb
+    # one of them changed: the front end the config names, with its association
+    odo.reconfigure(dataclasses.replace(_cfg(tracking=dict(iterations=3)), threads=2))
+    assert isinstance(odo.frontend, HeatmapFrontend)
+    assert isinstance(odo._assoc, odometry._ProximityAssociation) and odo._assoc.rounds == 2
+
+
+def test_result_reports_the_relocalisation_counts_and_the_frames_arrays():
+    odo = _odo()
+    odo.n_relocalised, odo.n_relocalise_given_up = 3, 2
+    f = _frame(odo, np.array([[1.0, 2.0], [3.0, 4.0]]))
+    f.n_stereo, f.n_candidates, f.n_inliers, f.reproj_error_px = 7, 6, 5, 0.25
+    r = odo._result(f, odometry.TrackingStatus.LOST, "why", True, False, relocalised=True, lost_s=1.5)
+    assert (r.n_stereo, r.n_candidates, r.n_inliers, r.reproj_error_px) == (7, 6, 5, 0.25)
+    assert (r.n_relocalised, r.n_relocalise_given_up, r.relocalised, r.lost_s) == (3, 2, True, 1.5)
+    assert r.is_keyframe is True and r.reason == "why" and r.heatmap is None and r.n_keypoints == 2
+    np.testing.assert_array_equal(r.keypoints_xy, [[1.0, 2.0], [3.0, 4.0]])
+    assert str(r.status) == "LOST" and r.status == "LOST"
