@@ -1169,7 +1169,7 @@ def test_reconfigure_uses_a_given_front_end_and_its_association_and_starts_over(
     odo.reconfigure(_cfg(tracking=dict(iterations=3)))
     assert odo.frontend is orb
     # one of them changed: the front end the config names, with its association
-    odo.reconfigure(dataclasses.replace(_cfg(tracking=dict(iterations=3)), threads=2))
+    odo.reconfigure(dataclasses.replace(_cfg(tracking=dict(iterations=3)), input_scale=1.5))
     assert isinstance(odo.frontend, HeatmapFrontend)
     assert isinstance(odo._assoc, odometry._ProximityAssociation) and odo._assoc.rounds == 2
 
