@@ -134,11 +134,21 @@ def score(res: list, ret: int) -> dict:
             "lost_frames": int(sum(r.status == TrackingStatus.LOST for r in res))}
 
 
-def run_case(seq, gap: str, frontend: str, baseline: dict | None = None, seed: int = 0) -> dict:
-    """One gap on one rendered sequence ``seq`` = (calib, stamps, gt, frames): figures and pass/fail."""
+def config(frontend: str, overrides=()) -> OdometryConfig:
+    """The odometry's defaults with ``frontend`` and the dotted KEY=VALUE ``overrides`` (``--set``)."""
+    cfg = OdometryConfig(frontend=frontend)
+    if not overrides:
+        return cfg
+    from fpc_ros.eval.sequence_drift import apply_overrides  # imports the renderer: late, only when asked
+    return apply_overrides(cfg, list(overrides))
+
+
+def run_case(seq, gap: str, frontend: str, baseline: dict | None = None, seed: int = 0, overrides=()) -> dict:
+    """One gap on one rendered sequence ``seq`` = (calib, stamps, gt, frames): figures and pass/fail, the
+    odometry configured by config(frontend, overrides)."""
     calib, stamps, gt, frames = seq
     gt = se3_inverse(gt[0]) @ np.asarray(gt)
-    cfg = OdometryConfig(frontend=frontend)
+    cfg = config(frontend, overrides)
     if baseline is None:
         res0 = _run(calib, stamps, frames, cfg)
         baseline = {"res": res0}
@@ -177,7 +187,7 @@ def run_case(seq, gap: str, frontend: str, baseline: dict | None = None, seed: i
     return out
 
 
-def run_grid(kinds, frontends, seeds, gaps, n_frames: int, progress=None) -> list[dict]:
+def run_grid(kinds, frontends, seeds, gaps, n_frames: int, progress=None, overrides=()) -> list[dict]:
     """Every (scene, seed, front end, gap): rendered once per (scene, seed), one run without gaps per front end."""
     from fpc_ros.eval.sequence_drift import render  # renders with fpc_ros.datasets.synthetic
     rows = []
@@ -185,9 +195,9 @@ def run_grid(kinds, frontends, seeds, gaps, n_frames: int, progress=None) -> lis
         for seed in seeds:
             seq = render(kind, "clean", seed=seed, n_frames=n_frames)
             for fe in frontends:
-                base = {"res": _run(seq[0], seq[1], seq[3], OdometryConfig(frontend=fe))}
+                base = {"res": _run(seq[0], seq[1], seq[3], config(fe, overrides))}
                 for gap in gaps:
-                    row = run_case(seq, gap, fe, base, seed)
+                    row = run_case(seq, gap, fe, base, seed, overrides)
                     row.update(kind=kind, seed=seed)
                     rows.append(row)
                     if progress:
@@ -252,12 +262,17 @@ def main(argv=None) -> int:
     p.add_argument("--gaps", default=",".join(GAPS))
     p.add_argument("--frames", type=int, default=120, help="frames rendered per sequence (default 120)")
     p.add_argument("--json", default="", help="write the rows to this JSON file")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override for every run, with and without the gap (e.g. "
+                        "relocalise.patch_max_lost_s=1.5); repeatable")
     a = p.parse_args(argv)
     from fpc_ros.eval.sequence_drift import SIZES
     kinds = _list(a.kinds, "kinds", SIZES)
     frontends = _list(a.frontends, "frontends", ("fpc_net", "classical", "sift", "orb"))
     seeds = _list(a.seeds, "seeds", cast=int)
     gaps = _list(a.gaps, "gaps", GAPS)
+    for fe in frontends:
+        config(fe, a.set)  # a bad --set is refused before any render
     if not 40 <= a.frames <= 2000:
         raise InputError(f"--frames: must be in [40, 2000], got {a.frames}")
     if a.json:
@@ -265,7 +280,8 @@ def main(argv=None) -> int:
         if out.is_dir() or not out.parent.is_dir():
             raise InputError(f"--json: '{a.json}' must be a file in an existing folder")
     print(HEADER, flush=True)
-    rows = run_grid(kinds, frontends, seeds, gaps, a.frames, progress=lambda r: print(_line(r), flush=True))
+    rows = run_grid(kinds, frontends, seeds, gaps, a.frames, progress=lambda r: print(_line(r), flush=True),
+                    overrides=a.set)
     print(summary(rows))
     if a.json:
         write_text_atomic(a.json, json.dumps(rows, indent=1) + "\n")

@@ -82,6 +82,14 @@ def test_cli_checks_its_options_before_the_work(tmp_path, capsys):
     assert "--frames: must be in [40, 2000], got 5" in capsys.readouterr().err
     assert gaps.main(["--json", str(tmp_path / "no" / "x.json")]) == 2
     assert "must be a file in an existing folder" in capsys.readouterr().err
+    assert gaps.main(["--set", "relocalise.no_such=1"]) == 2
+    assert "--set: 'relocalise.no_such=1' is not KEY=VALUE" in capsys.readouterr().err
+
+
+def test_config_takes_the_front_end_and_the_overrides():
+    cfg = gaps.config("classical", ["relocalise.patch_max_lost_s=1.5", "tracking.radius_px=10"])
+    assert (cfg.frontend, cfg.relocalise.patch_max_lost_s, cfg.tracking.radius_px) == ("classical", 1.5, 10.0)
+    assert gaps.config("fpc_net") == gaps.OdometryConfig(frontend="fpc_net")
 
 
 def test_summary_counts_the_acceptance_and_the_far_relocalisations():
