@@ -49,3 +49,15 @@ def test_parse_float_refuses_what_is_not_finite(text):
 
     with pytest.raises(DatasetError, match=rf"'{text}' is not finite \(expected a pose\)"):
         parse_float(text, Path("poses.txt"), 2, "a pose")
+
+
+def test_writer_triples_are_checked_against_their_own_stamp():
+    import numpy as np
+
+    from fpc_ros.datasets.base import as_frame_triples
+
+    img = np.zeros((2, 3), np.uint8)
+    triples = [(10, img, img), (20, img, img), (30, img, img)]
+    assert [s for s, _, _ in as_frame_triples(triples, stamps_ns=[10, 20, 30])] == [10, 20, 30]
+    with pytest.raises(DatasetError, match=r"frame 2: stamp 30 differs from stamps_ns\[2\] = 31"):
+        list(as_frame_triples(triples, stamps_ns=[10, 20, 31]))

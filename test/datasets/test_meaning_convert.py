@@ -41,3 +41,11 @@ def test_a_time_jump_inside_the_range_is_reported(tmp_path, capsys, monkeypatch)
     assert main(["kitti", str(src), str(tmp_path / "bag2"), "--start", "3", "--no-progress"]) == 0
     text = capsys.readouterr().out
     assert "  ... and 1 more" in text and "time jump" not in text
+
+
+def test_an_output_inside_the_source_is_refused_before_anything_is_written(tmp_path, capsys):
+    src = _kitti(tmp_path)
+    before = sorted(p.relative_to(src) for p in src.rglob("*"))
+    assert main(["kitti", str(src), str(src / "bag"), "--no-progress"]) == 2
+    assert "the source" in capsys.readouterr().err
+    assert sorted(p.relative_to(src) for p in src.rglob("*")) == before

@@ -106,3 +106,36 @@ def test_a_message_index_whose_length_is_not_whole_entries_makes_its_chunk_corru
     mcap.write_bytes(bytes(data))
     res = scan_mcap(mcap)
     assert [b.at for b in res.bad] == [first.at] and "bad length" in res.bad[0].why
+
+
+def test_a_header_record_with_bytes_after_its_two_strings_is_damaged(tmp_path):
+    bag = _bag(tmp_path)
+    mcap = next(bag.glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    plen = int.from_bytes(data[17:21], "little")  # the profile string's length
+    at = 21 + plen  # the library string's length
+    llen = int.from_bytes(data[at:at + 4], "little")
+    assert llen >= 2
+    data[at:at + 4] = (llen - 2).to_bytes(4, "little")  # 2 bytes left over in the record; nothing moves
+    mcap.write_bytes(bytes(data))
+    res = scan_mcap(mcap)
+    assert res.closed and res.summary_problem == "the header record is damaged"
+
+
+def test_the_repaired_copy_is_named_after_the_whole_bag_name(tmp_path):
+    from fpc_ros.core.calibration import StereoCalibration as SC
+    from fpc_ros.datasets.mcap_safe import repair_bag
+
+    stamps = 1_000_000_000 + 50_000_000 * np.arange(4)
+    imgs = [np.full((512, 512), k, np.uint8) for k in range(4)]  # 2 MB: more than one chunk
+    bag = write_bag(in_memory_sequence("s", SC.rectified(512, 512, 400.0, 410.0, 256.0, 255.0, 0.1), stamps, imgs,
+                                       imgs), tmp_path / "run.2")
+    mcap = next(bag.glob("*.mcap"))
+    good = scan_mcap(mcap).good
+    assert len(good) >= 2
+    g = good[0]
+    data = bytearray(mcap.read_bytes())
+    data[g.end - 5] ^= 0xFF  # inside the chunk's records: its CRC no longer matches
+    mcap.write_bytes(bytes(data))
+    out = repair_bag(bag)
+    assert out.copy == tmp_path / "run.2.repaired" and out.copy.is_dir()
