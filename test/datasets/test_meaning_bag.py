@@ -121,3 +121,26 @@ def test_reading_a_range_stops_at_its_last_frame(tmp_path, monkeypatch):
     got = list(seq.iter_pairs(1, 3))
     assert [int(l[0, 0]) for l, _ in got] == [1, 2]
     assert len(pulled) == 6  # the images of frames 0..2, not the rest of the bag
+
+
+def test_padded_rows_need_height_times_step_bytes():
+    img = np.ones((4, 6), np.uint8)
+    m = _padded(img, 2)
+    m.data = m.data[: 4 * 6 + 2]  # more than height * width bytes, fewer than height * step
+    with pytest.raises(DatasetError, match=r"holds 26 bytes, expected height\*step = 4\*8"):
+        image_from_msg(m, "/left")
+
+
+def test_the_db3_file_of_a_sqlite3_bag_opens_its_folder(tmp_path):
+    from fpc_ros.core.calibration import StereoCalibration
+    from fpc_ros.datasets.bag import open_bag, write_bag
+    from fpc_ros.datasets.base import in_memory_sequence
+
+    cal = StereoCalibration.rectified(16, 12, 20.0, 21.0, 8.0, 6.0, 0.1)
+    imgs = [np.zeros((12, 16), np.uint8)] * 2
+    bag = write_bag(in_memory_sequence("s", cal, [1, 2], imgs, imgs), tmp_path / "b", storage="sqlite3")
+    r = open_bag(next(bag.glob("*.db3")))
+    try:
+        assert r.message_count == 8
+    finally:
+        r.close()

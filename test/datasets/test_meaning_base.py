@@ -61,3 +61,13 @@ def test_writer_triples_are_checked_against_their_own_stamp():
     assert [s for s, _, _ in as_frame_triples(triples, stamps_ns=[10, 20, 30])] == [10, 20, 30]
     with pytest.raises(DatasetError, match=r"frame 2: stamp 30 differs from stamps_ns\[2\] = 31"):
         list(as_frame_triples(triples, stamps_ns=[10, 20, 31]))
+
+
+def test_write_png_refuses_colour_images(tmp_path):
+    import numpy as np
+
+    from fpc_ros.datasets.base import write_png
+
+    with pytest.raises(DatasetError, match=r"can only write \(H, W\) uint8 grey images, got uint8 \(4, 5, 3\)"):
+        write_png(tmp_path / "c.png", np.zeros((4, 5, 3), np.uint8))
+    assert not (tmp_path / "c.png").exists()

@@ -82,3 +82,24 @@ def test_the_right_cameras_first_image_is_checked_against_the_resolution(tmp_pat
     with pytest.raises(DatasetError, match=rf"cam1/data/{STAMPS[0]}.png: image is 12x10, sensor.yaml resolution "
                                            rf"says {c0.width}x{c0.height}"):
         read_euroc(root)
+
+
+def test_rows_exactly_the_pairing_tolerance_apart_are_a_pair(tmp_path):
+    c0, c1 = euroc_cameras()
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS))
+    csv = root / "mav0" / "cam1" / "data.csv"
+    csv.write_text("#timestamp [ns],filename\n" + "".join(f"{s + 700},{s}.png\n" for s in STAMPS))
+    assert len(read_euroc(root, pair_tol_ns=700)) == 4
+    with pytest.raises(DatasetError, match="no cam0/cam1 row pair"):
+        read_euroc(root, pair_tol_ns=699)
+
+
+def test_a_frame_exactly_the_gt_tolerance_past_the_last_row_gets_its_pose(tmp_path):
+    c0, c1 = euroc_cameras()
+    gt = Trajectory(STAMPS[:3], random_poses(3, seed=6))
+    root = write_euroc(tmp_path / "V", c0, c1, random_frames(STAMPS), gt)
+    step = int(STAMPS[3] - STAMPS[2])
+    seq = read_euroc(root, gt_tol_ns=step)
+    assert seq.ground_truth.stamps_ns.tolist() == STAMPS.tolist()
+    np.testing.assert_allclose(seq.ground_truth.T_world_cam[3], gt.T_world_cam[2] @ c0.T_body_cam, atol=1e-9)
+    assert read_euroc(root, gt_tol_ns=step - 1).ground_truth.stamps_ns.tolist() == STAMPS[:3].tolist()

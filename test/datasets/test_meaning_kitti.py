@@ -66,3 +66,21 @@ def test_a_later_image_of_another_width_alone_is_named(tmp_path):
     with pytest.raises(DatasetError, match=rf"000002.png: image is {W + 2}x{H}, expected {W}x{H} like frame "
                                            "000000.png"):
         list(seq.frames())
+
+
+def test_poses_must_be_rigid_and_one_per_times_line(tmp_path):
+    from fpc_ros.core.geometry import Trajectory
+    from stereo_helpers import random_poses
+
+    gt = Trajectory(np.array(STAMPS), random_poses(3, seed=1))
+    root = write_kitti(tmp_path / "k", "00", rectified_calib(), random_frames(STAMPS), gt)
+    p = root / "poses" / "00.txt"
+    lines = p.read_text().splitlines()
+    p.write_text("\n".join(lines + [lines[0]]) + "\n")  # one pose more than times.txt has lines
+    with pytest.raises(DatasetError, match=r"00.txt: 4 poses but .*times.txt has 3 lines"):
+        read_kitti(root, "00")
+    v = lines[1].split()
+    v[0] = repr(2 * float(v[0]) + 0.5)  # R no longer a rotation
+    p.write_text("\n".join([lines[0], " ".join(v), lines[2]]) + "\n")
+    with pytest.raises(DatasetError, match=r"00.txt line 2: .*expected a 3x4 row-major rigid pose"):
+        read_kitti(root, "00")
