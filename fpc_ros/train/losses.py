@@ -186,8 +186,10 @@ def consistent_targets(p1: torch.Tensor, p2: torch.Tensor, H: torch.Tensor, vali
     i1 = (xy1[..., 1] * w + xy1[..., 0]).long()
     x2 = xy2.gather(1, nn12[..., None].expand(-1, -1, 2))
     i2 = (x2[..., 1] * w + x2[..., 0]).long()
-    m1.scatter_(1, i1, ok.float())
-    m2.scatter_(1, i2, ok.float())
+    # amax: a view-1 peak that is not consistent (or a zero-score fill of the top-k) whose nearest view-2
+    # peak is a consistent one's must not erase that one's mark
+    m1.scatter_reduce_(1, i1, ok.float(), reduce="amax")
+    m2.scatter_reduce_(1, i2, ok.float(), reduce="amax")
     r = int(round(3 * cfg.consistent_sigma_px))
     g = torch.exp(-torch.arange(-r, r + 1, dtype=torch.float32, device=p1.device) ** 2
                   / (2 * cfg.consistent_sigma_px ** 2))
