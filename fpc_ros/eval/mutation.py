@@ -151,7 +151,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "train.losses": ("fpc_ros/train/losses.py", ("test/train/test_losses.py", "test/train/test_kl_direction.py",
                                                  "test/train/test_geometry_supervision.py",
                                                  "test/train/test_losses_mutants.py", "test/train/test_blind_cell_mask.py",
-                                                 "test/train/test_blind_warp_valid.py")),
+                                                 "test/train/test_blind_warp_valid.py", "test/train/test_meaning_losses.py")),
     "train.teacher": ("fpc_ros/train/teacher.py", ("test/train/test_teacher_floor.py", "test/eval/test_detectors.py",
                                                    "test/train/test_data.py", "test/train/test_teacher_mutants.py")),
 }
