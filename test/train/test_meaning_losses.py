@@ -43,8 +43,8 @@ def _maps():
     near one view-2 point, C nearer (only C is mutual)."""
     h, w = 24, 32
     p1, p2 = torch.zeros(1, 1, h, w), torch.zeros(1, 1, h, w)
-    for x, y in ((5, 5), (20, 10), (8, 18), (11, 18)):
-        p1[0, 0, y, x] = 1.0
+    for x, y, v in ((5, 5, 1.0), (20, 10, 1.0), (8, 18, 1.0), (11, 18, 0.6)):
+        p1[0, 0, y, x] = v                            # D weaker: it comes after C in the top-k
     for x, y in ((10, 7), (25, 16), (14, 20)):
         p2[0, 0, y, x] = 1.0
     H = torch.tensor([[[1.0, 0, 5.0], [0, 1.0, 2.0], [0, 0, 1.0]]])
@@ -65,3 +65,16 @@ def test_consistent_targets_are_mutual_partners_within_eps_under_h():
     assert float(t2[0, 0, 16, 25]) == pytest.approx(0.1)
     assert float(t2[0, 0, 7, 10]) == pytest.approx(0.1)      # consistent, but outside valid2: low
     assert float(t2.min()) == pytest.approx(0.1) and float(t1.max()) <= 0.9 + 1e-6
+
+
+def test_self_repeatable_targets_keep_a_mutual_peak_that_another_peak_points_at():
+    p1, p2, _ = _maps()
+    h, w = 24, 32
+    ys, xs = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    map12 = torch.stack([xs + 5.0, ys + 2.0], -1)[None]        # the same (+5, +2) as a correspondence map
+    map12[0, :3, :3] = float("nan")
+    t1, t2, n = L.self_repeatable_targets(p1, p2, map12, k=10, nms=3, eps_px=3.0, sigma_px=1.0)
+    assert float(n) == 2.0                                      # A and C (D points at C's partner too)
+    assert float(t1[0, 0, 5, 5]) == pytest.approx(1.0) and float(t1[0, 0, 18, 8]) == pytest.approx(1.0)
+    assert float(t2[0, 0, 7, 10]) == pytest.approx(1.0) and float(t2[0, 0, 20, 14]) == pytest.approx(1.0)
+    assert float(t2[0, 0, 16, 25]) == pytest.approx(0.0, abs=1e-6)
