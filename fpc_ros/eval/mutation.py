@@ -153,7 +153,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
                                                  "test/train/test_losses_mutants.py", "test/train/test_blind_cell_mask.py",
                                                  "test/train/test_blind_warp_valid.py", "test/train/test_meaning_losses.py")),
     "train.teacher": ("fpc_ros/train/teacher.py", ("test/train/test_teacher_floor.py", "test/eval/test_detectors.py",
-                                                   "test/train/test_data.py", "test/train/test_teacher_mutants.py")),
+                                                   "test/train/test_data.py", "test/train/test_teacher_mutants.py",
+                                                   "test/train/test_meaning_teacher.py")),
 }
 
 #: module key -> tests of its files left out of the benchmark (the full suite still runs them).
