@@ -87,7 +87,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
         "stamps": ("test/ros/test_ros_convert.py", "test/core/test_meaning_stamps.py"),
     }.items()},
     **{f"ros.{m}": (f"fpc_ros/ros/{m}.py", t) for m, t in {
-        "convert": ("test/ros/test_ros_convert.py", "test/ros/test_convert_mutants.py", "test/ros/test_meaning_convert.py"),
+        "convert": ("test/ros/test_ros_convert.py", "test/ros/test_convert_mutants.py", "test/ros/test_meaning_ros_convert.py"),
         "diagnostics": ("test/ros/test_diagnostics.py", "test/ros/test_diagnostics_mutants.py",
                         "test/ros/test_meaning_diagnostics.py"),
         "fifo": ("test/ros/test_pairing.py", "test/ros/test_transport.py", "test/ros/test_fifo_mutants.py",
