@@ -151,7 +151,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "train.losses": ("fpc_ros/train/losses.py", ("test/train/test_losses.py", "test/train/test_kl_direction.py",
                                                  "test/train/test_geometry_supervision.py",
                                                  "test/train/test_losses_mutants.py", "test/train/test_blind_cell_mask.py",
-                                                 "test/train/test_blind_warp_valid.py", "test/train/test_meaning_losses.py")),
+                                                 "test/train/test_blind_warp_valid.py", "test/train/test_meaning_losses.py",
+                                                 "test/train/test_blind_phase2_direction.py")),
     "train.teacher": ("fpc_ros/train/teacher.py", ("test/train/test_teacher_floor.py", "test/eval/test_detectors.py",
                                                    "test/train/test_data.py", "test/train/test_teacher_mutants.py",
                                                    "test/train/test_meaning_teacher.py")),
@@ -780,6 +781,8 @@ EQUIVALENT: dict[str, str] = {
                                                         "implicit dim is then 1, the one given (a warning only)",
     "fpc_ros.train.losses.x_kl_consistency__mutmut_51": "the second log_softmax's dim None for 1 on the 2-D (B, N) "
                                                         "tensor: torch's implicit dim is then 1 (a warning only)",
+    "fpc_ros.train.losses.x__grid_for__mutmut_48": "q[..., 2:4] for q[..., 2:3]: the last axis has 3 entries, so "
+                                                   "both slices are the third alone",
     "fpc_ros.train.losses.x__grid_for__mutmut_5": "meshgrid's indexing None for 'ij': torch's default is 'ij' (a "
                                                   "warning only)",
     "fpc_ros.train.losses.x_self_repeatable_targets__mutmut_49": "the y instead of the x of map12 tested for NaN: a pixel "

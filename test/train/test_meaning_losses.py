@@ -78,3 +78,28 @@ def test_self_repeatable_targets_keep_a_mutual_peak_that_another_peak_points_at(
     assert float(t1[0, 0, 5, 5]) == pytest.approx(1.0) and float(t1[0, 0, 18, 8]) == pytest.approx(1.0)
     assert float(t2[0, 0, 7, 10]) == pytest.approx(1.0) and float(t2[0, 0, 20, 14]) == pytest.approx(1.0)
     assert float(t2[0, 0, 16, 25]) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_phase2_terms_add_both_directions_and_the_weights():
+    """phase2_loss's consistency terms are the sum of view 1 against view 2 resampled into it (by H) and view 2
+    against view 1 resampled into it (by H^-1, masked by valid2), and its loss the weighted sum of its terms: on two
+    unrelated maps under a shift each direction is positive on its own."""
+    g = torch.Generator().manual_seed(3)
+    l1, l2 = torch.randn(1, 1, 24, 32, generator=g) * 3, torch.randn(1, 1, 24, 32, generator=g) * 3
+    t1, t2 = torch.rand(1, 1, 24, 32, generator=g), torch.rand(1, 1, 24, 32, generator=g)
+    H = torch.tensor([[1.0, 0.0, 3.0], [0.0, 1.0, -2.0], [0.0, 0.0, 1.0]])[None]
+    valid2 = torch.ones_like(l2)
+    valid2[..., :, :5] = 0.0
+    cfg = L.LossConfig()
+    terms = L.phase2_loss(l1, l2, t1, t2, valid2, H, cfg)
+    l2_in_1, v1 = L.warp_map(l2, H)
+    l1_in_2, v2 = L.warp_map(l1, torch.linalg.inv(H))
+    v2 = v2 * valid2
+    a, b = L.huber_consistency(l1, l2_in_1, v1, cfg), L.huber_consistency(l2, l1_in_2, v2, cfg)
+    assert float(a) > 1e-3 and float(b) > 1e-3
+    assert float(terms["huber"]) == pytest.approx(float(a + b), rel=1e-6)
+    kl = L.kl_consistency(l1, l2_in_1, v1, cfg) + L.kl_consistency(l2, l1_in_2, v2, cfg)
+    assert float(terms["kl"]) == pytest.approx(float(kl), rel=1e-6)
+    total = cfg.w_teacher * terms["focal"] + cfg.w_huber * terms["huber"] + cfg.w_kl * terms["kl"] + \
+        cfg.w_consistent * terms["focal_consistent"]
+    assert float(terms["loss"]) == pytest.approx(float(total), rel=1e-6)
