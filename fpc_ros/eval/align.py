@@ -75,13 +75,16 @@ def points_map(xy: np.ndarray, shape: tuple[int, int], score: np.ndarray | None 
 
 
 def _prep(m: np.ndarray, f: float, sigma: float) -> np.ndarray:
-    """Resize by the factor f, blur, standardise (zero mean, unit deviation) -> float32."""
+    """Resize by the factor f, blur, standardise (zero mean, unit deviation) -> float32. A map flat to float32
+    rounding (a deviation under 1e-6 of its magnitude) gives zeros: nothing to align, not amplified rounding."""
     h, w = m.shape
     size = (max(8, int(round(w * f))), max(8, int(round(h * f))))
     small = cv2.resize(m.astype(np.float32), size, interpolation=cv2.INTER_AREA)
     small = cv2.GaussianBlur(small, (0, 0), sigma)
-    sd = float(small.std())
-    return ((small - small.mean()) / (sd if sd > 1e-12 else 1.0)).astype(np.float32)
+    mean, sd = float(small.mean()), float(small.std())
+    if sd <= 1e-6 * max(abs(mean), 1.0):
+        return np.zeros_like(small, dtype=np.float32)
+    return ((small - mean) / sd).astype(np.float32)
 
 
 def _scale_H(H: np.ndarray, f: float) -> np.ndarray:

@@ -46,3 +46,8 @@ def test_prep_resizes_width_and_height_by_f_and_standardises():
     assert s.mean() == pytest.approx(0.0, abs=1e-5) and s.std() == pytest.approx(1.0, rel=1e-4)
     assert align._prep(m, 0.01, 1.0).shape == (8, 8)          # at least 8 x 8
     assert np.array_equal(align._prep(np.zeros((20, 30), np.float32), 1.0, 1.0), np.zeros((20, 30)))  # no points
+    # a constant map that is not zero is as flat: zeros, not its float32 rounding blown up to unit deviation
+    assert np.array_equal(align._prep(np.full((20, 30), 3.7, np.float32), 0.5, 1.0), np.zeros((10, 15)))
+    tiny = np.zeros((20, 30), np.float32)
+    tiny[10, 15] = 1e-4                                       # a faint point is still a point
+    assert float(align._prep(tiny, 1.0, 1.0).std()) == pytest.approx(1.0, rel=1e-3)
