@@ -164,3 +164,24 @@ def test_the_solution_is_a_stationary_point_of_the_robust_cost(loss):
             Xp[j, k] += 1e-5
             Xm[j, k] -= 1e-5
             assert abs(cost(Xp) - cost(Xm)) / 2e-5 < 1e-3
+
+
+def test_a_step_that_hides_a_badly_fitting_point_behind_the_cameras_is_refused(monkeypatch):
+    """A step that pushes a point behind every camera drops its observations from the cost, so the cost falls; it
+    is refused (an accepted step must keep every valid observation), and the point comes back where it went in."""
+    from fpc_ros.core import bundle as B
+    T_wc, X, ip, ix, xy, xr = _window()
+    X0 = X.copy()
+    X0[0] += [0.5, -0.4, 0.0]                       # point 0 fits its observations badly: a large robust cost
+    real = B._solve_schur
+
+    def behind(*a):
+        dc, dxf = real(*a)
+        dxf = np.zeros_like(dxf)
+        dxf[0] = [0.0, 0.0, -50.0]                  # point 0 (the first free point) to z = -40 m: behind every camera
+        return np.zeros_like(dc), dxf
+
+    monkeypatch.setattr(B, "_solve_schur", behind)
+    res = bundle_adjust(BundleProblem(T_wc, X0, ip, ix, xy, xr), CAM, BundleOptions(iterations=30))
+    np.testing.assert_array_equal(res.points_world[0], X0[0])
+    assert res.cost_final == pytest.approx(res.cost_initial) and res.cost_initial > 1.0
